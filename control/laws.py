@@ -1,0 +1,199 @@
+"""The paper's equations, one function each (Lam & Dat; numbers in the docstrings).
+
+Eq. 20 as printed omits the point-P offset: differentiating eq. 19 with P = P_o + d·(cos φ,
+sin φ) gives ė₂ = −ω e₁ + v_r sin e₃ − d ω, not −ω e₁ + v_r sin e₃. The controller keeps eq. 23
+exactly as published (so the paper's Lyapunov argument, eq. 21–22, does not strictly hold);
+the extra term adds −d ω e₂ to V̇_o, of which −d k₂ v_r e₂² is damping and the rest is
+bounded by the small heading error. It converges: the closed-loop tests measure V_o and the
+settled errors. The analytic v̇_p below uses the true derivative (with the d term), because
+it must describe how v_p actually changes along the robot's motion.
+"""
+
+from __future__ import annotations
+
+import math
+
+from wmrtrack.control.model import RobotParams
+from wmrtrack.control.types import (
+    Gains,
+    Pose,
+    ReferenceState,
+    Torques,
+    TrackingError,
+    Twist,
+    WheelSpeeds,
+    wrap_angle,
+)
+
+
+def tracking_point(pose: Pose, d_m: float) -> tuple[float, float]:
+    """Point P ahead of the axle midpoint, eq. 15: (x + d cos φ, y + d sin φ)."""
+    return (
+        pose.x_m + d_m * math.cos(pose.heading_rad),
+        pose.y_m + d_m * math.sin(pose.heading_rad),
+    )
+
+
+def pose_from_tracking_point(x_p_m: float, y_p_m: float, heading_rad: float, d_m: float) -> Pose:
+    """Inverse of eq. 15: the axle-midpoint pose whose point P is (x_p, y_p)."""
+    return Pose(
+        x_p_m - d_m * math.cos(heading_rad), y_p_m - d_m * math.sin(heading_rad), heading_rad
+    )
+
+
+def tracking_errors(pose: Pose, ref: ReferenceState, d_m: float) -> TrackingError:
+    """Tracking errors of point P in the robot frame, eq. 19 (e₃ wrapped to (−π, π]).
+
+    .. math:: e_1 = \\cos φ\\,(x_r - x_p) + \\sin φ\\,(y_r - y_p),\\quad
+              e_2 = -\\sin φ\\,(x_r - x_p) + \\cos φ\\,(y_r - y_p),\\quad
+              e_3 = φ_r - φ
+    """
+    xp, yp = tracking_point(pose, d_m)
+    dx, dy = ref.x_m - xp, ref.y_m - yp
+    c, s = math.cos(pose.heading_rad), math.sin(pose.heading_rad)
+    return TrackingError(
+        c * dx + s * dy, -s * dx + c * dy, wrap_angle(ref.heading_rad - pose.heading_rad)
+    )
+
+
+def error_rates(
+    e: TrackingError, twist: Twist, ref: ReferenceState, d_m: float = 0.0
+) -> tuple[float, float, float]:
+    """Error dynamics, eq. 20, with the point-P term the paper leaves out.
+
+    With ``d_m = 0`` this is eq. 20 as printed; with the real offset it is the exact time
+    derivative of eq. 19 along the robot's motion:
+
+    .. math:: \\dot e_1 = -v + ω e_2 + v_r \\cos e_3,\\quad
+              \\dot e_2 = -ω e_1 + v_r \\sin e_3 - d ω,\\quad
+              \\dot e_3 = ω_r - ω
+    """
+    v, w = twist.v_mps, twist.omega_radps
+    return (
+        -v + w * e.e2_m + ref.speed_mps * math.cos(e.e3_rad),
+        -w * e.e1_m + ref.speed_mps * math.sin(e.e3_rad) - d_m * w,
+        ref.omega_radps - w,
+    )
+
+
+def lyapunov_kinematic(e: TrackingError, gains: Gains) -> float:
+    """Lyapunov candidate of eq. 21: V_o = ½e₁² + ½e₂² + (1 − cos e₃)/k₂."""
+    return 0.5 * e.e1_m**2 + 0.5 * e.e2_m**2 + (1.0 - math.cos(e.e3_rad)) / gains.k2
+
+
+def kinematic_law(e: TrackingError, ref: ReferenceState, gains: Gains) -> Twist:
+    """Backstepping velocity command, eq. 23.
+
+    .. math:: v_p = v_r \\cos e_3 + k_1 e_1,\\quad
+              ω_p = ω_r + k_2 v_r e_2 + k_3 \\sin e_3
+    """
+    return Twist(
+        # feed-forward of the reference speed projected on the heading; e₁ closes the gap along it
+        ref.speed_mps * math.cos(e.e3_rad) + gains.k1 * e.e1_m,
+        # path turn rate, plus a lateral pull that scales with speed, plus heading alignment
+        ref.omega_radps + gains.k2 * ref.speed_mps * e.e2_m + gains.k3 * math.sin(e.e3_rad),
+    )
+
+
+def kinematic_law_rate(
+    e: TrackingError, twist: Twist, ref: ReferenceState, gains: Gains, d_m: float
+) -> Twist:
+    """Time derivative (v̇_p, ω̇_p) of eq. 23 along the actual motion, for eq. 25.
+
+    Analytic rather than a finite difference of camera-rate samples: the difference of two
+    noisy poses 33 ms apart, times k₂ = 1000, would put the camera noise straight into the
+    torque. Uses the exact error dynamics (:func:`error_rates` with the offset d) and the
+    measured twist; v̇_r and ω̇_r come from the reference generator (zero at constant speed;
+    the curvature step between a line and an arc is an impulse in ω̇_r and is not fed forward).
+    """
+    de1, de2, de3 = error_rates(e, twist, ref, d_m)
+    vr, s3, c3 = ref.speed_mps, math.sin(e.e3_rad), math.cos(e.e3_rad)
+    v_dot = ref.accel_mps2 * c3 - vr * s3 * de3 + gains.k1 * de1
+    w_dot = (
+        ref.omega_dot_radps2 + gains.k2 * (ref.accel_mps2 * e.e2_m + vr * de2) + gains.k3 * c3 * de3
+    )
+    return Twist(v_dot, w_dot)
+
+
+def acceleration_law(command: Twist, command_rate: Twist, twist: Twist, gains: Gains) -> Twist:
+    """Auxiliary acceleration input, eq. 25: u = v̇_p + K₄ (v_p − v), K₄ = k₄ I.
+
+    Returned as a Twist whose fields are accelerations [m/s², rad/s²].
+    """
+    return Twist(
+        command_rate.v_mps + gains.k4 * (command.v_mps - twist.v_mps),
+        command_rate.omega_radps + gains.k4 * (command.omega_radps - twist.omega_radps),
+    )
+
+
+def computed_torque(u: Twist, twist: Twist, p: RobotParams) -> Torques:
+    """Computed-torque law, eq. 11–12: τ = B̄⁻¹ [M̄ u + V̄ v] (friction not modelled).
+
+    Written out (eq. 12), with m = m_c + 2m_w and I = m_c d² + 2m_w b² + I_c + 2I_m:
+
+    .. math:: τ_R = (\\tfrac{r}{2}m + \\tfrac{I_w}{r}) u_1 + (\\tfrac{r}{2b}I + \\tfrac{b}{r}I_w) u_2
+                    + \\tfrac{r}{2b} m_c d ω (v - b ω)
+
+              τ_L = (\\tfrac{r}{2}m + \\tfrac{I_w}{r}) u_1 - (\\tfrac{r}{2b}I + \\tfrac{b}{r}I_w) u_2
+                    + \\tfrac{r}{2b} m_c d ω (-v - b ω)
+    """
+    r, b = p.wheel_radius_m, p.half_axle_m
+    a_lin = 0.5 * r * p.mass_kg + p.wheel_inertia_axle_kgm2 / r
+    a_rot = 0.5 * r / b * p.inertia_kgm2 + b / r * p.wheel_inertia_axle_kgm2
+    c = 0.5 * r / b * p.body_mass_kg * p.com_offset_m * twist.omega_radps
+    v, w = twist.v_mps, twist.omega_radps
+    return Torques(
+        a_lin * u.v_mps + a_rot * u.omega_radps + c * (v - b * w),
+        a_lin * u.v_mps - a_rot * u.omega_radps + c * (-v - b * w),
+    )
+
+
+def forward_dynamics(
+    torques: Torques,
+    twist: Twist,
+    p: RobotParams,
+    friction: tuple[float, float] = (0.0, 0.0),
+    disturbance: tuple[float, float] = (0.0, 0.0),
+) -> Twist:
+    """Accelerations (v̇, ω̇) from eq. 9: M̄ v̇ = B̄ τ − V̄ v − F̄ − τ̄_d.
+
+    ``friction`` is F̄ and ``disturbance`` is τ̄_d, each as (force [N], yaw moment [N·m]).
+    M̄ is diagonal in (v, ω) coordinates, so the solve is two divisions (this runs four times
+    per millisecond of simulated time).
+    """
+    r, b = p.wheel_radius_m, p.half_axle_m
+    m11 = p.mass_kg + 2.0 * p.wheel_inertia_axle_kgm2 / r**2  # = M̄[0, 0], see inertia_matrix
+    m22 = p.inertia_kgm2 + 2.0 * b**2 * p.wheel_inertia_axle_kgm2 / r**2  # = M̄[1, 1]
+    c = p.body_mass_kg * p.com_offset_m
+    force = (torques.right_nm + torques.left_nm) / r
+    moment = b * (torques.right_nm - torques.left_nm) / r
+    v, w = twist.v_mps, twist.omega_radps
+    return Twist(
+        (force + c * w * w - friction[0] - disturbance[0]) / m11,
+        (moment - c * w * v - friction[1] - disturbance[1]) / m22,
+    )
+
+
+def wheel_speeds_from_twist(twist: Twist, p: RobotParams) -> WheelSpeeds:
+    """Wheel speeds from body velocities, eq. 18: ω_R = (v + bω)/r, ω_L = (v − bω)/r."""
+    r, b = p.wheel_radius_m, p.half_axle_m
+    return WheelSpeeds(
+        (twist.v_mps + b * twist.omega_radps) / r, (twist.v_mps - b * twist.omega_radps) / r
+    )
+
+
+def twist_from_wheel_speeds(w: WheelSpeeds, p: RobotParams) -> Twist:
+    """Inverse of eq. 18: v = r(ω_R + ω_L)/2, ω = r(ω_R − ω_L)/(2b)."""
+    r, b = p.wheel_radius_m, p.half_axle_m
+    return Twist(
+        0.5 * r * (w.right_radps + w.left_radps), 0.5 * r / b * (w.right_radps - w.left_radps)
+    )
+
+
+def kinematics_rate(pose: Pose, twist: Twist) -> tuple[float, float, float]:
+    """Unicycle kinematics of the axle midpoint, eq. 6: (ẋ, ẏ, φ̇)."""
+    return (
+        twist.v_mps * math.cos(pose.heading_rad),
+        twist.v_mps * math.sin(pose.heading_rad),
+        twist.omega_radps,
+    )
