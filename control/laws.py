@@ -131,10 +131,12 @@ def computed_torque(u: Twist, twist: Twist, p: RobotParams) -> Torques:
 
     Written out (eq. 12), with m = m_c + 2m_w and I = m_c d² + 2m_w b² + I_c + 2I_m:
 
-    .. math:: τ_R = (\\tfrac{r}{2}m + \\tfrac{I_w}{r}) u_1 + (\\tfrac{r}{2b}I + \\tfrac{b}{r}I_w) u_2
+    .. math:: τ_R = (\\tfrac{r}{2}m + \\tfrac{I_w}{r}) u_1
+                    + (\\tfrac{r}{2b}I + \\tfrac{b}{r}I_w) u_2
                     + \\tfrac{r}{2b} m_c d ω (v - b ω)
 
-              τ_L = (\\tfrac{r}{2}m + \\tfrac{I_w}{r}) u_1 - (\\tfrac{r}{2b}I + \\tfrac{b}{r}I_w) u_2
+              τ_L = (\\tfrac{r}{2}m + \\tfrac{I_w}{r}) u_1
+                    - (\\tfrac{r}{2b}I + \\tfrac{b}{r}I_w) u_2
                     + \\tfrac{r}{2b} m_c d ω (-v - b ω)
     """
     r, b = p.wheel_radius_m, p.half_axle_m

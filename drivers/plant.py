@@ -9,7 +9,7 @@ controller's model (see RobotParams.scaled) make the simulation less kind than t
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from wmrtrack.control.laws import forward_dynamics, wheel_speeds_from_twist
 from wmrtrack.control.model import RobotParams
@@ -20,7 +20,7 @@ from wmrtrack.control.types import Pose, Torques, Twist, WheelSpeeds
 class PlantConfig:
     """What the simulated robot is made of, beyond its nominal parameters."""
 
-    params: RobotParams = RobotParams()
+    params: RobotParams = field(default_factory=RobotParams)
     viscous_v_nspm: float = 0.0  # [N/(m/s)]     linear viscous friction
     viscous_omega_nmsprad: float = 0.0  # [N·m/(rad/s)] yaw viscous friction
     disturbance_force_n: float = 0.0  # [N]   constant generalised force disturbance
@@ -41,8 +41,9 @@ class PlantState:
 class RobotPlant:
     """The robot's body. ``advance(dt)`` integrates with the torques last applied."""
 
-    def __init__(self, config: PlantConfig, start: Pose, twist: Twist = Twist(0.0, 0.0)) -> None:
+    def __init__(self, config: PlantConfig, start: Pose, twist: Twist | None = None) -> None:
         self.config = config
+        twist = twist or Twist(0.0, 0.0)
         self.state = PlantState(
             start.x_m, start.y_m, start.heading_rad, twist.v_mps, twist.omega_radps
         )
