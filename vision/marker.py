@@ -1,0 +1,394 @@
+"""The robot's pose from the ArUco marker on its top plate.
+
+The marker lies flat at a known height h above the floor. Each refined corner's viewing ray
+is intersected with the plane z = h (DESIGN.md, "Frames"): neither a single-marker solvePnP
+(depth along the ray is poorly conditioned for a marker a few dozen pixels wide) nor the
+floor homography (which ignores h and is off by ~h·ρ/(H − h)). The four floor-plane corners
+give the marker centre and, by a rigid fit of the known square, its heading; the mount offset
+turns that into the axle-centre pose P_o of the paper (the tracking point P = P_o + d·(cos φ,
+sin φ), eq. 15, is the control core's business).
+
+Conventions: the marker's own axes are OpenCV's (x toward the printed image's right, y toward
+its top, z out of the face = floor up). ``yaw_offset_rad`` is the robot heading minus the
+marker x-axis heading; ``offset_xy_m`` is the marker centre in the robot frame (x forward,
+y left) relative to P_o.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+from wmrtrack.calibration.camera import CameraModel
+from wmrtrack.control.types import Pose, wrap_angle
+from wmrtrack.vision.quad_edges import refine_corners_normalised
+
+
+class MarkerError(ValueError):
+    """A marker specification that cannot be used (unknown dictionary, bad id or size)."""
+
+
+# corner order of cv2.aruco (TL, TR, BR, BL of the printed image) in the marker frame [unit]
+_UNIT_SQUARE = np.array([[-0.5, 0.5], [0.5, 0.5], [0.5, -0.5], [-0.5, -0.5]])
+
+# flags a detection can carry; the caller decides what to do with a flagged pose
+FLAG_POSITION_JUMP = "position_jump"
+FLAG_HEADING_JUMP = "heading_jump"
+FLAG_TIME_NOT_INCREASING = "time_not_increasing"
+FLAG_HIGH_RESIDUAL = "high_residual"
+FLAG_SMALL = "small_in_image"
+FLAG_UNREFINED = "edge_refinement_failed"
+FLAG_DUPLICATE_ID = "duplicate_id"
+
+
+@dataclass(frozen=True)
+class MarkerSpec:
+    """Which marker to look for and how it sits on the robot.
+
+    Parameters
+    ----------
+    dictionary
+        Name of a cv2.aruco predefined dictionary, e.g. ``"DICT_4X4_50"``.
+    marker_id
+        Id within that dictionary.
+    size_m
+        Side of the black square (outer edge of the border) [m].
+    height_m
+        Height of the marker face above the floor [m].
+    offset_xy_m
+        Marker centre in the robot frame (x forward, y left) relative to the axle centre [m].
+    yaw_offset_rad
+        Robot heading minus the heading of the marker's x-axis [rad].
+    """
+
+    dictionary: str = "DICT_4X4_50"
+    marker_id: int = 0
+    size_m: float = 0.08
+    height_m: float = 0.15
+    offset_xy_m: tuple[float, float] = (0.0, 0.0)
+    yaw_offset_rad: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.size_m) and self.size_m > 0.0):
+            raise MarkerError(f"marker size must be > 0 m, got {self.size_m!r}")
+        if not (math.isfinite(self.height_m) and self.height_m >= 0.0):
+            raise MarkerError(f"marker height must be ≥ 0 m, got {self.height_m!r}")
+        if not all(math.isfinite(v) for v in self.offset_xy_m) or len(self.offset_xy_m) != 2:
+            raise MarkerError(f"marker offset must be two finite numbers, got {self.offset_xy_m}")
+        dictionary = aruco_dictionary(self.dictionary)
+        n_ids = dictionary.bytesList.shape[0]
+        if not 0 <= self.marker_id < n_ids:
+            raise MarkerError(
+                f"marker id {self.marker_id} is not in {self.dictionary} (ids 0..{n_ids - 1})"
+            )
+
+
+def aruco_dictionary(name: str) -> cv2.aruco.Dictionary:
+    """The cv2.aruco predefined dictionary called ``name`` (e.g. ``"DICT_4X4_50"``)."""
+    code = getattr(cv2.aruco, name, None) if name.startswith("DICT_") else None
+    if not isinstance(code, int):
+        raise MarkerError(f"unknown ArUco dictionary {name!r} (expected e.g. 'DICT_4X4_50')")
+    return cv2.aruco.getPredefinedDictionary(code)
+
+
+@dataclass(frozen=True)
+class JumpLimits:
+    """How far the robot may plausibly move between two frames.
+
+    A pose is flagged when it moved more than ``max_speed_mps·dt + slack_m`` or turned more
+    than ``max_omega_radps·dt + slack_rad`` since the previous one. The slack covers
+    measurement noise at short dt.
+    """
+
+    max_speed_mps: float = 1.0
+    max_omega_radps: float = 6.0
+    slack_m: float = 0.01
+    slack_rad: float = math.radians(3.0)
+
+
+@dataclass(frozen=True)
+class MarkerQuality:
+    """How much to trust a detection.
+
+    ``residual_m`` is the RMS distance of the 4 floor-plane corners from the best-fitting
+    square of the known size (0 for a perfect measurement); ``size_px`` the mean side length
+    in the image.
+    """
+
+    residual_m: float
+    size_px: float
+
+
+@dataclass(frozen=True)
+class MarkerDetection:
+    """One frame's marker: the robot pose and what it was computed from.
+
+    ``corners_px`` (4, 2) are the refined corners in distorted image pixels (ArUco order
+    TL, TR, BR, BL of the printed marker); ``corners_floor_m`` (4, 3) the same corners on the
+    plane z = h; ``centre_m`` the marker centre (x, y) on that plane; ``marker_heading_rad``
+    the heading of the marker's x-axis.
+    """
+
+    marker_id: int
+    pose: Pose
+    centre_m: tuple[float, float]
+    marker_heading_rad: float
+    corners_px: np.ndarray = field(repr=False)
+    corners_floor_m: np.ndarray = field(repr=False)
+    quality: MarkerQuality
+    t_s: float
+    used_roi: bool = False
+    flags: frozenset[str] = frozenset()
+
+    def with_flags(self, extra: frozenset[str]) -> MarkerDetection:
+        return MarkerDetection(
+            self.marker_id,
+            self.pose,
+            self.centre_m,
+            self.marker_heading_rad,
+            self.corners_px,
+            self.corners_floor_m,
+            self.quality,
+            self.t_s,
+            self.used_roi,
+            self.flags | extra,
+        )
+
+
+def fit_square(corners_xy_m: np.ndarray, size_m: float) -> tuple[np.ndarray, float, float]:
+    """Rigid fit of the known square to 4 plane corners (ArUco order).
+
+    Returns
+    -------
+    centre (2,) [m], heading of the marker x-axis [rad], RMS corner residual [m].
+
+    .. math:: \\theta = \\operatorname{atan2}\\Big(\\sum_i m_i \\times q_i,
+              \\sum_i m_i \\cdot q_i\\Big)
+
+    with m_i the model corners and q_i the measured ones about their centroid: the
+    least-squares rotation (2-D Procrustes without scale).
+    """
+    q = np.asarray(corners_xy_m, dtype=np.float64).reshape(4, 2)
+    centre = q.mean(axis=0)
+    qc = q - centre
+    m = _UNIT_SQUARE * size_m
+    cross = float(np.sum(m[:, 0] * qc[:, 1] - m[:, 1] * qc[:, 0]))
+    dot = float(np.sum(m[:, 0] * qc[:, 0] + m[:, 1] * qc[:, 1]))
+    theta = math.atan2(cross, dot)
+    c, s = math.cos(theta), math.sin(theta)
+    fitted = m @ np.array([[c, s], [-s, c]]) + centre
+    residual = float(np.sqrt(np.mean(np.sum((fitted - q) ** 2, axis=1))))
+    return centre, theta, residual
+
+
+def robot_pose_from_marker(
+    centre_xy_m: np.ndarray, marker_heading_rad: float, spec: MarkerSpec
+) -> Pose:
+    """Axle-centre pose P_o from the marker centre and heading and the mount offset."""
+    heading = wrap_angle(marker_heading_rad + spec.yaw_offset_rad)
+    c, s = math.cos(heading), math.sin(heading)
+    ox, oy = spec.offset_xy_m
+    # marker centre = P_o + R(φ)·offset
+    x = float(centre_xy_m[0]) - (c * ox - s * oy)
+    y = float(centre_xy_m[1]) - (s * ox + c * oy)
+    return Pose(x, y, heading)
+
+
+def jump_flags(
+    previous: MarkerDetection | None,
+    current: MarkerDetection,
+    limits: JumpLimits = JumpLimits(),
+) -> frozenset[str]:
+    """Flags for an implausible change since ``previous`` (empty if none or no previous).
+
+    Pure: the caller keeps the previous detection and decides what a flag means.
+    """
+    if previous is None:
+        return frozenset()
+    dt_s = current.t_s - previous.t_s
+    if not dt_s > 0.0:
+        return frozenset({FLAG_TIME_NOT_INCREASING})
+    flags = set()
+    moved_m = math.hypot(current.pose.x_m - previous.pose.x_m, current.pose.y_m - previous.pose.y_m)
+    if moved_m > limits.max_speed_mps * dt_s + limits.slack_m:
+        flags.add(FLAG_POSITION_JUMP)
+    turned_rad = abs(wrap_angle(current.pose.heading_rad - previous.pose.heading_rad))
+    if turned_rad > limits.max_omega_radps * dt_s + limits.slack_rad:
+        flags.add(FLAG_HEADING_JUMP)
+    return frozenset(flags)
+
+
+def roi_around(
+    detection: MarkerDetection, image_size: tuple[int, int], margin_px: float = 40.0
+) -> tuple[int, int, int, int]:
+    """A search window (x0, y0, x1, y1) around a previous detection's corners.
+
+    The margin grows with the marker's size so a fast robot near the camera stays inside.
+    """
+    pts = detection.corners_px
+    grow = max(margin_px, 1.5 * detection.quality.size_px)
+    w, h = image_size
+    x0 = int(max(0, math.floor(pts[:, 0].min() - grow)))
+    y0 = int(max(0, math.floor(pts[:, 1].min() - grow)))
+    x1 = int(min(w, math.ceil(pts[:, 0].max() + grow)))
+    y1 = int(min(h, math.ceil(pts[:, 1].max() + grow)))
+    return x0, y0, x1, y1
+
+
+@dataclass(frozen=True)
+class QualityLimits:
+    """Thresholds for the quality flags."""
+
+    max_residual_m: float = 0.003
+    min_size_px: float = 12.0
+
+
+class MarkerDetector:
+    """Finds one configured ArUco marker and turns it into a robot pose.
+
+    Holds only configuration (the cv2 detector and the camera model); everything that
+    changes from frame to frame — time, the previous detection, a search window — is passed
+    in, so the same frame always gives the same answer.
+    """
+
+    def __init__(
+        self,
+        camera: CameraModel,
+        spec: MarkerSpec = MarkerSpec(),
+        quality_limits: QualityLimits = QualityLimits(),
+        jump_limits: JumpLimits = JumpLimits(),
+    ) -> None:
+        self.camera = camera
+        self.spec = spec
+        self.quality_limits = quality_limits
+        self.jump_limits = jump_limits
+        dictionary = aruco_dictionary(spec.dictionary)
+        self._cells_per_side = int(dictionary.markerSize) + 2
+        params = cv2.aruco.DetectorParameters()
+        params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
+        params.cornerRefinementWinSize = 3
+        # small markers: accept ones whose perimeter is ~40 px in a 1280-wide frame
+        params.minMarkerPerimeterRate = 0.02
+        self._detector = cv2.aruco.ArucoDetector(dictionary, params)
+
+    def _find(self, gray: np.ndarray, offset: tuple[int, int]) -> list[np.ndarray]:
+        corners, ids, _ = self._detector.detectMarkers(gray)
+        if ids is None:
+            return []
+        found = []
+        for c, i in zip(corners, ids.reshape(-1), strict=True):
+            if int(i) == self.spec.marker_id:
+                found.append(c.reshape(4, 2).astype(np.float64) + np.asarray(offset, float))
+        return found
+
+    def detect(
+        self,
+        image: np.ndarray,
+        t_s: float,
+        previous: MarkerDetection | None = None,
+        roi: tuple[int, int, int, int] | None = None,
+    ) -> MarkerDetection | None:
+        """The marker in ``image`` (BGR or grey), or None if it is not seen.
+
+        Parameters
+        ----------
+        image
+            The frame; its size must be the camera model's.
+        t_s
+            The frame's capture time [s], stored in the detection.
+        previous
+            The last accepted detection, for the jump check (and, unless ``roi`` is given,
+            nothing else: searching near it is the caller's choice via ``roi``).
+        roi
+            (x0, y0, x1, y1) window to search first, e.g. :func:`roi_around`; the full frame
+            is searched when the marker is not found there.
+        """
+        gray = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+        h, w = gray.shape[:2]
+        if (w, h) != tuple(self.camera.image_size):
+            raise ValueError(
+                f"image is {w}x{h} but the camera model is "
+                f"{self.camera.image_size[0]}x{self.camera.image_size[1]}"
+            )
+        found: list[np.ndarray] = []
+        used_roi = False
+        if roi is not None:
+            x0, y0, x1, y1 = (int(v) for v in roi)
+            x0, y0 = max(0, x0), max(0, y0)
+            x1, y1 = min(w, x1), min(h, y1)
+            if x1 - x0 >= 16 and y1 - y0 >= 16:
+                found = self._find(gray[y0:y1, x0:x1], (x0, y0))
+                used_roi = bool(found)
+        if not found:
+            found = self._find(gray, (0, 0))
+        if not found:
+            return None
+        flags: set[str] = set()
+        if len(found) > 1:
+            # two markers with our id: take the bigger (nearer) and say so
+            flags.add(FLAG_DUPLICATE_ID)
+            found.sort(key=lambda c: -cv2.contourArea(c.astype(np.float32)))
+        det = self._measure(gray, found[0], t_s, used_roi, flags)
+        if det is None:
+            return None
+        return det.with_flags(jump_flags(previous, det, self.jump_limits))
+
+    def _measure(
+        self,
+        gray: np.ndarray,
+        corners_px: np.ndarray,
+        t_s: float,
+        used_roi: bool,
+        flags: set[str],
+    ) -> MarkerDetection | None:
+        cam = self.camera
+        h = self.spec.height_m
+        norm = refine_corners_normalised(gray, corners_px, cam, self._cells_per_side)
+        if norm is not None:
+            corners_floor = _intersect_normalised(cam, norm, h)
+            if not np.all(np.isfinite(corners_floor)):
+                norm = None
+        if norm is None:
+            flags.add(FLAG_UNREFINED)
+            corners_floor = cam.intersect_plane(corners_px, height_m=h)
+            if not np.all(np.isfinite(corners_floor)):
+                return None
+        refined_px = cam.project(corners_floor)
+        centre, theta, residual = fit_square(corners_floor[:, :2], self.spec.size_m)
+        size_px = float(
+            np.mean(np.linalg.norm(refined_px - np.roll(refined_px, -1, axis=0), axis=1))
+        )
+        if residual > self.quality_limits.max_residual_m:
+            flags.add(FLAG_HIGH_RESIDUAL)
+        if size_px < self.quality_limits.min_size_px:
+            flags.add(FLAG_SMALL)
+        refined_px.setflags(write=False)
+        corners_floor.setflags(write=False)
+        return MarkerDetection(
+            marker_id=self.spec.marker_id,
+            pose=robot_pose_from_marker(centre, theta, self.spec),
+            centre_m=(float(centre[0]), float(centre[1])),
+            marker_heading_rad=theta,
+            corners_px=refined_px,
+            corners_floor_m=corners_floor,
+            quality=MarkerQuality(residual_m=residual, size_px=size_px),
+            t_s=float(t_s),
+            used_roi=used_roi,
+            flags=frozenset(flags),
+        )
+
+
+def _intersect_normalised(camera: CameraModel, xy: np.ndarray, height_m: float) -> np.ndarray:
+    """Ideal normalised coordinates (N,2) → floor points (N,3) on the plane z = height_m."""
+    d_cam = np.column_stack([xy, np.ones(len(xy))])
+    dirs = d_cam @ camera.rotation  # row-wise Rᵀ d
+    origin = camera.camera_centre_m
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = (height_m - origin[2]) / dirs[:, 2]
+    s[~(s > 0.0)] = np.nan
+    pts = origin + s[:, None] * dirs
+    pts[:, 2] = height_m
+    pts[np.isnan(s)] = np.nan
+    return pts
