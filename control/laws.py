@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 
-from wmrtrack.control.model import RobotParams
+from wmrtrack.control.model import ReducedDynamics, RobotParams
 from wmrtrack.control.types import (
     Gains,
     Pose,
@@ -151,28 +151,26 @@ def computed_torque(u: Twist, twist: Twist, p: RobotParams) -> Torques:
 
 
 def forward_dynamics(
-    torques: Torques,
-    twist: Twist,
-    p: RobotParams,
-    friction: tuple[float, float] = (0.0, 0.0),
-    disturbance: tuple[float, float] = (0.0, 0.0),
-) -> Twist:
+    tau_r_nm: float,
+    tau_l_nm: float,
+    v_mps: float,
+    omega_radps: float,
+    dyn: ReducedDynamics,
+    force_n: float = 0.0,
+    moment_nm: float = 0.0,
+) -> tuple[float, float]:
     """Accelerations (v̇, ω̇) from eq. 9: M̄ v̇ = B̄ τ − V̄ v − F̄ − τ̄_d.
 
-    ``friction`` is F̄ and ``disturbance`` is τ̄_d, each as (force [N], yaw moment [N·m]).
-    M̄ is diagonal in (v, ω) coordinates, so the solve is two divisions (this runs four times
-    per millisecond of simulated time).
+    ``force_n`` and ``moment_nm`` are the sum of friction F̄ and disturbance τ̄_d (generalised
+    force [N], yaw moment [N·m]). Scalars in and out: the plant calls this four times per
+    millisecond of simulated time.
     """
-    r, b = p.wheel_radius_m, p.half_axle_m
-    m11 = p.mass_kg + 2.0 * p.wheel_inertia_axle_kgm2 / r**2  # = M̄[0, 0], see inertia_matrix
-    m22 = p.inertia_kgm2 + 2.0 * b**2 * p.wheel_inertia_axle_kgm2 / r**2  # = M̄[1, 1]
-    c = p.body_mass_kg * p.com_offset_m
-    force = (torques.right_nm + torques.left_nm) / r
-    moment = b * (torques.right_nm - torques.left_nm) / r
-    v, w = twist.v_mps, twist.omega_radps
-    return Twist(
-        (force + c * w * w - friction[0] - disturbance[0]) / m11,
-        (moment - c * w * v - friction[1] - disturbance[1]) / m22,
+    force = (tau_r_nm + tau_l_nm) / dyn.wheel_radius_m
+    moment = dyn.half_axle_m * (tau_r_nm - tau_l_nm) / dyn.wheel_radius_m
+    c = dyn.coriolis * omega_radps
+    return (
+        (force + c * omega_radps - force_n) / dyn.mass_v,
+        (moment - c * v_mps - moment_nm) / dyn.inertia_w,
     )
 
 

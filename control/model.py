@@ -95,3 +95,29 @@ def input_matrix(p: RobotParams) -> np.ndarray:
     """B̄ of eq. 9–10, 2×2: wheel torques (τ_R, τ_L) to generalised force and yaw moment."""
     r, b = p.wheel_radius_m, p.half_axle_m
     return np.array([[1.0, 1.0], [b, -b]]) / r
+
+
+@dataclass(frozen=True)
+class ReducedDynamics:
+    """The constants of eq. 9 in (v, ω) form, precomputed once for fast integration.
+
+    M̄ = diag(mass_v, inertia_w) (see :func:`inertia_matrix`), V̄ v = (−c ω², c ω v) with
+    c = m_c d (see :func:`coriolis_matrix`), B̄ τ = ((τ_R + τ_L)/r, b (τ_R − τ_L)/r).
+    """
+
+    mass_v: float
+    inertia_w: float
+    coriolis: float
+    wheel_radius_m: float
+    half_axle_m: float
+
+    @classmethod
+    def from_params(cls, p: RobotParams) -> ReducedDynamics:
+        m = inertia_matrix(p)
+        return cls(
+            float(m[0, 0]),
+            float(m[1, 1]),
+            p.body_mass_kg * p.com_offset_m,
+            p.wheel_radius_m,
+            p.half_axle_m,
+        )

@@ -12,7 +12,7 @@ import math
 from dataclasses import dataclass, field
 
 from wmrtrack.control.laws import forward_dynamics, wheel_speeds_from_twist
-from wmrtrack.control.model import RobotParams
+from wmrtrack.control.model import ReducedDynamics, RobotParams
 from wmrtrack.control.types import Pose, Torques, Twist, WheelSpeeds
 
 
@@ -48,6 +48,7 @@ class RobotPlant:
             start.x_m, start.y_m, start.heading_rad, twist.v_mps, twist.omega_radps
         )
         self._tau = Torques(0.0, 0.0)
+        self._dyn = ReducedDynamics.from_params(config.params)
         self.t_s = 0.0
 
     def apply_torque(self, tau: Torques) -> None:
@@ -73,32 +74,36 @@ class RobotPlant:
     def wheel_speeds(self) -> WheelSpeeds:
         return wheel_speeds_from_twist(self.twist, self.config.params)
 
-    def _deriv(self, s: tuple[float, float, float, float, float]) -> tuple[float, ...]:
-        _, _, th, v, w = s
+    def _deriv(self, th: float, v: float, w: float) -> tuple[float, float, float, float, float]:
         c = self.config
-        acc = forward_dynamics(
-            self._tau,
-            Twist(v, w),
-            c.params,
-            friction=(c.viscous_v_nspm * v, c.viscous_omega_nmsprad * w),
-            disturbance=(c.disturbance_force_n, c.disturbance_moment_nm),
+        dv, dw = forward_dynamics(
+            self._tau.right_nm,
+            self._tau.left_nm,
+            v,
+            w,
+            self._dyn,
+            c.viscous_v_nspm * v + c.disturbance_force_n,
+            c.viscous_omega_nmsprad * w + c.disturbance_moment_nm,
         )
-        return (v * math.cos(th), v * math.sin(th), w, acc.v_mps, acc.omega_radps)
+        return v * math.cos(th), v * math.sin(th), w, dv, dw
 
     def advance(self, dt_s: float) -> None:
         """Integrate dt_s forward in fixed RK4 steps of at most ``step_s``."""
         n = max(1, math.ceil(dt_s / self.config.step_s - 1e-9))
         h = dt_s / n
         st = self.state
-        y = (st.x_m, st.y_m, st.heading_rad, st.v_mps, st.omega_radps)
+        x, y, th, v, w = st.x_m, st.y_m, st.heading_rad, st.v_mps, st.omega_radps
+        f = self._deriv
         for _ in range(n):
-            k1 = self._deriv(y)
-            k2 = self._deriv(tuple(a + 0.5 * h * b for a, b in zip(y, k1, strict=True)))
-            k3 = self._deriv(tuple(a + 0.5 * h * b for a, b in zip(y, k2, strict=True)))
-            k4 = self._deriv(tuple(a + h * b for a, b in zip(y, k3, strict=True)))
-            y = tuple(
-                a + h / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
-                for a, b1, b2, b3, b4 in zip(y, k1, k2, k3, k4, strict=True)
-            )
-        self.state = PlantState(*y)
+            a1, b1, c1, d1, e1 = f(th, v, w)
+            a2, b2, c2, d2, e2 = f(th + 0.5 * h * c1, v + 0.5 * h * d1, w + 0.5 * h * e1)
+            a3, b3, c3, d3, e3 = f(th + 0.5 * h * c2, v + 0.5 * h * d2, w + 0.5 * h * e2)
+            a4, b4, c4, d4, e4 = f(th + h * c3, v + h * d3, w + h * e3)
+            k = h / 6.0
+            x += k * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+            y += k * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
+            th += k * (c1 + 2.0 * c2 + 2.0 * c3 + c4)
+            v += k * (d1 + 2.0 * d2 + 2.0 * d3 + d4)
+            w += k * (e1 + 2.0 * e2 + 2.0 * e3 + e4)
+        self.state = PlantState(x, y, th, v, w)
         self.t_s += dt_s

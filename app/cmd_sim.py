@@ -1,0 +1,120 @@
+"""`wmrtrack sim`: the whole loop in simulation, writing summary, log, plots and recording."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from pathlib import Path
+
+from wmrtrack.app import report
+from wmrtrack.app.config import load_config
+from wmrtrack.app.errors import UserError
+from wmrtrack.app.runlog import RunLogWriter, read_run_log
+from wmrtrack.app.scenario import load_scenario
+from wmrtrack.app.sim import run_sim
+from wmrtrack.app.summary import control_summary
+
+CAMERAS = ("none",)
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("sim", help="run the loop in simulation (no hardware)")
+    p.add_argument("--scenario", default="paper", help="built-in name or a scenario TOML file")
+    p.add_argument(
+        "--camera",
+        default="none",
+        choices=CAMERAS,
+        help="none: the controller reads the true pose (plus --pose-noise)",
+    )
+    p.add_argument("--out", type=Path, default=Path("out/sim"), help="output folder")
+    p.add_argument("--config", type=Path, help="TOML file over data/default.toml")
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="SECTION.KEY=VALUE",
+        help="override one config value (repeatable)",
+    )
+    p.add_argument("--seconds", type=float, help="simulated duration (default: the scenario's)")
+    p.add_argument("--seed", type=int, help="random seed (default: config sim.seed)")
+    p.add_argument(
+        "--continuous",
+        action="store_true",
+        help="idealised run: both laws and the pose at 1 kHz (the paper's setting)",
+    )
+    p.add_argument("--latency-frames", type=int, help="camera frames of measurement latency")
+    p.add_argument("--pose-noise-mm", type=float, help="pose noise std-dev [mm]")
+    p.add_argument("--heading-noise-deg", type=float, help="heading noise std-dev [deg]")
+    p.add_argument("--mass-factor", type=float, help="plant mass / model mass")
+    p.add_argument("--inertia-factor", type=float, help="plant inertia / model inertia")
+    p.add_argument("--no-plots", action="store_true", help="skip plots/ (faster)")
+    p.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    p.set_defaults(func=run)
+
+
+def _overrides(args: argparse.Namespace) -> list[str]:
+    o = list(args.overrides)
+    if args.seed is not None:
+        o.append(f"sim.seed={args.seed}")
+    if args.continuous:
+        o += ["rates.camera_hz=1000.0", "rates.telemetry_hz=1000.0", "rates.plant_hz=1000.0"]
+    if args.latency_frames is not None:
+        o.append(f"rates.latency_frames={args.latency_frames}")
+    if args.pose_noise_mm is not None:
+        o.append(f"sim.pose_noise_m={args.pose_noise_mm / 1e3!r}")
+    if args.heading_noise_deg is not None:
+        o.append(f"sim.heading_noise_rad={math.radians(args.heading_noise_deg)!r}")
+    if args.mass_factor is not None:
+        o.append(f"sim.mass_factor={float(args.mass_factor)!r}")
+    if args.inertia_factor is not None:
+        o.append(f"sim.inertia_factor={float(args.inertia_factor)!r}")
+    return o
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.seconds is not None and not (math.isfinite(args.seconds) and args.seconds > 0):
+        raise UserError(f"--seconds must be > 0, got {args.seconds}")
+    cfg = load_config(args.config, _overrides(args))
+    scenario = load_scenario(args.scenario)
+    out = report.prepare_out_dir(args.out)
+    progress = report.Progress("sim", args.quiet)
+    log = RunLogWriter(out / "log.csv")
+    wall0 = time.perf_counter()
+    try:
+        result = run_sim(cfg, scenario, args.seconds, sink=log, progress=progress)
+    finally:
+        log.close()
+        progress.finish()
+    wall = time.perf_counter() - wall0
+    cols = read_run_log(out / "log.csv")
+    summary = {
+        "mode": "sim",
+        "scenario": scenario.name,
+        "camera": args.camera,
+        "seed": cfg.sim.seed,
+        "sim_time_s": round(result.sim_time_s, 4),
+        "wall_s": round(wall, 4),
+        "realtime_factor": round(result.sim_time_s / wall, 2) if wall > 0 else None,
+        **control_summary(cols, scenario.path, cfg.reference, cfg.robot.point_offset_m),
+        "stop_reason": result.stop_reason,
+    }
+    report.write_summary(out, summary)
+    outputs = [out / "summary.json", out / "log.csv"]
+    if not args.no_plots:
+        from wmrtrack.app.plots import write_plots
+
+        write_plots(cols, scenario.path, out / "plots")
+        outputs.append(out / "plots")
+    from wmrtrack.app import viz
+
+    rec = viz.open_recording(out / "recording.rrd")
+    viz.log_run_columns(rec, cols, scenario.path)
+    viz.close(rec)
+    outputs.append(out / "recording.rrd")
+    if not args.quiet:
+        print(report.text_summary(summary))
+        print("wrote " + ", ".join(str(p) for p in outputs))
+        print(f"open the recording with:  rerun {out / 'recording.rrd'}")
+    return 0

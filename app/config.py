@@ -1,0 +1,154 @@
+"""Configuration: one TOML file loaded once into frozen dataclasses and passed in explicitly.
+
+Unknown sections or keys are an error (a typo must not silently fall back to a default).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from wmrtrack.app.errors import UserError
+from wmrtrack.control.model import RobotParams
+from wmrtrack.control.reference import SpeedProfile
+from wmrtrack.control.types import Gains, Limits
+
+DATA_DIR = Path(__file__).resolve().parents[1] / "data"
+DEFAULT_CONFIG = DATA_DIR / "default.toml"
+
+
+@dataclass(frozen=True)
+class Rates:
+    camera_hz: float = 30.0
+    telemetry_hz: float = 200.0
+    latency_frames: int = 0
+    plant_hz: float = 1000.0
+
+    def __post_init__(self) -> None:
+        for name in ("camera_hz", "telemetry_hz", "plant_hz"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be > 0, got {value!r}")
+        if self.latency_frames < 0:
+            raise ValueError(f"latency_frames must be ≥ 0, got {self.latency_frames}")
+
+
+@dataclass(frozen=True)
+class Safety:
+    marker_timeout_s: float = 0.2
+    telemetry_stale_s: float = 0.05
+    camera_stall_periods: float = 3.0
+    settle_at_end_s: float = 1.0
+    end_speed_mps: float = 0.005
+
+
+@dataclass(frozen=True)
+class SimSettings:
+    seed: int = 0
+    pose_noise_m: float = 0.0
+    heading_noise_rad: float = 0.0
+    mass_factor: float = 1.0
+    inertia_factor: float = 1.0
+    viscous_v_nspm: float = 0.0
+    viscous_omega_nmsprad: float = 0.0
+    disturbance_force_n: float = 0.0
+    disturbance_moment_nm: float = 0.0
+    motor_torque_max_nm: float = 5.0
+
+
+@dataclass(frozen=True)
+class Config:
+    robot: RobotParams = field(default_factory=RobotParams)
+    gains: Gains = field(default_factory=Gains)
+    limits: Limits = field(default_factory=Limits)
+    reference: SpeedProfile = field(default_factory=SpeedProfile)
+    rates: Rates = field(default_factory=Rates)
+    safety: Safety = field(default_factory=Safety)
+    sim: SimSettings = field(default_factory=SimSettings)
+
+
+def _build(cls: type, values: Any, where: str) -> Any:
+    """Instantiate dataclass ``cls`` from a dict, recursing into nested dataclasses.
+
+    Every config dataclass has defaults, so the default instance gives each field's type.
+    """
+    if not isinstance(values, dict):
+        raise UserError(f"{where}: expected a table, got {values!r}")
+    defaults = cls()
+    known = [f.name for f in dataclasses.fields(cls)]
+    unknown = sorted(set(values) - set(known))
+    if unknown:
+        raise UserError(
+            f"{where or 'config'}: unknown key {unknown[0]!r} (known: {', '.join(known)})"
+        )
+    kwargs: dict[str, Any] = {}
+    for name, value in values.items():
+        default = getattr(defaults, name)
+        sub = f"{where}.{name}" if where else name
+        if dataclasses.is_dataclass(default):
+            kwargs[name] = _build(type(default), value, sub)
+            continue
+        if isinstance(default, float) and isinstance(value, int) and not isinstance(value, bool):
+            value = float(value)
+        if type(value) is not type(default):
+            raise UserError(f"{sub}: expected {type(default).__name__}, got {value!r}")
+        kwargs[name] = value
+    try:
+        return cls(**kwargs)
+    except ValueError as exc:
+        raise UserError(f"{where or 'config'}: {exc}") from None
+
+
+def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def read_toml(path: Path) -> dict[str, Any]:
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError:
+        raise UserError(f"config file not found: {path}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise UserError(f"{path}: not valid TOML: {exc}") from None
+    except OSError as exc:
+        raise UserError(f"{path}: cannot read: {exc.strerror}") from None
+
+
+def parse_override(text: str) -> dict[str, Any]:
+    """``section.key=value`` (value in TOML syntax) → nested dict."""
+    if "=" not in text or "." not in text.split("=", 1)[0]:
+        raise UserError(f"--set expects section.key=value, got {text!r}")
+    key, raw = text.split("=", 1)
+    try:
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw  # a bare word is a string
+    out: dict[str, Any] = {}
+    node = out
+    parts = key.strip().split(".")
+    for p in parts[:-1]:
+        node = node.setdefault(p, {})
+    node[parts[-1]] = value
+    return out
+
+
+def load_config(path: Path | None = None, overrides: list[str] | None = None) -> Config:
+    """The default config, then ``path`` on top of it, then each ``section.key=value``."""
+    data = read_toml(DEFAULT_CONFIG)
+    if path is not None:
+        data = _merge(data, read_toml(Path(path)))
+    for text in overrides or []:
+        data = _merge(data, parse_override(text))
+    return _build(Config, data, "")
+
+
+def config_as_dict(cfg: Config) -> dict[str, Any]:
+    return dataclasses.asdict(cfg)

@@ -1,0 +1,235 @@
+"""The tracking loop shared by sim, live and replay: one outer step per camera frame, one
+inner step per wheel-speed sample, and the safety supervisor around both.
+
+Read top to bottom, a tick is: measurement in → health checks → phase → control law →
+motor link → log. Time is always passed in (simulated, wall or logged).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from enum import Enum
+
+from wmrtrack.app.config import Config
+from wmrtrack.control.laws import tracking_errors, tracking_point, twist_from_wheel_speeds
+from wmrtrack.control.path import ReferencePath
+from wmrtrack.control.reference import reference_at
+from wmrtrack.control.tracker import STOP_COMMAND, OuterCommand, inner_step, outer_step
+from wmrtrack.control.types import Pose, ReferenceState, Torques, Twist, WheelSpeeds
+from wmrtrack.drivers.interfaces import MotorLink, Telemetry
+
+NAN = float("nan")
+
+
+class Phase(Enum):
+    WAITING = "waiting"  # not armed yet
+    TRACKING = "tracking"
+    ENDING = "ending"  # reference stopped at the path end, robot settling
+    STOPPED = "stopped"
+
+
+@dataclass(frozen=True)
+class PoseMeasurement:
+    """A pose measured at ``t_capture_s`` (marker detection or, in sim, the noisy truth)."""
+
+    pose: Pose
+    t_capture_s: float
+
+
+@dataclass(frozen=True)
+class TickRecord:
+    """One row of the run log: one inner-loop (telemetry-rate) tick."""
+
+    t_s: float
+    phase: str
+    x_m: float  # latest measured pose of P_o
+    y_m: float
+    heading_rad: float
+    xp_m: float  # point P of that pose (eq. 15)
+    yp_m: float
+    xr_m: float  # reference point R now
+    yr_m: float
+    heading_r_rad: float
+    s_m: float
+    v_r_mps: float
+    omega_r_radps: float
+    e1_m: float  # errors of the last outer step (eq. 19)
+    e2_m: float
+    e3_rad: float
+    v_p_mps: float  # command of the last outer step (eq. 23)
+    omega_p_radps: float
+    v_mps: float  # measured twist (eq. 18 inverted from wheel speeds)
+    omega_radps: float
+    wheel_r_radps: float
+    wheel_l_radps: float
+    u_v_mps2: float  # acceleration input (eq. 25)
+    u_omega_radps2: float
+    tau_r_nm: float  # torque sent (eq. 12, limited)
+    tau_l_nm: float
+    pose_age_s: float  # now − capture time of the pose behind the command
+    true_x_m: float = NAN  # ground truth, when the source knows it (sim)
+    true_y_m: float = NAN
+    true_heading_rad: float = NAN
+
+
+class TrackingLoop:
+    """Owns the control state between ticks; the math it calls is pure."""
+
+    def __init__(
+        self,
+        cfg: Config,
+        path: ReferencePath,
+        link: MotorLink,
+        sink: Callable[[TickRecord], None] | None = None,
+        truth: Callable[[], Pose | None] | None = None,
+    ) -> None:
+        self.cfg = cfg
+        self.path = path
+        self.link = link
+        self._sink = sink
+        self._truth = truth
+        self.phase = Phase.WAITING
+        self.stop_reason: str | None = None
+        self._t0 = 0.0
+        self._outer: OuterCommand = STOP_COMMAND
+        self._pose: PoseMeasurement | None = None
+        self._twist = Twist(0.0, 0.0)
+        self._last_frame_t: float | None = None
+        self._last_tel_t: float | None = None
+        self._end_t: float | None = None
+
+    # --- lifecycle -----------------------------------------------------------------------
+    def start(self, t_s: float) -> None:
+        """Arm the link and let the reference point start moving at t_s."""
+        self._t0 = t_s
+        self._last_frame_t = t_s
+        self._last_tel_t = t_s
+        self.link.arm()
+        self.phase = Phase.TRACKING
+
+    def stop(self, reason: str) -> None:
+        """Zero torque and disarm; the first reason given is the one kept."""
+        self.link.stop()
+        if self.phase is not Phase.STOPPED:
+            self.stop_reason = reason
+        self.phase = Phase.STOPPED
+        # keep the last errors in the log; only the command goes to zero
+        self._outer = OuterCommand(self._outer.errors, Twist(0.0, 0.0), Twist(0.0, 0.0))
+
+    @property
+    def running(self) -> bool:
+        return self.phase in (Phase.TRACKING, Phase.ENDING)
+
+    def reference(self, t_s: float) -> ReferenceState:
+        return reference_at(self.path, self.cfg.reference, t_s - self._t0)
+
+    # --- camera rate ---------------------------------------------------------------------
+    def on_frame(self, meas: PoseMeasurement | None, t_s: float) -> None:
+        """A camera frame was processed at t_s; ``meas`` is None when no marker was found."""
+        self._last_frame_t = t_s
+        if meas is None or not self.running:
+            self.supervise(t_s)
+            return
+        self._pose = meas
+        ref = self.reference(meas.t_capture_s)
+        c = self.cfg
+        self._outer = outer_step(meas.pose, ref, self._twist, c.gains, c.limits, c.robot)
+        self.supervise(t_s)
+
+    # --- telemetry rate ------------------------------------------------------------------
+    def on_telemetry(self, tel: Telemetry | None, t_s: float) -> Torques:
+        """A wheel-speed sample (or its absence) at t_s: run eq. 25/12 and send the torque."""
+        if tel is not None:
+            self._last_tel_t = tel.received_t_s
+            self._twist = twist_from_wheel_speeds(
+                WheelSpeeds(tel.right_radps, tel.left_radps), self.cfg.robot
+            )
+        self.supervise(t_s)
+        if self.running:
+            u, tau = inner_step(
+                self._outer, self._twist, self.cfg.gains, self.cfg.limits, self.cfg.robot
+            )
+            self.link.send_torque(tau.right_nm, tau.left_nm)
+        else:
+            u, tau = Twist(0.0, 0.0), Torques(0.0, 0.0)
+        self._log(t_s, u, tau, tel)
+        return tau
+
+    # --- safety --------------------------------------------------------------------------
+    def supervise(self, t_s: float) -> None:
+        """Stop on stale inputs, lost marker or the end of the path (DESIGN.md, Safety)."""
+        if not self.running:
+            return
+        s = self.cfg.safety
+        pose_t = self._pose.t_capture_s if self._pose is not None else self._t0
+        if t_s - pose_t > s.marker_timeout_s:
+            self.stop("marker_lost")
+        elif self._last_frame_t is not None and t_s - self._last_frame_t > (
+            s.camera_stall_periods / self.cfg.rates.camera_hz
+        ):
+            self.stop("camera_stalled")
+        elif self._last_tel_t is not None and t_s - self._last_tel_t > s.telemetry_stale_s:
+            self.stop("telemetry_stale")
+        elif self.phase is Phase.TRACKING and self.reference(t_s).at_end:
+            self.phase = Phase.ENDING
+            self._end_t = t_s
+        elif self.phase is Phase.ENDING and self._end_t is not None:
+            still = abs(self._twist.v_mps) < s.end_speed_mps and abs(self._twist.omega_radps) < 0.05
+            if still or t_s - self._end_t >= s.settle_at_end_s:
+                self.stop("path_end")
+
+    # --- log -----------------------------------------------------------------------------
+    def _log(self, t_s: float, u: Twist, tau: Torques, tel: Telemetry | None) -> None:
+        if self._sink is None:
+            return
+        ref = self.reference(t_s)
+        pose = self._pose.pose if self._pose is not None else Pose(NAN, NAN, NAN)
+        xp, yp = tracking_point(pose, self.cfg.robot.point_offset_m)
+        e, cmd = self._outer.errors, self._outer.command
+        truth = self._truth() if self._truth is not None else None
+        self._sink(
+            TickRecord(
+                t_s=t_s,
+                phase=self.phase.value,
+                x_m=pose.x_m,
+                y_m=pose.y_m,
+                heading_rad=pose.heading_rad,
+                xp_m=xp,
+                yp_m=yp,
+                xr_m=ref.x_m,
+                yr_m=ref.y_m,
+                heading_r_rad=ref.heading_rad,
+                s_m=ref.s_m,
+                v_r_mps=ref.speed_mps,
+                omega_r_radps=ref.omega_radps,
+                e1_m=e.e1_m,
+                e2_m=e.e2_m,
+                e3_rad=e.e3_rad,
+                v_p_mps=cmd.v_mps,
+                omega_p_radps=cmd.omega_radps,
+                v_mps=self._twist.v_mps,
+                omega_radps=self._twist.omega_radps,
+                wheel_r_radps=tel.right_radps if tel is not None else NAN,
+                wheel_l_radps=tel.left_radps if tel is not None else NAN,
+                u_v_mps2=u.v_mps,
+                u_omega_radps2=u.omega_radps,
+                tau_r_nm=tau.right_nm,
+                tau_l_nm=tau.left_nm,
+                pose_age_s=t_s - self._pose.t_capture_s if self._pose is not None else NAN,
+                true_x_m=truth.x_m if truth is not None else NAN,
+                true_y_m=truth.y_m if truth is not None else NAN,
+                true_heading_rad=truth.heading_rad if truth is not None else NAN,
+            )
+        )
+
+
+def true_errors(truth: Pose, ref: ReferenceState, d_m: float) -> tuple[float, float, float]:
+    """Errors of eq. 19 computed from the true pose (for scoring a simulation)."""
+    e = tracking_errors(truth, ref, d_m)
+    return e.e1_m, e.e2_m, e.e3_rad
+
+
+def is_finite_pose(p: Pose) -> bool:
+    return all(math.isfinite(v) for v in (p.x_m, p.y_m, p.heading_rad))

@@ -1,0 +1,108 @@
+"""PNG plots of a run, in the paper's figure order and display units (Figs. 4–9)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")  # files only; never needs a display
+import matplotlib.pyplot as plt
+import numpy as np
+
+from wmrtrack.control.path import ReferencePath
+
+RAD2DEG = 180.0 / np.pi
+
+
+def _save(fig: plt.Figure, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _series(out: Path, name: str, t: np.ndarray, title: str, ylabel: str, curves: list) -> Path:
+    fig, ax = plt.subplots(figsize=(7, 3.6))
+    for y, label in curves:
+        ax.plot(t, y, label=label, lw=1.2)
+    ax.set_title(title)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel(ylabel)
+    ax.grid(True, alpha=0.3)
+    if len(curves) > 1:
+        ax.legend(loc="best")
+    return _save(fig, out / name)
+
+
+def write_plots(cols: dict[str, np.ndarray], path: ReferencePath, out_dir: Path) -> list[Path]:
+    """Write fig4_errors … fig9_xy into ``out_dir`` (created) and return their paths."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    t = cols["t_s"]
+    files = [
+        _series(
+            out,
+            "fig4_errors.png",
+            t,
+            "Tracking errors (Fig. 4)",
+            "e1, e2 [mm] / e3 [deg]",
+            [
+                (cols["e1_m"] * 1e3, "e1 [mm]"),
+                (cols["e2_m"] * 1e3, "e2 [mm]"),
+                (cols["e3_rad"] * RAD2DEG, "e3 [deg]"),
+            ],
+        ),
+        _series(
+            out,
+            "fig5_wheel_speeds.png",
+            t,
+            "Wheel angular velocities (Fig. 5)",
+            "ω [rad/s]",
+            [(cols["wheel_r_radps"], "right wheel"), (cols["wheel_l_radps"], "left wheel")],
+        ),
+        _series(
+            out,
+            "fig6_linear_velocity.png",
+            t,
+            "Linear velocity of the centre (Fig. 6)",
+            "v [mm/s]",
+            [(cols["v_mps"] * 1e3, "v"), (cols["v_p_mps"] * 1e3, "v_p (command)")],
+        ),
+        _series(
+            out,
+            "fig7_angular_velocity.png",
+            t,
+            "Angular velocity (Fig. 7)",
+            "ω [rad/s]",
+            [(cols["omega_radps"], "ω"), (cols["omega_p_radps"], "ω_p (command)")],
+        ),
+        _series(
+            out,
+            "fig8_torques.png",
+            t,
+            "Applied torques (Fig. 8)",
+            "τ [N·m]",
+            [(cols["tau_r_nm"], "right wheel"), (cols["tau_l_nm"], "left wheel")],
+        ),
+    ]
+    fig, ax = plt.subplots(figsize=(6, 6))
+    pts = path.points_m
+    ax.plot(pts[:, 0] * 1e3, pts[:, 1] * 1e3, "k--", lw=1, label="reference path")
+    has_truth = np.any(np.isfinite(cols["true_x_m"]))
+    x = cols["true_x_m"] if has_truth else cols["x_m"]
+    y = cols["true_y_m"] if has_truth else cols["y_m"]
+    h = cols["true_heading_rad"] if has_truth else cols["heading_rad"]
+    d = np.hypot(cols["xp_m"] - cols["x_m"], cols["yp_m"] - cols["y_m"])
+    d = float(np.nanmedian(d)) if np.any(np.isfinite(d)) else 0.0
+    ax.plot(x * 1e3, y * 1e3, lw=1.2, label="axle centre P_o")
+    ax.plot((x + d * np.cos(h)) * 1e3, (y + d * np.sin(h)) * 1e3, lw=1.2, label="tracking point P")
+    ax.plot(cols["xr_m"] * 1e3, cols["yr_m"] * 1e3, ":", lw=1, label="reference point R")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x [mm]")
+    ax.set_ylabel("y [mm]")
+    ax.set_title("Robot tracking the reference path (Fig. 9)")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best")
+    files.append(_save(fig, out / "fig9_xy.png"))
+    return files

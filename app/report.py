@@ -1,0 +1,95 @@
+"""End-of-run outputs shared by every mode: summary.json, plots/, recording.rrd, and the
+one-screen text summary."""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from wmrtrack.app.errors import UserError
+
+
+def prepare_out_dir(out: Path) -> Path:
+    out = Path(out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UserError(f"cannot create output folder {out}: {exc.strerror}") from None
+    if not out.is_dir():
+        raise UserError(f"output path is not a folder: {out}")
+    return out
+
+
+def _clean(v: Any) -> Any:
+    if isinstance(v, dict):
+        return {k: _clean(x) for k, x in v.items()}
+    if isinstance(v, list | tuple):
+        return [_clean(x) for x in v]
+    if isinstance(v, np.generic):
+        v = v.item()
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return v
+
+
+def write_summary(out: Path, summary: dict[str, Any]) -> Path:
+    path = Path(out) / "summary.json"
+    path.write_text(json.dumps(_clean(summary), indent=2) + "\n", encoding="utf-8")
+    return path
+
+
+def text_summary(summary: dict[str, Any]) -> str:
+    """A one-screen human summary of summary.json."""
+    e = summary.get("errors_after_settle") or {}
+
+    def f(v: Any, unit: str = "", nd: int = 2) -> str:
+        return "—" if v is None else f"{v:.{nd}f}{unit}"
+
+    lines = [
+        f"mode {summary.get('mode')}  scenario {summary.get('scenario')}  "
+        f"camera {summary.get('camera')}  stop: {summary.get('stop_reason')}",
+        f"simulated {f(summary.get('sim_time_s'), ' s', 1)} in {f(summary.get('wall_s'), ' s')}"
+        f"  ({f(summary.get('realtime_factor'), '× real time', 1)})",
+        f"settled after {f(summary.get('settle_s'), ' s')}   cross-track RMS "
+        f"{f(summary.get('cross_track_rms_mm'), ' mm', 3)} (max "
+        f"{f(summary.get('cross_track_max_mm'), ' mm', 3)})",
+        f"after settle: e1 RMS {f(e.get('e1_rms_mm'), ' mm', 3)}  e2 RMS "
+        f"{f(e.get('e2_rms_mm'), ' mm', 3)}  e3 max {f(e.get('e3_max_deg'), '°', 2)}",
+        f"steady e3 on the arc {f(summary.get('e3_steady_on_arc_deg'), '°')} "
+        f"(asin(d/R) = {f(summary.get('e3_expected_on_arc_deg'), '°')})",
+        f"peaks: v {f(summary.get('v_max_mps'), ' m/s', 3)}  "
+        f"ω {f(summary.get('omega_max_radps'), ' rad/s')}  "
+        f"τ {f(summary.get('tau_max_nm'), ' N·m', 3)}",
+    ]
+    return "\n".join(lines)
+
+
+class Progress:
+    """Progress on stderr, shown only once a run has taken longer than a second."""
+
+    def __init__(self, label: str, quiet: bool) -> None:
+        self.label = label
+        self.quiet = quiet
+        self._start = time.perf_counter()
+        self._shown = False
+        self._last = 0.0
+
+    def __call__(self, done: float, total: float) -> None:
+        now = time.perf_counter()
+        if self.quiet or now - self._start < 1.0 or now - self._last < 0.25:
+            return
+        self._last = now
+        self._shown = True
+        pct = 100.0 * min(done / total, 1.0) if total > 0 else 0.0
+        end = "\r" if sys.stderr.isatty() else "\n"
+        print(f"{self.label}: {pct:5.1f}%  ({done:.1f} / {total:.1f} s)", end=end, file=sys.stderr)
+
+    def finish(self) -> None:
+        if self._shown and sys.stderr.isatty():
+            print(file=sys.stderr)

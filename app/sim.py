@@ -1,0 +1,127 @@
+"""The simulated run on simulated time: plant + motor link + (optionally) camera, scheduled
+at their own rates around one TrackingLoop. Deterministic for a given seed."""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from wmrtrack.app.config import Config
+from wmrtrack.app.loop import PoseMeasurement, TickRecord, TrackingLoop
+from wmrtrack.app.scenario import Scenario
+from wmrtrack.control.types import Pose
+from wmrtrack.drivers.direct_sim_link import DirectSimLink
+from wmrtrack.drivers.plant import PlantConfig, RobotPlant
+
+EPS = 1e-9
+
+
+@dataclass(frozen=True)
+class SimResult:
+    records: list[TickRecord]
+    stop_reason: str
+    sim_time_s: float
+
+
+def plant_config(cfg: Config) -> PlantConfig:
+    """The simulated robot: the configured model, scaled by the configured mismatch."""
+    s = cfg.sim
+    return PlantConfig(
+        params=cfg.robot.scaled(s.mass_factor, s.inertia_factor),
+        viscous_v_nspm=s.viscous_v_nspm,
+        viscous_omega_nmsprad=s.viscous_omega_nmsprad,
+        disturbance_force_n=s.disturbance_force_n,
+        disturbance_moment_nm=s.disturbance_moment_nm,
+        motor_torque_max_nm=s.motor_torque_max_nm,
+        step_s=1.0 / cfg.rates.plant_hz,
+    )
+
+
+MeasureFn = Callable[[RobotPlant, float], PoseMeasurement | None]
+
+
+def noisy_truth(cfg: Config, rng: np.random.Generator) -> MeasureFn:
+    """Camera 'none': the true pose plus Gaussian noise of the configured size."""
+
+    def measure(plant: RobotPlant, t_s: float) -> PoseMeasurement:
+        p = plant.pose
+        s = cfg.sim
+        n = rng.normal(0.0, 1.0, 3)
+        return PoseMeasurement(
+            Pose(
+                p.x_m + s.pose_noise_m * n[0],
+                p.y_m + s.pose_noise_m * n[1],
+                p.heading_rad + s.heading_noise_rad * n[2],
+            ),
+            t_s,
+        )
+
+    return measure
+
+
+def run_sim(
+    cfg: Config,
+    scenario: Scenario,
+    duration_s: float | None = None,
+    measure: MeasureFn | None = None,
+    link_factory: Callable[[RobotPlant], DirectSimLink] | None = None,
+    sink: Callable[[TickRecord], None] | None = None,
+    progress: Callable[[float, float], None] | None = None,
+) -> SimResult:
+    """Run the scenario on simulated time.
+
+    Events: a camera frame every 1/camera_hz (its pose reaches the controller
+    ``latency_frames`` frames later), a telemetry sample every 1/telemetry_hz, the plant
+    integrated in between. Ends when the loop stops (path end, a safety stop) or at
+    ``duration_s``.
+    """
+    rng = np.random.default_rng(cfg.sim.seed)
+    plant = RobotPlant(plant_config(cfg), scenario.start_pose(cfg.robot.point_offset_m))
+    link = link_factory(plant) if link_factory else DirectSimLink(plant, seed=cfg.sim.seed)
+    measure = measure or noisy_truth(cfg, rng)
+    records: list[TickRecord] = []
+
+    def keep(rec: TickRecord) -> None:
+        records.append(rec)
+        if sink is not None:
+            sink(rec)
+
+    loop = TrackingLoop(cfg, scenario.path, link, sink=keep, truth=lambda: plant.pose)
+    duration = scenario.duration_s if duration_s is None else duration_s
+    cam_dt, tel_dt = 1.0 / cfg.rates.camera_hz, 1.0 / cfg.rates.telemetry_hz
+    latency_s = cfg.rates.latency_frames * cam_dt
+    pending: deque[tuple[float, PoseMeasurement | None]] = deque()
+    n_cam = n_tel = 0
+    t = 0.0
+    loop.start(0.0)
+    try:
+        while t <= duration + EPS and loop.running:
+            if t >= n_cam * cam_dt - EPS:
+                pending.append((t + latency_s, measure(plant, t)))
+                n_cam += 1
+            while pending and pending[0][0] <= t + EPS:
+                loop.on_frame(pending.popleft()[1], t)
+            if t >= n_tel * tel_dt - EPS:
+                loop.on_telemetry(link.telemetry(), t)
+                n_tel += 1
+            # advance to the next event (camera or telemetry), at most one plant step
+            t_next = min(n_cam * cam_dt, n_tel * tel_dt, t + plant.config.step_s)
+            if pending:
+                t_next = min(t_next, pending[0][0])
+            dt = max(t_next - t, EPS)
+            link.advance(dt)
+            t = plant.t_s
+            if progress is not None and n_tel % 200 == 0:
+                progress(t, duration)
+    finally:
+        if loop.running:
+            loop.stop("duration")
+    return SimResult(records, loop.stop_reason or "duration", t)
+
+
+def finite(values: list[float]) -> bool:
+    return all(math.isfinite(v) for v in values)

@@ -1,0 +1,148 @@
+"""Figures of merit of a run, computed from its log columns (summary.json)."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from wmrtrack.control.laws import tracking_errors
+from wmrtrack.control.path import ReferencePath
+from wmrtrack.control.reference import SpeedProfile, arc_length_at
+from wmrtrack.control.types import Pose, ReferenceState
+
+SETTLE_E1_M = 2e-3
+SETTLE_E2_M = 2e-3
+SETTLE_E3_RAD = math.radians(1.0)
+ARC_WARMUP_S = 2.0
+
+
+def true_error_columns(
+    cols: dict[str, np.ndarray], d_m: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """e1–e3 (eq. 19) of the true pose against the reference logged at the same tick."""
+    n = len(cols["t_s"])
+    out = np.full((3, n), np.nan)
+    for i in range(n):
+        x, y, h = cols["true_x_m"][i], cols["true_y_m"][i], cols["true_heading_rad"][i]
+        if not math.isfinite(x):
+            continue
+        ref = ReferenceState(
+            cols["xr_m"][i], cols["yr_m"][i], cols["heading_r_rad"][i], cols["v_r_mps"][i], 0.0
+        )
+        e = tracking_errors(Pose(x, y, h), ref, d_m)
+        out[:, i] = (e.e1_m, e.e2_m, e.e3_rad)
+    return out[0], out[1], out[2]
+
+
+def settle_time(
+    t: np.ndarray, e1: np.ndarray, e2: np.ndarray, e3: np.ndarray, until_s: float
+) -> float | None:
+    """First time after which |e1| < 2 mm, |e2| < 2 mm and |e3| < 1° hold up to ``until_s``."""
+    window = t <= until_s
+    ok = (np.abs(e1) < SETTLE_E1_M) & (np.abs(e2) < SETTLE_E2_M) & (np.abs(e3) < SETTLE_E3_RAD)
+    ok = ok[window]
+    tw = t[window]
+    if len(ok) == 0 or not ok[-1]:
+        return None
+    bad = np.nonzero(~ok)[0]
+    return float(tw[0] if len(bad) == 0 else tw[bad[-1] + 1])
+
+
+def _rms(x: np.ndarray) -> float | None:
+    x = x[np.isfinite(x)]
+    return float(np.sqrt(np.mean(x * x))) if len(x) else None
+
+
+def _max_abs(x: np.ndarray) -> float | None:
+    x = x[np.isfinite(x)]
+    return float(np.max(np.abs(x))) if len(x) else None
+
+
+def _scaled(v: float | None, k: float) -> float | None:
+    return None if v is None else round(v * k, 6)
+
+
+def time_of_arc_length(s_m: float, path: ReferencePath, profile: SpeedProfile) -> float:
+    """When the reference point reaches arc length s (bisection on the closed form)."""
+    lo, hi = 0.0, path.length_m / profile.speed_mps + profile.speed_mps / profile.decel_mps2 + 1
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if arc_length_at(mid, path.length_m, profile)[0] < s_m:
+            lo = mid
+        else:
+            hi = mid
+    return hi
+
+
+def control_summary(
+    cols: dict[str, np.ndarray], path: ReferencePath, profile: SpeedProfile, d_m: float
+) -> dict[str, Any]:
+    """The control figures of summary.json (scored on the true pose where the log has it)."""
+    t = cols["t_s"]
+    has_truth = bool(np.any(np.isfinite(cols["true_x_m"])))
+    if has_truth:
+        e1, e2, e3 = true_error_columns(cols, d_m)
+        px = cols["true_x_m"] + d_m * np.cos(cols["true_heading_rad"])
+        py = cols["true_y_m"] + d_m * np.sin(cols["true_heading_rad"])
+    else:
+        e1, e2, e3 = cols["e1_m"], cols["e2_m"], cols["e3_rad"]
+        px, py = cols["xp_m"], cols["yp_m"]
+    changes = path.curvature_changes_m()
+    t_change = time_of_arc_length(float(changes[0]), path, profile) if len(changes) else t[-1]
+    settle = settle_time(t, e1, e2, e3, t_change)
+    after = t >= (settle if settle is not None else np.inf)
+    moving = cols["phase"] == "tracking"
+    # steady heading error on the first arc: from 2 s after entering it to leaving it (or braking)
+    e3_arc = None
+    if len(changes):
+        t_arc0 = t_change + ARC_WARMUP_S
+        t_arc1 = time_of_arc_length(float(changes[1]), path, profile) if len(changes) > 1 else t[-1]
+        brake = path.length_m - profile.speed_mps**2 / (2 * profile.decel_mps2)
+        t_arc1 = min(t_arc1, time_of_arc_length(brake, path, profile))
+        sel = (t >= t_arc0) & (t <= t_arc1)
+        if np.any(sel):
+            e3_arc = float(np.degrees(np.mean(e3[sel])))
+    cross = np.full(len(t), np.nan)
+    sel = after & np.isfinite(px)
+    if np.any(sel):
+        cross[sel] = path.distance_to(px[sel], py[sel])
+    cruise = after & moving & (cols["v_r_mps"] >= profile.speed_mps - 1e-9)
+    v_dev = (
+        float(np.max(np.abs(cols["v_mps"][cruise] - profile.speed_mps)) / profile.speed_mps)
+        if np.any(cruise)
+        else None
+    )
+    tau = np.maximum(np.abs(cols["tau_r_nm"]), np.abs(cols["tau_l_nm"]))
+    return {
+        "scored_on": "true pose" if has_truth else "measured pose",
+        "settle_s": None if settle is None else round(settle, 4),
+        "errors_after_settle": {
+            "e1_rms_mm": _scaled(_rms(e1[after]), 1e3),
+            "e2_rms_mm": _scaled(_rms(e2[after]), 1e3),
+            "e3_rms_deg": _scaled(_rms(e3[after]), 180 / math.pi),
+            "e1_max_mm": _scaled(_max_abs(e1[after]), 1e3),
+            "e2_max_mm": _scaled(_max_abs(e2[after]), 1e3),
+            "e3_max_deg": _scaled(_max_abs(e3[after]), 180 / math.pi),
+        },
+        "e3_steady_on_arc_deg": None if e3_arc is None else round(e3_arc, 4),
+        "e3_expected_on_arc_deg": _expected_arc_e3(path, d_m),
+        "cross_track_rms_mm": _scaled(_rms(cross), 1e3),
+        "cross_track_max_mm": _scaled(_max_abs(cross), 1e3),
+        "v_max_mps": _scaled(_max_abs(cols["v_mps"]), 1.0),
+        "omega_max_radps": _scaled(_max_abs(cols["omega_radps"]), 1.0),
+        "tau_max_nm": _scaled(_max_abs(tau), 1.0),
+        "v_max_dev_from_vr_after_settle": None if v_dev is None else round(v_dev, 5),
+    }
+
+
+def _expected_arc_e3(path: ReferencePath, d_m: float) -> float | None:
+    """asin(d/R) for the first arc: the heading error at which P rides the arc exactly."""
+    changes = path.curvature_changes_m()
+    if not len(changes):
+        return None
+    k = path.at(float(changes[0]) + 1e-3).curvature_1pm
+    if k == 0 or abs(d_m * k) >= 1:
+        return None
+    return round(math.degrees(math.asin(d_m * abs(k))), 4)
