@@ -13,14 +13,19 @@ class CobsError(ValueError):
     """A byte string that is not a valid COBS encoding."""
 
 
+_CODE = [bytes((i,)) for i in range(256)]
+
+
 def cobs_encode(data: bytes) -> bytes:
     """Encode ``data``; the result contains no 0x00 and is 1 + len(data) // 254 bytes longer.
 
     Splitting at the zeros does the work in C rather than one Python step per byte; a run
     longer than 254 non-zero bytes is cut into 0xFF-coded blocks that carry no implied zero.
     """
-    out = bytearray()
     chunks = data.split(b"\x00")
+    if len(data) < 0xFE:  # every frame of the protocol: no 0xFF blocks possible
+        return b"".join([part for chunk in chunks for part in (_CODE[len(chunk) + 1], chunk)])
+    out = bytearray()
     last = len(chunks) - 1
     for k, chunk in enumerate(chunks):
         full_block = False
@@ -48,21 +53,19 @@ def cobs_decode(data: bytes) -> bytes:
     n = len(data)
     if n == 0:
         raise CobsError("empty COBS block")
+    if 0 in data:
+        raise CobsError(f"0x00 inside a COBS block at offset {data.index(0)}")
     out = bytearray()
     i = 0
-    while i < n:
+    while True:
         code = data[i]
-        if code == 0:
-            raise CobsError(f"0x00 inside a COBS block at offset {i}")
         end = i + code
         if end > n:
             raise CobsError(f"COBS code at offset {i} runs {end - n} byte(s) past the end")
-        block = data[i + 1 : end]
-        if 0 in block:
-            raise CobsError("0x00 inside a COBS block")
-        out += block
-        i = end
+        out += data[i + 1 : end]
+        if end == n:
+            return bytes(out)
         # a zero is implied after every block except 0xFF blocks and the last one
-        if code != 0xFF and i < n:
+        if code != 0xFF:
             out.append(0)
-    return bytes(out)
+        i = end

@@ -429,5 +429,3 @@ def decode_message(frame: Frame) -> Message:
 def seq_newer(a: int, b: int) -> bool:
     """True when 16-bit sequence number ``a`` is at or after ``b`` (within half the range)."""
     return ((a - b) & 0xFFFF) < 0x8000
-
-

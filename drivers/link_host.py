@@ -1,0 +1,379 @@
+"""The host side of the STM32 link, independent of the transport.
+
+``LinkHost`` turns MotorLink calls into frames handed to a ``write`` callable and digests
+the bytes ``feed`` gives it back. It reads time only from the injected ``clock`` (seconds),
+so the serial driver runs it on wall time and the simulator on simulated time. It is the one
+place that decides whether a torque may go out: port up, arm() asked for and not revoked by
+the board, and fresh telemetry (default younger than 50 ms).
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from wmrtrack.drivers.interfaces import Telemetry
+from wmrtrack.drivers.protocol import (
+    Ack,
+    Arm,
+    BoardState,
+    ClearFault,
+    Disarm,
+    FaultBits,
+    FaultMsg,
+    FrameDecoder,
+    Heartbeat,
+    Hello,
+    HelloAck,
+    Message,
+    MsgType,
+    Nack,
+    NackReason,
+    ParamGet,
+    ParamSet,
+    ParamValue,
+    ProtocolError,
+    TelemetryMsg,
+    Torque,
+    decode_message,
+    encode_message,
+    seq_newer,
+)
+
+
+@dataclass(frozen=True)
+class HostConfig:
+    stale_after_s: float = 0.05  # [s] no torque goes out on telemetry older than this
+    heartbeat_period_s: float = 0.1  # [s] a HEARTBEAT when nothing else was sent this long
+    rtt_window: int = 1000  # RTT samples kept for the percentiles
+    rate_window_s: float = 1.0  # [s] telemetry rate is measured over this window
+
+
+@dataclass(frozen=True)
+class LinkHealth:
+    """A snapshot of the link, for the app's health checks and for humans.
+
+    ``refusal`` is empty when a torque sent now would go out, else the reason it would not.
+    RTT is from sending a frame to the first telemetry echoing its sequence number, so it
+    includes up to one telemetry period of waiting on the board.
+    """
+
+    connected: bool
+    armed: bool
+    board_state: BoardState | None
+    faults: FaultBits
+    telemetry_age_s: float | None
+    telemetry_rate_hz: float
+    rtt_last_s: float | None
+    rtt_p50_s: float | None
+    rtt_p99_s: float | None
+    frames_tx: int
+    frames_rx: int
+    bad_frames: int  # frames from the board this host dropped (CRC, COBS, length, ...)
+    lost_frames: int  # gaps in the board's sequence numbers
+    board_rx_errors: int  # frames the board says it dropped
+    torque_refused: int  # send_torque calls that did not go out
+    reconnects: int
+    refusal: str
+    disconnect_reason: str
+    versions: HelloAck | None
+
+
+def percentile(sorted_values: list[float], q: float) -> float:
+    """Nearest-rank percentile of an already sorted, non-empty list (q in [0, 100])."""
+    k = max(0, min(len(sorted_values) - 1, math.ceil(q / 100.0 * len(sorted_values)) - 1))
+    return sorted_values[k]
+
+
+class LinkHost:
+    """MotorLink over any byte transport. Thread-safe: a reader thread may ``feed`` while
+    the control thread sends."""
+
+    def __init__(
+        self,
+        write: Callable[[bytes], None],
+        clock: Callable[[], float],
+        config: HostConfig | None = None,
+    ) -> None:
+        self.config = config or HostConfig()
+        self._write = write
+        self._clock = clock
+        self._lock = threading.RLock()
+        self.connected = False
+        self.reconnects = -1  # the first connect() is not a reconnect
+        self.disconnect_reason = "never connected"
+        self.versions: HelloAck | None = None
+        self.params: dict[int, float] = {}
+        self.last_nack: Nack | None = None
+        self.frames_tx = 0
+        self.torque_refused = 0
+        self._tx_seq = 0
+        self._tx_time = [math.nan] * 0x10000  # send time by sequence number, for the RTT
+        self._rtts: deque[float] = deque(maxlen=self.config.rtt_window)
+        self._arrivals: deque[float] = deque(maxlen=4096)
+        self._reset_session()
+
+    def _reset_session(self) -> None:
+        self.decoder = FrameDecoder()
+        self.malformed = 0
+        self.lost_frames = 0
+        self._rx_seq: int | None = None
+        self._latest: TelemetryMsg | None = None
+        self._telemetry: Telemetry | None = None
+        self._board_us_prev = 0
+        self._board_wraps = 0
+        self._want_armed = False
+        self._arm_seq = 0
+        self._revoked = ""  # why the board took arming away, until the next arm()
+        self._last_tx_s = -math.inf
+
+    # ------------------------------------------------------------------ transport events
+
+    def connect(self) -> None:
+        """The port is (re)opened: start a fresh session, disarmed, and say hello."""
+        with self._lock:
+            self._reset_session()
+            self.connected = True
+            self.reconnects += 1
+            self.disconnect_reason = ""
+            # a lone 0x00 ends whatever half frame the board may hold from a previous host
+            self._write_raw(b"\x00")
+            self._send(Hello())
+            self._send(Disarm())
+
+    def disconnect(self, reason: str) -> None:
+        """The port went away: nothing can be sent, and arming does not survive it."""
+        with self._lock:
+            if self.connected:
+                self.disconnect_reason = reason
+            self.connected = False
+            self._want_armed = False
+
+    def feed(self, data: bytes) -> None:
+        """Bytes received from the board."""
+        with self._lock:
+            now = self._clock()
+            for frame in self.decoder.feed(data):
+                self._track_seq(frame.seq)
+                try:
+                    msg = decode_message(frame)
+                except ProtocolError:
+                    self.malformed += 1
+                    continue
+                self._on_message(msg, now)
+
+    def tick(self) -> None:
+        """Periodic duties (call every few ms): the heartbeat that keeps the session."""
+        with self._lock:
+            if self.connected and self._clock() - self._last_tx_s >= self.config.heartbeat_period_s:
+                self._send(Heartbeat())
+
+    # ------------------------------------------------------------------ MotorLink
+
+    def arm(self) -> None:
+        """Ask the board to arm. After a fault the board refuses until clear_fault()."""
+        with self._lock:
+            self._revoked = ""
+            seq = self._send(Arm())
+            if seq is not None:
+                self._want_armed = True
+                self._arm_seq = seq
+
+    def disarm(self) -> None:
+        with self._lock:
+            self._want_armed = False
+            self._send(Disarm())
+
+    def clear_fault(self) -> None:
+        """Clear the board's latched faults; the board is then disarmed, not armed."""
+        with self._lock:
+            self._send(ClearFault())
+
+    def hello(self) -> None:
+        with self._lock:
+            self._send(Hello())
+
+    def param_get(self, param: int) -> None:
+        """Ask for a parameter; the answer lands in ``params[param]``."""
+        with self._lock:
+            self._send(ParamGet(int(param)))
+
+    def param_set(self, param: int, value: float) -> None:
+        with self._lock:
+            self._send(ParamSet(int(param), float(value)))
+
+    def send_torque(self, tau_r_nm: float, tau_l_nm: float) -> bool:
+        """Send wheel torques [N·m] if it is safe to; returns whether they went out.
+
+        Non-finite values become 0 here (the board would latch a fault on them).
+        """
+        with self._lock:
+            if self._refusal(self._clock()):
+                self.torque_refused += 1
+                return False
+            right = tau_r_nm if math.isfinite(tau_r_nm) else 0.0
+            left = tau_l_nm if math.isfinite(tau_l_nm) else 0.0
+            return self._send(Torque(right, left)) is not None
+
+    def telemetry(self) -> Telemetry | None:
+        with self._lock:
+            return self._telemetry
+
+    def board_telemetry(self) -> TelemetryMsg | None:
+        """The latest raw TELEMETRY message (with state and applied torques)."""
+        with self._lock:
+            return self._latest
+
+    def stop(self) -> None:
+        """Zero torque and disarm; safe at any time, also with the port gone."""
+        with self._lock:
+            if self.connected and self._want_armed:
+                self._send(Torque(0.0, 0.0))
+            self._want_armed = False
+            if self.connected:
+                self._send(Disarm())
+
+    def health(self) -> LinkHealth:
+        with self._lock:
+            now = self._clock()
+            latest = self._latest
+            rtts = sorted(self._rtts)
+            return LinkHealth(
+                connected=self.connected,
+                armed=self._want_armed
+                and latest is not None
+                and latest.state == BoardState.ARMED
+                and seq_newer(latest.last_seq, self._arm_seq),
+                board_state=BoardState(latest.state) if latest else None,
+                faults=FaultBits(latest.faults) if latest else FaultBits.NONE,
+                telemetry_age_s=(now - self._telemetry.received_t_s) if self._telemetry else None,
+                telemetry_rate_hz=self._rate_hz(now),
+                rtt_last_s=self._rtts[-1] if self._rtts else None,
+                rtt_p50_s=percentile(rtts, 50) if rtts else None,
+                rtt_p99_s=percentile(rtts, 99) if rtts else None,
+                frames_tx=self.frames_tx,
+                frames_rx=self.decoder.stats.frames,
+                bad_frames=self.decoder.stats.dropped + self.malformed,
+                lost_frames=self.lost_frames,
+                board_rx_errors=latest.rx_errors if latest else 0,
+                torque_refused=self.torque_refused,
+                reconnects=max(0, self.reconnects),
+                refusal=self._refusal(now),
+                disconnect_reason=self.disconnect_reason,
+                versions=self.versions,
+            )
+
+    def rtt_samples(self) -> list[float]:
+        with self._lock:
+            return list(self._rtts)
+
+    # ------------------------------------------------------------------ internals
+
+    def _refusal(self, now: float) -> str:
+        if not self.connected:
+            return f"port not connected ({self.disconnect_reason})"
+        if not self._want_armed:
+            return self._revoked or "not armed (call arm())"
+        if self._telemetry is None:
+            return "no telemetry received yet"
+        age_s = now - self._telemetry.received_t_s
+        if age_s > self.config.stale_after_s:
+            return (
+                f"telemetry is stale: {age_s * 1e3:.0f} ms old "
+                f"(limit {self.config.stale_after_s * 1e3:.0f} ms)"
+            )
+        return ""
+
+    def _on_message(self, msg: Message, now: float) -> None:
+        if isinstance(msg, TelemetryMsg):
+            self._on_telemetry(msg, now)
+        elif isinstance(msg, HelloAck):
+            self.versions = msg
+        elif isinstance(msg, ParamValue):
+            self.params[msg.param] = msg.value
+        elif isinstance(msg, Nack):
+            self.last_nack = msg
+            if msg.msg_type == MsgType.ARM and self._want_armed:
+                self._revoke(f"board refused ARM: {_nack_name(msg.reason)}; clear_fault() first")
+        elif isinstance(msg, FaultMsg):
+            self._revoke(f"board fault {FaultBits(msg.faults)!r}; clear_fault() then arm()")
+        elif isinstance(msg, Ack):
+            pass  # state is confirmed by telemetry, which also carries the applied command
+
+    def _on_telemetry(self, msg: TelemetryMsg, now: float) -> None:
+        if msg.board_time_us < self._board_us_prev - 0x80000000:
+            self._board_wraps += 1
+        self._board_us_prev = msg.board_time_us
+        sent_s = self._tx_time[msg.last_seq]
+        if sent_s == sent_s:  # not NaN: first echo of that frame
+            self._rtts.append(now - sent_s)
+            self._tx_time[msg.last_seq] = math.nan
+        self._arrivals.append(now)
+        self._latest = msg
+        # the board has seen our ARM (or later) and is still not armed: it took arming away
+        if (
+            self._want_armed
+            and msg.state != BoardState.ARMED
+            and seq_newer(msg.last_seq, self._arm_seq)
+        ):
+            self._revoke(f"board is {BoardState(msg.state).name} ({FaultBits(msg.faults)!r})")
+        self._telemetry = Telemetry(
+            board_t_s=(self._board_wraps * 0x100000000 + msg.board_time_us) * 1e-6,
+            received_t_s=now,
+            right_radps=msg.right_radps,
+            left_radps=msg.left_radps,
+            armed=msg.state == BoardState.ARMED,
+            faults=msg.faults,
+            last_command_seq=msg.last_seq,
+            rx_errors=msg.rx_errors,
+        )
+
+    def _revoke(self, reason: str) -> None:
+        if self._want_armed:
+            self._want_armed = False
+            self._revoked = reason
+
+    def _track_seq(self, seq: int) -> None:
+        if self._rx_seq is not None:
+            gap = (seq - self._rx_seq - 1) & 0xFFFF
+            if gap < 0x8000:
+                self.lost_frames += gap
+        self._rx_seq = seq
+
+    def _rate_hz(self, now: float) -> float:
+        window = [t for t in self._arrivals if t >= now - self.config.rate_window_s]
+        if len(window) < 2 or window[-1] <= window[0]:
+            return 0.0
+        return (len(window) - 1) / (window[-1] - window[0])
+
+    def _send(self, msg: Message) -> int | None:
+        """Write one message; returns its sequence number, or None if the port is down."""
+        if not self.connected:
+            return None
+        seq = self._tx_seq
+        if not self._write_raw(encode_message(msg, seq)):
+            return None
+        self._tx_seq = (seq + 1) & 0xFFFF
+        now = self._clock()
+        self._tx_time[seq] = now
+        self._last_tx_s = now
+        self.frames_tx += 1
+        return seq
+
+    def _write_raw(self, data: bytes) -> bool:
+        try:
+            self._write(data)
+        except OSError as exc:  # pyserial's SerialException is an OSError too
+            self.disconnect(f"write failed: {exc}")
+            return False
+        return True
+
+
+def _nack_name(reason: int) -> str:
+    try:
+        return NackReason(reason).name
+    except ValueError:
+        return f"reason {reason}"
