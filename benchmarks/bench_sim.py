@@ -1,0 +1,61 @@
+"""Speed of the simulated closed loop (`wmrtrack sim --camera none`), single core.
+
+Prints, as medians over repeats: wall time for the paper scenario, the real-time factor
+(simulated / wall seconds), and the cost relative to integrating the plant alone for the
+same simulated time, measured in the same run (the baseline).
+
+    python benchmarks/bench_sim.py [--repeats N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+from wmrtrack.app.config import load_config
+from wmrtrack.app.scenario import load_scenario
+from wmrtrack.app.sim import plant_config, run_sim
+from wmrtrack.control.types import Torques
+from wmrtrack.drivers.plant import RobotPlant
+
+
+def _plant_only(cfg, seconds: float) -> float:
+    plant = RobotPlant(plant_config(cfg), load_scenario("paper").start_pose(0.08))
+    plant.apply_torque(Torques(0.01, 0.012))
+    t0 = time.perf_counter()
+    steps = round(seconds * cfg.rates.plant_hz)
+    for _ in range(steps):
+        plant.advance(1.0 / cfg.rates.plant_hz)
+    return time.perf_counter() - t0
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=5)
+    args = ap.parse_args()
+    scenario = load_scenario("paper")
+    rows = []
+    for label, overrides in [
+        ("two-rate (30 Hz / 200 Hz)", []),
+        ("continuous (1 kHz)", ["rates.camera_hz=1000.0", "rates.telemetry_hz=1000.0"]),
+        ("two-rate, 2 frames latency", ["rates.latency_frames=2"]),
+    ]:
+        cfg = load_config(overrides=overrides)
+        walls, bases, sim_t = [], [], 0.0
+        for _ in range(args.repeats):
+            t0 = time.perf_counter()
+            res = run_sim(cfg, scenario)
+            walls.append(time.perf_counter() - t0)
+            sim_t = res.sim_time_s
+            bases.append(_plant_only(cfg, sim_t))
+        wall, base = statistics.median(walls), statistics.median(bases)
+        rows.append((label, sim_t, wall, sim_t / wall, wall / base))
+    print(f"sim benchmark, paper scenario, camera none, median of {args.repeats}")
+    print(f"{'setting':30} {'sim s':>7} {'wall s':>8} {'× real time':>12} {'× plant-only':>13}")
+    for label, sim_t, wall, rtf, ratio in rows:
+        print(f"{label:30} {sim_t:7.2f} {wall:8.3f} {rtf:12.1f} {ratio:13.2f}")
+
+
+if __name__ == "__main__":
+    main()
