@@ -40,6 +40,7 @@ from wmrtrack.drivers.protocol import (
     Torque,
     decode_message,
     encode_message,
+    fault_names,
     seq_newer,
 )
 
@@ -136,6 +137,7 @@ class LinkHost:
         """The port is (re)opened: start a fresh session, disarmed, and say hello."""
         with self._lock:
             self._reset_session()
+            self._arrivals.clear()
             self.connected = True
             self.reconnects += 1
             self.disconnect_reason = ""
@@ -195,6 +197,11 @@ class LinkHost:
     def hello(self) -> None:
         with self._lock:
             self._send(Hello())
+
+    def heartbeat(self) -> None:
+        """Keep the session (and get an RTT sample) without touching the torque."""
+        with self._lock:
+            self._send(Heartbeat())
 
     def param_get(self, param: int) -> None:
         """Ask for a parameter; the answer lands in ``params[param]``."""
@@ -276,6 +283,9 @@ class LinkHost:
         if not self.connected:
             return f"port not connected ({self.disconnect_reason})"
         if not self._want_armed:
+            latest = self._latest
+            if not self._revoked and latest is not None and latest.state == BoardState.FAULT:
+                return f"board in FAULT ({fault_names(latest.faults)}): clear_fault() then arm()"
             return self._revoked or "not armed (call arm())"
         if self._telemetry is None:
             return "no telemetry received yet"
@@ -299,7 +309,7 @@ class LinkHost:
             if msg.msg_type == MsgType.ARM and self._want_armed:
                 self._revoke(f"board refused ARM: {_nack_name(msg.reason)}; clear_fault() first")
         elif isinstance(msg, FaultMsg):
-            self._revoke(f"board fault {FaultBits(msg.faults)!r}; clear_fault() then arm()")
+            self._revoke(f"board fault {fault_names(msg.faults)}; clear_fault() then arm()")
         elif isinstance(msg, Ack):
             pass  # state is confirmed by telemetry, which also carries the applied command
 
@@ -319,7 +329,7 @@ class LinkHost:
             and msg.state != BoardState.ARMED
             and seq_newer(msg.last_seq, self._arm_seq)
         ):
-            self._revoke(f"board is {BoardState(msg.state).name} ({FaultBits(msg.faults)!r})")
+            self._revoke(f"board is {BoardState(msg.state).name} ({fault_names(msg.faults)})")
         self._telemetry = Telemetry(
             board_t_s=(self._board_wraps * 0x100000000 + msg.board_time_us) * 1e-6,
             received_t_s=now,

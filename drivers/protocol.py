@@ -78,6 +78,15 @@ class FaultBits(IntFlag):
     UNDERVOLTAGE = 0x0200  # reserved for the real board's supply monitor
 
 
+def fault_names(bits: int) -> str:
+    """Human-readable fault bits: "none", or names joined by "|" (unknown bits in hex)."""
+    names = [f.name for f in FaultBits if f and bits & f and f.name]
+    rest = bits & ~sum(int(f) for f in FaultBits)
+    if rest:
+        names.append(f"0x{rest:04x}")
+    return "|".join(names) or "none"
+
+
 class NackReason(IntEnum):
     """Why the board refused a command."""
 
