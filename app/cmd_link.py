@@ -101,7 +101,8 @@ def _emulate(args: argparse.Namespace) -> int:
         server.stop()
     b = server.board
     print(
-        f"emulate: stopped; state {b.state.name}, faults {fault_names(b.faults)}, rx errors {b.rx_errors}",
+        f"emulate: stopped; state {b.state.name}, faults {fault_names(b.faults)}, "
+        f"rx errors {b.rx_errors}",
         file=sys.stderr,
     )
     return 0
@@ -149,7 +150,8 @@ def _link_check(args: argparse.Namespace) -> int:
         print("rtt         no echoes received")
     print(f"telemetry   {h.telemetry_rate_hz:.1f} Hz")
     state = h.board_state.name if h.board_state is not None else "unknown"
-    print(f"board       {state}, faults {fault_names(h.faults)}, board rx errors {h.board_rx_errors}")
+    faults = fault_names(h.faults)
+    print(f"board       {state}, faults {faults}, board rx errors {h.board_rx_errors}")
     print(f"host        bad frames {h.bad_frames}, lost frames {h.lost_frames}")
     if not rtts or h.telemetry_rate_hz <= 0.0:
         raise UserError("the board answered HELLO but sent no telemetry", exit_code=4)
