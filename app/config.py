@@ -58,6 +58,12 @@ class SimSettings:
     disturbance_force_n: float = 0.0
     disturbance_moment_nm: float = 0.0
     motor_torque_max_nm: float = 5.0
+    link: str = "protocol"  # "protocol": host ↔ emulated board codec; "direct": no protocol
+    telemetry_noise_radps: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.link not in ("protocol", "direct"):
+            raise ValueError(f"sim.link must be 'protocol' or 'direct', got {self.link!r}")
 
 
 @dataclass(frozen=True)

@@ -15,7 +15,11 @@ from wmrtrack.app.loop import PoseMeasurement, TickRecord, TrackingLoop
 from wmrtrack.app.scenario import Scenario
 from wmrtrack.control.types import Pose
 from wmrtrack.drivers.direct_sim_link import DirectSimLink
+from wmrtrack.drivers.emulated_board import BoardConfig
 from wmrtrack.drivers.plant import PlantConfig, RobotPlant
+from wmrtrack.drivers.sim_link import ProtocolSimLink
+
+SimLink = DirectSimLink | ProtocolSimLink
 
 EPS = 1e-9
 
@@ -38,6 +42,20 @@ def plant_config(cfg: Config) -> PlantConfig:
         disturbance_moment_nm=s.disturbance_moment_nm,
         motor_torque_max_nm=s.motor_torque_max_nm,
         step_s=1.0 / cfg.rates.plant_hz,
+    )
+
+
+def default_link(cfg: Config, plant: RobotPlant) -> SimLink:
+    """The configured simulated motor link: through the STM32 protocol, or straight."""
+    s = cfg.sim
+    if s.link == "direct":
+        return DirectSimLink(plant, seed=s.seed, telemetry_noise_radps=s.telemetry_noise_radps)
+    return ProtocolSimLink(
+        plant,
+        BoardConfig(torque_limit_nm=s.motor_torque_max_nm),
+        telemetry_rate_hz=cfg.rates.telemetry_hz,
+        seed=s.seed,
+        telemetry_noise_radps=s.telemetry_noise_radps,
     )
 
 
@@ -68,7 +86,7 @@ def run_sim(
     scenario: Scenario,
     duration_s: float | None = None,
     measure: MeasureFn | None = None,
-    link_factory: Callable[[RobotPlant], DirectSimLink] | None = None,
+    link_factory: Callable[[RobotPlant], SimLink] | None = None,
     sink: Callable[[TickRecord], None] | None = None,
     progress: Callable[[float, float], None] | None = None,
 ) -> SimResult:
@@ -81,7 +99,7 @@ def run_sim(
     """
     rng = np.random.default_rng(cfg.sim.seed)
     plant = RobotPlant(plant_config(cfg), scenario.start_pose(cfg.robot.point_offset_m))
-    link = link_factory(plant) if link_factory else DirectSimLink(plant, seed=cfg.sim.seed)
+    link = link_factory(plant) if link_factory else default_link(cfg, plant)
     measure = measure or noisy_truth(cfg, rng)
     records: list[TickRecord] = []
 
@@ -120,6 +138,7 @@ def run_sim(
     finally:
         if loop.running:
             loop.stop("duration")
+        link.advance(tel_dt)  # let the stop reach the (emulated) board
     return SimResult(records, loop.stop_reason or "duration", t)
 
 

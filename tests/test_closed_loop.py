@@ -99,3 +99,14 @@ def test_same_seed_same_run_other_seed_other_noise() -> None:
     c = _run([*noisy, "sim.seed=2"])[1]
     assert np.array_equal(a["x_m"], b["x_m"], equal_nan=True)
     assert not np.array_equal(a["x_m"], c["x_m"], equal_nan=True)
+
+
+def test_protocol_link_matches_the_direct_link() -> None:
+    """The default sim speaks the STM32 protocol; it must not change the control result."""
+    assert load_config().sim.link == "protocol"
+    _, proto, s_proto = _run([])
+    _, direct, s_direct = _run(["sim.link='direct'"])
+    assert s_proto["settle_s"] == pytest.approx(s_direct["settle_s"], abs=0.2)
+    assert s_proto["cross_track_rms_mm"] == pytest.approx(s_direct["cross_track_rms_mm"], abs=0.1)
+    n = min(len(proto["t_s"]), len(direct["t_s"]))
+    assert np.nanmax(np.abs(proto["true_x_m"][:n] - direct["true_x_m"][:n])) < 2e-3
