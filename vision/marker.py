@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
+
 from wmrtrack.calibration.camera import CameraModel
 from wmrtrack.control.types import Pose, wrap_angle
 from wmrtrack.vision.quad_edges import refine_corners_normalised

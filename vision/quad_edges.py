@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
+
 from wmrtrack.calibration.camera import CameraModel
 
 _PROFILE_STEP_PX = 0.25  # [px] sample spacing across an edge

@@ -1,0 +1,647 @@
+"""The taped path's centreline, in floor metres, from one camera image.
+
+Method:
+
+1. *Segment.* The floor brightness is estimated by a grey-level closing (dark tape) or
+   opening (light tape) wider than the tape, and the image is divided by it: a lighting
+   gradient or a vignette cancels, and a fixed ratio threshold separates tape from floor.
+   Regions the caller excludes (the robot's silhouette, see :func:`robot_exclusion_px`)
+   are masked out.
+2. *Topology.* The mask is thinned (Zhang–Suen) at reduced resolution; junction pixels
+   (crossing number ≥ 3) split the skeleton into branches, spurs shorter than a few tape
+   widths are pruned, and what remains must be simple chains. A junction that survives is a
+   branching or self-crossing tape and raises :class:`PathDetectionError`; so does a closed
+   loop (the reference path is open).
+3. *Measure.* Each chain is mapped to the floor (ray ∩ z = 0) and resampled every few
+   millimetres; at every sample the tape's darkness is profiled across the tape *on the
+   floor* (floor points projected through the camera model), and the centre is the
+   profile's centroid. A symmetric blur or the pixel grid cannot move a centroid, and
+   perspective is handled exactly because the profile is laid out in metres. The two ends
+   are found the same way along the tape.
+4. *Assemble.* Chains are joined end to end, shortest plausible gap first (a gap is where
+   the robot's body or a missing piece hides the tape), each gap bridged by a cubic Hermite
+   curve matching both tangents; the path starts at the end nearest the robot and is
+   resampled every ``step_m`` (5 mm by default).
+
+The result becomes ``control.path.ReferencePath.from_polyline(points_m)`` in the app.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from scipy.ndimage import gaussian_filter1d
+
+from wmrtrack.calibration.camera import CameraModel
+from wmrtrack.vision.skeleton import crossing_numbers, thin
+
+
+class PathDetectionError(ValueError):
+    """The tape is not one clean open path (none found, branching, crossing, closed, broken)."""
+
+
+@dataclass(frozen=True)
+class TapeSpec:
+    """What the tape looks like.
+
+    Parameters
+    ----------
+    width_m
+        Tape width [m].
+    polarity
+        ``"dark"`` (tape darker than the floor) or ``"light"``.
+    color_bgr
+        If given, segment by closeness to this colour instead of by brightness (for a
+        coloured tape on a floor of similar brightness); ``polarity`` is then ignored.
+    contrast
+        Minimum relative darkness (or lightness, or colour closeness) of a tape pixel, as a
+        fraction of the floor's brightness.
+    """
+
+    width_m: float = 0.019
+    polarity: str = "dark"
+    color_bgr: tuple[int, int, int] | None = None
+    contrast: float = 0.35
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.width_m) and self.width_m > 0.0):
+            raise ValueError(f"tape width must be > 0 m, got {self.width_m!r}")
+        if self.polarity not in ("dark", "light"):
+            raise ValueError(f"tape polarity must be 'dark' or 'light', got {self.polarity!r}")
+        if not 0.0 < self.contrast < 1.0:
+            raise ValueError(f"tape contrast must be in (0, 1), got {self.contrast!r}")
+
+
+@dataclass(frozen=True)
+class PathSettings:
+    """How the centreline is extracted and output.
+
+    ``step_m`` output spacing; ``smooth_m`` Gaussian smoothing along the path; ``max_gap_m``
+    the longest hidden stretch bridged; ``min_fragment_m`` shorter isolated pieces are dirt,
+    not tape; ``topology_scale`` the image scale the skeleton is computed at (the centre is
+    always measured at full resolution).
+    """
+
+    step_m: float = 0.005
+    smooth_m: float = 0.004
+    max_gap_m: float = 0.5
+    min_fragment_m: float = 0.04
+    max_turn_into_gap_deg: float = 60.0
+    topology_scale: float = 0.5
+
+    def __post_init__(self) -> None:
+        for name in ("step_m", "max_gap_m", "min_fragment_m", "topology_scale"):
+            if not getattr(self, name) > 0.0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
+
+
+@dataclass(frozen=True)
+class PathLine:
+    """The detected centreline.
+
+    ``points_m`` (N, 2) floor metres, ordered from the end nearest the robot, ``step_m``
+    apart; ``gaps_m`` arc-length intervals (start, end) bridged without seeing tape;
+    ``width_m`` the median measured tape width.
+    """
+
+    points_m: np.ndarray
+    length_m: float
+    gaps_m: tuple[tuple[float, float], ...]
+    width_m: float
+
+
+# ------------------------------------------------------------------------------ segmentation
+_BG_SCALE = 4  # the floor-brightness estimate is computed at 1/4 resolution
+
+
+@dataclass(frozen=True)
+class _Planes:
+    """Tape-ness as signal / background, kept apart so it is only divided where sampled.
+
+    ``signal`` full-resolution float32 (grey level, or distance to the tape colour);
+    ``background`` the same with the tape erased, at 1/_BG_SCALE; ``dark`` whether the
+    tape makes the signal smaller than the background.
+    """
+
+    signal: np.ndarray
+    background: np.ndarray
+    dark: bool
+
+
+def _strength(signal: np.ndarray, background: np.ndarray, dark: bool) -> np.ndarray:
+    ratio = signal / np.maximum(background, 1.0)
+    return np.clip(1.0 - ratio if dark else ratio - 1.0, 0.0, 1.0)
+
+
+def _planes(image: np.ndarray, tape: TapeSpec, tape_px: float) -> _Planes:
+    if tape.color_bgr is not None:
+        img = image if image.ndim == 3 else cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)
+        diff = img.astype(np.float32) - np.asarray(tape.color_bgr, np.float32)
+        # tape pixels are *close* to the tape colour: small signal, like a dark tape
+        signal = np.sqrt(np.sum(diff * diff, axis=2))
+        return _Planes(signal, _background(signal, tape_px, erase_dark=True), dark=True)
+    gray = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+    signal = gray.astype(np.float32)
+    dark = tape.polarity == "dark"
+    return _Planes(signal, _background(signal, tape_px, erase_dark=dark), dark)
+
+
+def tape_strength(image: np.ndarray, tape: TapeSpec, tape_px: float) -> np.ndarray:
+    """Per-pixel tape-ness in [0, 1] (0 floor, ~1 full tape contrast), float32.
+
+    The background is the floor brightness with the tape erased by a grey closing (or
+    opening) wider than the tape; dividing by it cancels lighting gradients.
+    """
+    planes = _planes(image, tape, tape_px)
+    h, w = planes.signal.shape
+    bg = cv2.resize(planes.background, (w, h), interpolation=cv2.INTER_LINEAR)
+    return _strength(planes.signal, bg, planes.dark).astype(np.float32)
+
+
+def _background(g: np.ndarray, tape_px: float, erase_dark: bool) -> np.ndarray:
+    """Floor level with tape-sized features removed, at 1/_BG_SCALE resolution."""
+    h, w = g.shape[:2]
+    small = cv2.resize(
+        g, (max(1, w // _BG_SCALE), max(1, h // _BG_SCALE)), interpolation=cv2.INTER_AREA
+    )
+    k = 2 * math.ceil(0.75 * tape_px / _BG_SCALE) + 3
+    kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (k, k))
+    op = cv2.MORPH_CLOSE if erase_dark else cv2.MORPH_OPEN
+    small = cv2.morphologyEx(small, op, kernel)
+    return cv2.blur(small, (k, k))
+
+
+def robot_exclusion_px(
+    camera: CameraModel,
+    centre_xy_m: tuple[float, float],
+    radius_m: float,
+    height_m: float,
+    n: int = 32,
+) -> np.ndarray:
+    """Image polygon (M, 2) [px] covering a vertical cylinder (the robot's body).
+
+    The convex hull of the projected bottom and top circles: the body and everything on
+    it (marker, wheels) is hidden from the tape search.
+    """
+    a = np.linspace(0.0, 2.0 * math.pi, n, endpoint=False)
+    ring = np.column_stack(
+        [centre_xy_m[0] + radius_m * np.cos(a), centre_xy_m[1] + radius_m * np.sin(a)]
+    )
+    pts = np.vstack(
+        [np.column_stack([ring, np.zeros(n)]), np.column_stack([ring, np.full(n, height_m)])]
+    )
+    px = camera.project(pts)
+    px = px[np.all(np.isfinite(px), axis=1)]
+    return cv2.convexHull(px.astype(np.float32)).reshape(-1, 2).astype(np.float64)
+
+
+# ------------------------------------------------------------------------------ topology
+_NEIGHBOURS = ((-1, 0), (0, -1), (0, 1), (1, 0), (-1, -1), (-1, 1), (1, -1), (1, 1))
+
+
+def _order_branch(ys: np.ndarray, xs: np.ndarray, index_img: np.ndarray) -> tuple[np.ndarray, bool]:
+    """Walk a branch's pixels end to end; (ordered (n, 2) as (x, y), is_closed_loop).
+
+    ``index_img`` holds each branch pixel's position in (ys, xs) and −1 elsewhere, padded by
+    one pixel so neighbour look-ups never leave it.
+    """
+    n = len(ys)
+    index_img[ys + 1, xs + 1] = np.arange(n)
+    nb = np.stack([index_img[ys + 1 + dy, xs + 1 + dx] for dy, dx in _NEIGHBOURS], axis=1)
+    index_img[ys + 1, xs + 1] = -1
+    degree = np.count_nonzero(nb >= 0, axis=1)
+    nbrs = [[j for j in row if j >= 0] for row in nb.tolist()]  # 4-neighbours come first
+    ends = np.nonzero(degree <= 1)[0]
+    start = int(ends[0]) if len(ends) else 0
+    visited = [False] * n
+    order = [start]
+    visited[start] = True
+    cur = start
+    while True:
+        nxt = next((j for j in nbrs[cur] if not visited[j]), None)
+        if nxt is None:
+            break
+        visited[nxt] = True
+        order.append(nxt)
+        cur = nxt
+    closed = len(ends) == 0 and len(order) > 8 and start in nbrs[cur]
+    o = np.asarray(order)
+    return np.column_stack([xs[o], ys[o]]).astype(np.float64), closed
+
+
+def _skeleton_chains(mask: np.ndarray, scale: float, spur_px: float) -> list[np.ndarray]:
+    """Simple chains of the skeleton of ``mask`` (made at ``scale``), in full-scale pixels."""
+    skel = thin(mask)
+    for _ in range(4):
+        cn = crossing_numbers(skel)
+        junction = (cn >= 3).astype(np.uint8)
+        junction_zone = cv2.dilate(junction, np.ones((3, 3), np.uint8))
+        branches = skel & (1 - junction_zone)
+        n_lab, labels = cv2.connectedComponents(branches, connectivity=8)
+        touching = cv2.dilate(junction_zone, np.ones((3, 3), np.uint8))
+        chains = []
+        spurs = []
+        ys_all, xs_all = np.nonzero(branches)
+        labs = labels[ys_all, xs_all]
+        by_label = np.argsort(labs, kind="stable")
+        bounds = np.searchsorted(labs[by_label], np.arange(1, n_lab + 1))
+        index_img = np.full((skel.shape[0] + 2, skel.shape[1] + 2), -1, dtype=np.int64)
+        for lab in range(1, n_lab):
+            sel = by_label[bounds[lab - 1] : bounds[lab]]
+            ys, xs = ys_all[sel], xs_all[sel]
+            pix, closed = _order_branch(ys, xs, index_img)
+            if closed:
+                raise PathDetectionError("the tape forms a closed loop; the path must be open")
+            ends_at_junction = [bool(touching[int(pix[k, 1]), int(pix[k, 0])]) for k in (0, -1)]
+            if sum(ends_at_junction) == 1 and len(pix) < spur_px:
+                spurs.append(lab)
+            else:
+                chains.append((pix, ends_at_junction))
+        if cv2.countNonZero(junction) == 0:
+            break
+        if not spurs:
+            y, x = np.argwhere(junction)[0]
+            raise PathDetectionError(
+                "the tape branches or crosses itself near pixel "
+                f"({x / scale:.0f}, {y / scale:.0f}); an open path without crossings is needed"
+            )
+        for lab in spurs:
+            skel[labels == lab] = 0
+        # a junction whose spur is gone is a line again: thin once more and re-split
+        skel = thin(skel)
+    else:
+        raise PathDetectionError("the tape's skeleton does not simplify to a path")
+    # back to full-resolution pixel centres
+    return [(pix + 0.5) / scale - 0.5 for pix, _ in chains]
+
+
+# ------------------------------------------------------------------------------ measurement
+def _resample(points: np.ndarray, step: float) -> np.ndarray:
+    """A polyline resampled at uniform arc-length spacing (ends kept)."""
+    seg = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    if s[-1] <= 0.0:
+        return points[:1]
+    n = max(2, round(s[-1] / step) + 1)
+    t = np.linspace(0.0, s[-1], n)
+    return np.column_stack([np.interp(t, s, points[:, 0]), np.interp(t, s, points[:, 1])])
+
+
+def _tangents(points: np.ndarray) -> np.ndarray:
+    d = np.gradient(points, axis=0)
+    return d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
+
+
+class _Sampler:
+    """Samples the tape-strength image at floor points (z = 0), NaN where not usable."""
+
+    def __init__(self, camera: CameraModel, planes: _Planes, usable: np.ndarray) -> None:
+        self.camera = camera
+        self.planes = planes
+        self.usable = usable
+
+    def __call__(self, floor_xy: np.ndarray) -> np.ndarray:
+        """Values at floor points (..., 2)."""
+        shape = floor_xy.shape[:-1]
+        flat = floor_xy.reshape(-1, 2)
+        px = self.camera.project(np.column_stack([flat, np.zeros(len(flat))]))
+        return self._at_px(px).reshape(shape)
+
+    def profiles(self, centres: np.ndarray, dirs: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+        """Values at centres[i] + offsets[j]·dirs[i], (n, k).
+
+        Only the two ends and the middle of each profile go through the camera model; the
+        pixels between follow the quadratic through those three. Over a few centimetres
+        perspective and distortion bend a line by far less than 0.01 px, and this is ~20×
+        cheaper than projecting every sample.
+        """
+        a = float(np.max(np.abs(offsets)))
+        n = len(centres)
+        three = np.concatenate([centres - a * dirs, centres, centres + a * dirs])
+        px = self.camera.project(np.column_stack([three, np.zeros(3 * n)]))
+        lo, mid, hi = px[:n], px[n : 2 * n], px[2 * n :]
+        u = offsets / a  # in [-1, 1]
+        # quadratic through (−1, lo), (0, mid), (1, hi)
+        c1 = 0.5 * (hi - lo)
+        c2 = 0.5 * (hi + lo) - mid
+        grid = (
+            mid[:, None, :]
+            + u[None, :, None] * c1[:, None, :]
+            + (u**2)[None, :, None] * (c2[:, None, :])
+        )
+        return self._at_px(grid.reshape(-1, 2)).reshape(n, len(offsets))
+
+    def _at_px(self, px: np.ndarray) -> np.ndarray:
+        h, w = self.planes.signal.shape
+        ok = np.all(np.isfinite(px), axis=1)
+        ok &= (px[:, 0] >= 0) & (px[:, 0] <= w - 1) & (px[:, 1] >= 0) & (px[:, 1] <= h - 1)
+        px = np.where(ok[:, None], px, 0.0).astype(np.float32)
+        mx = px[:, 0].reshape(-1, 1)
+        my = px[:, 1].reshape(-1, 1)
+        sig = cv2.remap(
+            self.planes.signal, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
+        )
+        # background pixel centres sit at (i + 0.5)·scale − 0.5 in full-resolution pixels
+        bmx = (mx + 0.5) / _BG_SCALE - 0.5
+        bmy = (my + 0.5) / _BG_SCALE - 0.5
+        bg = cv2.remap(
+            self.planes.background, bmx, bmy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
+        )
+        vals = _strength(sig, bg, self.planes.dark)
+        use = cv2.remap(
+            self.usable, mx, my, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0
+        )
+        out = vals.reshape(-1).astype(np.float64)
+        out[~ok | (use.reshape(-1) == 0)] = np.nan
+        return out
+
+
+def _centre_profile(
+    sampler: _Sampler, points: np.ndarray, width_m: float, floor_level: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Recentre each point on the tape: (centres (n,2), widths (n,), valid (n,))."""
+    step = min(1e-3, width_m / 20.0)
+    half = 1.5 * width_m
+    offs = np.arange(-half, half + 1e-12, step)
+    normals = _tangents(points) @ np.array([[0.0, 1.0], [-1.0, 0.0]])  # tangent rotated +90°
+    prof = sampler.profiles(points, normals, offs)
+    valid = np.all(np.isfinite(prof), axis=1)
+    prof = np.nan_to_num(prof, nan=0.0)
+    # noise on the floor on both sides would pull the centroid nowhere on average, but a
+    # floor threshold keeps far-off specks from adding variance
+    weight = np.clip(prof - floor_level, 0.0, None)
+    mass = weight.sum(axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        shift = (weight * offs).sum(axis=1) / mass
+    peak = prof.max(axis=1)
+    width = step * np.sum(prof, axis=1) / np.maximum(peak, 1e-6)
+    valid &= (mass > 0) & np.isfinite(shift) & (np.abs(shift) < 0.6 * width_m)
+    centres = points + np.nan_to_num(shift)[:, None] * normals
+    return centres, width, valid
+
+
+def _end_extension(
+    sampler: _Sampler, end: np.ndarray, direction: np.ndarray, width_m: float, level: float
+) -> float:
+    """How far past ``end`` (along ``direction``) the tape goes [m], by the area rule."""
+    step = min(1e-3, width_m / 20.0)
+    t = np.arange(-width_m, 2.0 * width_m + 1e-12, step)
+    lateral = np.array([-direction[1], direction[0]])
+    across = np.linspace(-0.2 * width_m, 0.2 * width_m, 5)
+    pts = end + t[:, None, None] * direction + across[None, :, None] * lateral
+    prof = sampler(pts)
+    if not np.all(np.isfinite(prof)):
+        return 0.0  # the tape runs out of view or under the robot: no end to measure
+    p = np.clip(prof.mean(axis=1) / max(level, 1e-6), 0.0, 1.0)
+    return float(-width_m + step * (p.sum() - 0.5 * (p[0] + p[-1])))
+
+
+def _smooth(points: np.ndarray, sigma_samples: float) -> np.ndarray:
+    if sigma_samples <= 0.0 or len(points) < 5:
+        return points
+    out = points.copy()
+    # smooth the interior only: a Gaussian with 'nearest' padding pulls curved ends inward
+    out[:, 0] = gaussian_filter1d(points[:, 0], sigma_samples, mode="nearest")
+    out[:, 1] = gaussian_filter1d(points[:, 1], sigma_samples, mode="nearest")
+    k = math.ceil(2 * sigma_samples)
+    out[:k] = points[:k]
+    out[-k:] = points[-k:]
+    return out
+
+
+@dataclass(frozen=True)
+class _Chain:
+    points: np.ndarray  # (n, 2) floor metres, centreline samples
+    gaps: tuple[tuple[int, int], ...] = ()  # sample index intervals bridged inside
+
+
+def _measure_chain(
+    sampler: _Sampler,
+    pixels: np.ndarray,
+    camera: CameraModel,
+    tape: TapeSpec,
+    settings: PathSettings,
+) -> tuple[list[np.ndarray], list[float]]:
+    """Floor centreline pieces of one skeleton chain (split where the tape is not seen)."""
+    floor = camera.intersect_plane(pixels, 0.0)[:, :2]
+    floor = floor[np.all(np.isfinite(floor), axis=1)]
+    if len(floor) < 2:
+        return [], []
+    pts = _resample(floor, settings.step_m)
+    if len(pts) < 3:
+        return [], []
+    pts = _smooth(pts, 2.0)
+    floor_level = 0.15 * tape.contrast
+    widths: list[float] = []
+    valid = np.ones(len(pts), dtype=bool)
+    for _ in range(2):
+        centres, width, valid = _centre_profile(sampler, pts, tape.width_m, floor_level)
+        pts = np.where(valid[:, None], centres, pts)
+    widths = list(width[valid])
+    pieces = []
+    run_start = None
+    for i, ok in enumerate([*valid, False]):
+        if ok and run_start is None:
+            run_start = i
+        elif not ok and run_start is not None:
+            if i - run_start >= 2:
+                pieces.append(pts[run_start:i])
+            run_start = None
+    return pieces, widths
+
+
+# ------------------------------------------------------------------------------ assembly
+def _hermite(a: np.ndarray, ta: np.ndarray, b: np.ndarray, tb: np.ndarray, step: float):
+    """Cubic Hermite points strictly between a and b with unit tangents ta, tb."""
+    gap = float(np.linalg.norm(b - a))
+    n = max(2, math.ceil(gap / step))
+    u = np.linspace(0.0, 1.0, n + 1)[1:-1, None]
+    h00 = 2 * u**3 - 3 * u**2 + 1
+    h10 = u**3 - 2 * u**2 + u
+    h01 = -2 * u**3 + 3 * u**2
+    h11 = u**3 - u**2
+    return h00 * a + h10 * gap * ta + h01 * b + h11 * gap * tb
+
+
+def _end_tangent(points: np.ndarray, at_start: bool, span_m: float = 0.02) -> np.ndarray:
+    """Unit direction pointing *out of* the polyline at one end."""
+    p = points if not at_start else points[::-1]
+    seg = np.linalg.norm(np.diff(p, axis=0), axis=1)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    k = int(np.searchsorted(s, s[-1] - span_m))
+    k = min(max(k, 0), len(p) - 2)
+    d = p[-1] - p[k]
+    return d / max(float(np.linalg.norm(d)), 1e-12)
+
+
+def _assemble(
+    pieces: list[np.ndarray], settings: PathSettings
+) -> tuple[np.ndarray, list[tuple[int, int]]]:
+    """Join pieces into one ordered polyline, shortest plausible gap first."""
+    cos_max = math.cos(math.radians(settings.max_turn_into_gap_deg))
+    paths = [p.copy() for p in pieces]
+    gaps: list[list[tuple[np.ndarray, np.ndarray]]] = [[] for _ in paths]
+    while len(paths) > 1:
+        best = None
+        for i in range(len(paths)):
+            for j in range(len(paths)):
+                if i == j:
+                    continue
+                for ei in (True, False):  # join path i's end (ei: its start) ...
+                    for sj in (True, False):  # ... to path j's start (sj) or end
+                        a = paths[i][0] if ei else paths[i][-1]
+                        b = paths[j][0] if sj else paths[j][-1]
+                        d = b - a
+                        dist = float(np.linalg.norm(d))
+                        if dist > settings.max_gap_m:
+                            continue
+                        ta = _end_tangent(paths[i], ei)
+                        tb = -_end_tangent(paths[j], sj)  # direction of travel into j
+                        if dist > 2 * settings.step_m:
+                            u = d / dist
+                            if float(ta @ u) < cos_max or float(tb @ u) < cos_max:
+                                continue
+                        elif float(ta @ tb) < cos_max:
+                            continue
+                        if best is None or dist < best[0]:
+                            best = (dist, i, j, ei, sj)
+        if best is None:
+            raise PathDetectionError(
+                f"the tape is in {len(paths)} pieces that do not join into one path "
+                f"(gaps longer than {settings.max_gap_m} m or at a sharp angle)"
+            )
+        _, i, j, ei, sj = best
+        first = paths[i][::-1] if ei else paths[i]  # ends where the gap starts
+        second = paths[j] if sj else paths[j][::-1]  # starts where the gap ends
+        ta = _end_tangent(first, at_start=False)
+        tb = -_end_tangent(second, at_start=True)
+        bridge = _hermite(first[-1], ta, second[0], tb, settings.step_m)
+        merged = np.vstack([first, bridge, second])
+        gap_marks = [(first[-1], second[0]), *gaps[i], *gaps[j]]
+        for k in sorted((i, j), reverse=True):
+            del paths[k]
+            del gaps[k]
+        paths.append(merged)
+        gaps.append(gap_marks)
+    return paths[0], [tuple(g) for g in gaps[0]]  # type: ignore[misc]
+
+
+# ------------------------------------------------------------------------------ entry point
+def tape_width_px_max(camera: CameraModel, width_m: float) -> float:
+    """The widest the tape can look anywhere in the image [px] (nearest floor point)."""
+    w, h = camera.image_size
+    grid = np.array([[u, v] for u in np.linspace(0, w - 1, 5) for v in np.linspace(0, h - 1, 5)])
+    floor = camera.intersect_plane(grid, 0.0)
+    dist = np.linalg.norm(floor - camera.camera_centre_m, axis=1)
+    return float(camera.fx * width_m / np.nanmin(dist))
+
+
+def detect_path(
+    image: np.ndarray,
+    camera: CameraModel,
+    tape: TapeSpec = TapeSpec(),
+    settings: PathSettings = PathSettings(),
+    start_near_xy_m: tuple[float, float] | None = None,
+    exclude_px: list[np.ndarray] | None = None,
+) -> PathLine:
+    """The tape centreline as an ordered N×2 floor polyline [m].
+
+    Parameters
+    ----------
+    image
+        BGR or grey frame of the camera's size.
+    camera
+        Calibrated camera (floor frame z = 0 is the tape's plane).
+    tape, settings
+        What the tape looks like; how the line is extracted.
+    start_near_xy_m
+        The robot's position: the path starts at the end nearest it (nearest the floor
+        origin when not given).
+    exclude_px
+        Image polygons where the tape is not to be looked for (the robot's silhouette):
+        tape hidden there is bridged as a gap.
+
+    Raises
+    ------
+    PathDetectionError
+        No tape, a branching or self-crossing tape, a closed loop, or pieces that cannot
+        be joined into one path.
+    """
+    h, w = image.shape[:2]
+    if (w, h) != tuple(camera.image_size):
+        raise ValueError(
+            f"image is {w}x{h} but the camera model is "
+            f"{camera.image_size[0]}x{camera.image_size[1]}"
+        )
+    tape_px = tape_width_px_max(camera, tape.width_m)
+    planes = _planes(image, tape, tape_px)
+    usable = np.ones((h, w), dtype=np.uint8)
+    for poly in exclude_px or []:
+        cv2.fillPoly(usable, [np.round(poly).astype(np.int32).reshape(-1, 1, 2)], 0)
+    # the mask only feeds the topology, so it is made at the topology's resolution
+    scale = settings.topology_scale
+    size_small = (max(1, round(w * scale)), max(1, round(h * scale)))
+    sig_small = cv2.resize(planes.signal, size_small, interpolation=cv2.INTER_AREA)
+    bg_small = cv2.resize(planes.background, size_small, interpolation=cv2.INTER_LINEAR)
+    use_small = cv2.resize(usable, size_small, interpolation=cv2.INTER_NEAREST)
+    strength_small = _strength(sig_small, bg_small, planes.dark)
+    mask = ((strength_small >= tape.contrast) & (use_small > 0)).astype(np.uint8)
+    if cv2.countNonZero(mask) == 0:
+        raise PathDetectionError("no tape found in the image")
+    spur_px = max(6.0, 3.0 * tape_px * scale)
+    chains_px = _skeleton_chains(mask, scale, spur_px)
+    sampler = _Sampler(camera, planes, usable)
+    pieces: list[np.ndarray] = []
+    widths: list[float] = []
+    for pix in chains_px:
+        got, wds = _measure_chain(sampler, pix, camera, tape, settings)
+        pieces.extend(got)
+        widths.extend(wds)
+    lengths = [float(np.sum(np.linalg.norm(np.diff(p, axis=0), axis=1))) for p in pieces]
+    pieces = [p for p, ln in zip(pieces, lengths, strict=True) if ln >= settings.min_fragment_m]
+    if not pieces:
+        raise PathDetectionError("no piece of tape long enough to be a path")
+    width_m = float(np.median(widths)) if widths else tape.width_m
+    level = _tape_level(sampler, pieces)
+    pieces = [_smooth(p, settings.smooth_m / settings.step_m) for p in pieces]
+    path, gap_ends = _assemble(pieces, settings)
+    # extend both ends to where the tape physically ends (thinning eats ~half a width)
+    for at_start in (True, False):
+        out_dir = _end_tangent(path, at_start)
+        end = path[0] if at_start else path[-1]
+        ext = _end_extension(sampler, end, out_dir, tape.width_m, level)
+        if ext > settings.step_m * 0.05:
+            new = end + ext * out_dir
+            path = np.vstack([new, path]) if at_start else np.vstack([path, new])
+    if start_near_xy_m is not None:
+        ref = np.asarray(start_near_xy_m, dtype=np.float64)
+    else:
+        ref = np.zeros(2)
+    if np.linalg.norm(path[-1] - ref) < np.linalg.norm(path[0] - ref):
+        path = path[::-1]
+    out = _resample(path, settings.step_m)
+    length = float(np.sum(np.linalg.norm(np.diff(out, axis=0), axis=1)))
+    out.setflags(write=False)
+    return PathLine(out, length, _gap_intervals(out, gap_ends), width_m)
+
+
+def _tape_level(sampler: _Sampler, pieces: list[np.ndarray]) -> float:
+    """Typical tape strength on the centreline (the 'full' level of the end profile)."""
+    vals = np.concatenate([sampler(p) for p in pieces])
+    vals = vals[np.isfinite(vals)]
+    return float(np.median(vals)) if len(vals) else 1.0
+
+
+def _gap_intervals(
+    path: np.ndarray, gap_ends: list[tuple[np.ndarray, np.ndarray]]
+) -> tuple[tuple[float, float], ...]:
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))])
+    out = []
+    for a, b in gap_ends:
+        sa = float(s[int(np.argmin(np.linalg.norm(path - a, axis=1)))])
+        sb = float(s[int(np.argmin(np.linalg.norm(path - b, axis=1)))])
+        out.append((min(sa, sb), max(sa, sb)))
+    return tuple(sorted(out))
