@@ -16,6 +16,8 @@ from wmrtrack.app.errors import UserError
 from wmrtrack.control.model import RobotParams
 from wmrtrack.control.reference import SpeedProfile
 from wmrtrack.control.types import Gains, Limits
+from wmrtrack.vision.marker import MarkerSpec
+from wmrtrack.vision.path_line import PathSettings, TapeSpec
 
 DATA_DIR = Path(__file__).resolve().parents[1] / "data"
 DEFAULT_CONFIG = DATA_DIR / "default.toml"
@@ -67,6 +69,51 @@ class SimSettings:
 
 
 @dataclass(frozen=True)
+class LiveCamera:
+    """The real camera of `wmrtrack run` (V4L2 device index, /dev/video*, or a URL/file)."""
+
+    device: str = "0"
+    width: int = 1280
+    height: int = 720
+    fps: float = 30.0
+    exposure: float | None = None  # camera units; absent = auto exposure
+    stall_timeout_s: float = 0.1  # no frame for this long = stalled (≈ 3 frame periods)
+
+
+@dataclass(frozen=True)
+class SyntheticCamera:
+    """The renderer standing in for the camera in `wmrtrack sim` and `--camera synthetic`."""
+
+    width: int = 1280
+    height: int = 720
+    fps: float = 30.0
+    position_m: tuple[float, float, float] = (0.65, 0.35, 2.0)  # camera centre over the floor
+    look_at_m: tuple[float, float] = (0.65, 0.65)  # floor point at the image centre
+    focal_px: float = 1100.0
+    distortion: tuple[float, float, float, float, float] = (-0.12, 0.03, 0.0, 0.0, 0.0)
+    noise_sigma: float = 2.0  # "mild" degradation: sensor noise [grey levels]
+    blur_px: float = 0.6  # defocus blur sigma [px]
+    motion_blur: bool = True
+
+
+@dataclass(frozen=True)
+class Recording:
+    image_format: str = "png"  # png: lossless; jpg: smaller
+    jpeg_quality: int = 95
+
+    def __post_init__(self) -> None:
+        if self.image_format not in ("png", "jpg"):
+            raise ValueError(f"image_format must be 'png' or 'jpg', got {self.image_format!r}")
+
+
+@dataclass(frozen=True)
+class Viewer:
+    image_every_n_frames: int = 1  # camera images to the rerun recording: every n-th frame
+    image_scale: float = 0.5  # downscale before JPEG compression
+    jpeg_quality: int = 80
+
+
+@dataclass(frozen=True)
 class Config:
     robot: RobotParams = field(default_factory=RobotParams)
     gains: Gains = field(default_factory=Gains)
@@ -75,6 +122,13 @@ class Config:
     rates: Rates = field(default_factory=Rates)
     safety: Safety = field(default_factory=Safety)
     sim: SimSettings = field(default_factory=SimSettings)
+    marker: MarkerSpec = field(default_factory=MarkerSpec)
+    tape: TapeSpec = field(default_factory=TapeSpec)
+    path_detection: PathSettings = field(default_factory=PathSettings)
+    camera: LiveCamera = field(default_factory=LiveCamera)
+    synthetic: SyntheticCamera = field(default_factory=SyntheticCamera)
+    record: Recording = field(default_factory=Recording)
+    viewer: Viewer = field(default_factory=Viewer)
 
 
 def _build(cls: type, values: Any, where: str) -> Any:
@@ -100,7 +154,11 @@ def _build(cls: type, values: Any, where: str) -> Any:
             continue
         if isinstance(default, float) and isinstance(value, int) and not isinstance(value, bool):
             value = float(value)
-        if type(value) is not type(default):
+        if isinstance(value, list) and (default is None or isinstance(default, tuple)):
+            value = tuple(
+                float(v) if isinstance(v, int) and not isinstance(v, bool) else v for v in value
+            )
+        if default is not None and type(value) is not type(default):
             raise UserError(f"{sub}: expected {type(default).__name__}, got {value!r}")
         kwargs[name] = value
     try:
