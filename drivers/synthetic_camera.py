@@ -1,0 +1,503 @@
+"""Synthetic camera: renders the floor, the taped path, the robot and calibration boards
+through a :class:`~wmrtrack.calibration.camera.CameraModel`, with exact ground truth.
+
+Interface
+---------
+``SyntheticScene(camera, path_xy_m, marker=MarkerSpec(), tape=TapeSpec(),
+degradation=Degradation(), seed=0, robot_body=True, floor_texture=True, body=BodySpec())``
+
+- ``render(pose, t_s, twist=None) -> (image BGR uint8, FrameTruth)``: the robot at ``pose``
+  (None: no robot in view). With ``degradation.motion_blur`` and a ``twist`` the robot is
+  averaged over poses integrated across the exposure, centred on ``t_s``.
+- ``render_board(board, board_pose, t_s=0.0) -> (image, BoardTruth)``: a chessboard or
+  ChArUco board (no robot) on the floor or in the air, see
+  :mod:`wmrtrack.drivers.synthetic_boards`.
+
+``SyntheticCamera(scene, pose_at, fps=30.0, n_frames=...)`` is a ``FrameSource``: frame i is
+taken at t_s = t0_s + i / fps with the robot at ``pose_at(t_s)``; ``Frame.truth`` holds the
+:class:`FrameTruth`.
+
+Conventions
+-----------
+- Floor frame: z up (see calibration/boards.py). Robot frame: origin at the axle midpoint
+  P_o, x forward, y left, z up.
+- Marker: flat, face up, at ``height_m``, its centre at ``offset_m`` in the robot frame and
+  turned by ``yaw_rad``. Seen from above its top edge (ArUco corner 0 → 1) is at the
+  robot's front and runs from the robot's left to its right, so corner 0 is front-left,
+  1 front-right, 2 rear-right, 3 rear-left (:func:`marker_corners_robot`). ``size_m`` is the
+  black square's side; a white quiet zone one cell wide surrounds it.
+- The robot body is a box from the floor up to the marker plane, hiding the tape under it.
+
+How it stays fast (1280×720 in a few ms, benchmarks/bench_renderer.py)
+-----------------------------------------------------------------------
+The floor, its texture and lighting, the tape, and the static brightness gain/gradient are
+rendered once. Per frame only the robot's region is redrawn: its polygons are projected
+exactly (drivers/render_raster.py) and filled 4× supersampled inside their bounding box.
+Blur, noise and JPEG, if asked for, are whole-image operations and cost what OpenCV costs.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from wmrtrack.calibration.boards import BoardSpec, marker_bits
+from wmrtrack.calibration.camera import CameraModel
+from wmrtrack.control.types import Pose, Twist
+from wmrtrack.drivers.interfaces import Frame
+from wmrtrack.drivers.render_raster import Rasteriser
+from wmrtrack.drivers.synthetic_boards import BoardPose, board_polygons, marker_polygons
+
+_TEXEL_M = 0.004  # floor texture resolution [m]
+_TEXTURE_SIZE = 1024  # texels per side of the (wrapping) floor texture tile
+_COARSE_STEP_PX = 16  # floor coordinates are solved exactly on this grid, then interpolated
+_MOTION_SUBFRAMES = 7
+
+
+@dataclass(frozen=True)
+class MarkerSpec:
+    """The robot's ArUco marker (see the module docstring for its orientation)."""
+
+    dictionary: str = "DICT_4X4_50"
+    marker_id: int = 0
+    size_m: float = 0.08
+    height_m: float = 0.15
+    offset_m: tuple[float, float] = (0.0, 0.0)
+    yaw_rad: float = 0.0
+
+
+@dataclass(frozen=True)
+class TapeSpec:
+    """Tape along the path centreline: width [m] and colour (BGR)."""
+
+    width_m: float = 0.019
+    colour_bgr: tuple[int, int, int] = (40, 40, 40)
+
+
+@dataclass(frozen=True)
+class BodySpec:
+    """The robot body box under the marker, in the robot frame [m]."""
+
+    length_m: float = 0.24
+    width_m: float = 0.20
+    centre_m: tuple[float, float] = (0.0, 0.0)
+    top_bgr: tuple[int, int, int] = (120, 95, 80)
+    side_bgr: tuple[int, int, int] = (70, 55, 45)
+
+
+@dataclass(frozen=True)
+class Degradation:
+    """Image degradations; all zero/off gives a clean, noise-free image.
+
+    noise_sigma: Gaussian sensor noise [grey levels]; blur_px: defocus, Gaussian σ [px];
+    motion_blur: average the robot over the exposure ``exposure_s`` [s]; gain: brightness
+    factor; gradient: brightness change from the left to the right edge (0.3 = ±15 %);
+    jpeg_quality: JPEG round trip at this quality, None for none.
+    """
+
+    noise_sigma: float = 0.0
+    blur_px: float = 0.0
+    motion_blur: bool = False
+    exposure_s: float = 1.0 / 60.0
+    gain: float = 1.0
+    gradient: float = 0.0
+    jpeg_quality: int | None = None
+
+
+@dataclass(frozen=True)
+class FrameTruth:
+    """Exact ground truth of one rendered frame.
+
+    ``marker_corners_px`` (4, 2) are the model's projections of the marker's corners in ArUco
+    order; ``marker_visible`` says all four lie inside the image.
+    """
+
+    pose: Pose | None
+    marker_corners_px: np.ndarray | None
+    marker_corners_floor_m: np.ndarray | None
+    marker_visible: bool
+    path_centreline_m: np.ndarray | None
+    t_s: float
+
+
+@dataclass(frozen=True)
+class BoardTruth:
+    """Exact projections (N, 2) of a board's corners (its ``object_points()`` order)."""
+
+    corners_px: np.ndarray
+    object_points_m: np.ndarray
+    in_image: np.ndarray  # (N,) bool
+    pose: BoardPose = field(compare=False)
+
+
+def robot_to_floor(pose: Pose, points_robot_m: np.ndarray) -> np.ndarray:
+    """Robot-frame points (N, 3) → floor frame (N, 3) at ``pose``."""
+    c, s = math.cos(pose.heading_rad), math.sin(pose.heading_rad)
+    p = np.asarray(points_robot_m, dtype=np.float64)
+    out = np.empty_like(p)
+    out[:, 0] = pose.x_m + c * p[:, 0] - s * p[:, 1]
+    out[:, 1] = pose.y_m + s * p[:, 0] + c * p[:, 1]
+    out[:, 2] = p[:, 2]
+    return out
+
+
+def marker_corners_robot(marker: MarkerSpec) -> np.ndarray:
+    """The marker's four corners (4, 3) in the robot frame, ArUco order."""
+    h = marker.size_m / 2.0
+    local = np.array([[h, h], [h, -h], [-h, -h], [-h, h]])  # front-left, front-right, ...
+    c, s = math.cos(marker.yaw_rad), math.sin(marker.yaw_rad)
+    xy = local @ np.array([[c, s], [-s, c]]) + np.asarray(marker.offset_m)
+    return np.column_stack([xy, np.full(4, marker.height_m)])
+
+
+def marker_corners_floor(marker: MarkerSpec, pose: Pose) -> np.ndarray:
+    """The marker's four corners (4, 3) in the floor frame at ``pose``, ArUco order."""
+    return robot_to_floor(pose, marker_corners_robot(marker))
+
+
+def _periodic_texture(rng: np.random.Generator, n: int) -> np.ndarray:
+    """Floor albedo factor around 1: fine grain plus large blotches, seamless when tiled.
+
+    Filtered in the Fourier domain so that it wraps without seams.
+    """
+    f = np.fft.fftfreq(n)
+    f2 = f[:, None] ** 2 + f[None, :] ** 2
+
+    def band(sigma_texels: float) -> np.ndarray:
+        spectrum = np.fft.fft2(rng.standard_normal((n, n)))
+        field = np.fft.ifft2(spectrum * np.exp(-2.0 * (math.pi * sigma_texels) ** 2 * f2)).real
+        return field / field.std()
+
+    return (1.0 + 0.05 * band(1.0) + 0.06 * band(40.0)).astype(np.float32)
+
+
+def _resample_polyline(xy: np.ndarray, step_m: float) -> np.ndarray:
+    seg = np.linalg.norm(np.diff(xy, axis=0), axis=1)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    n = max(2, math.ceil(s[-1] / step_m) + 1)
+    t = np.linspace(0.0, s[-1], n)
+    # keep the original vertices so corners stay sharp
+    t = np.union1d(t, s)
+    return np.column_stack([np.interp(t, s, xy[:, 0]), np.interp(t, s, xy[:, 1])])
+
+
+class SyntheticScene:
+    """A fixed camera over a textured floor with a taped path; renders the robot on demand."""
+
+    def __init__(
+        self,
+        camera: CameraModel,
+        path_xy_m: np.ndarray | None = None,
+        marker: MarkerSpec | None = None,
+        tape: TapeSpec | None = None,
+        degradation: Degradation | None = None,
+        seed: int = 0,
+        robot_body: bool = True,
+        floor_texture: bool = True,
+        body: BodySpec | None = None,
+    ) -> None:
+        self.camera = camera
+        self.marker = marker or MarkerSpec()
+        self.tape = tape or TapeSpec()
+        self.degradation = degradation or Degradation()
+        self.body = body or BodySpec()
+        self.robot_body = robot_body
+        self.seed = seed
+        self.path_xy_m = None
+        if path_xy_m is not None:
+            path = np.asarray(path_xy_m, dtype=np.float64)
+            if path.ndim != 2 or path.shape[1] != 2 or len(path) < 2:
+                raise ValueError(f"path_xy_m must be (N>=2, 2), got shape {path.shape}")
+            self.path_xy_m = path
+            self.path_xy_m.setflags(write=False)
+        self.raster = Rasteriser(camera)
+        w, h = camera.image_size
+        self._rng = np.random.default_rng(seed)
+        self._albedo = self._render_floor(floor_texture)
+        self._light = self._brightness_map((h, w))
+        self._background = self._apply_light(self._albedo, self._light)
+        self._marker_polys_robot = marker_polygons(
+            self.marker.dictionary, self.marker.marker_id, marker_corners_robot(self.marker)
+        )
+        marker_bits(self.marker.dictionary, self.marker.marker_id)  # validates id early
+
+    # ------------------------------------------------------------- static parts
+    def _floor_coordinates(self) -> tuple[np.ndarray, np.ndarray]:
+        """Floor (x, y) [m] of every pixel (float32 maps), NaN above the horizon."""
+        cam = self.camera
+        w, h = cam.image_size
+        gx = np.arange(0, w + _COARSE_STEP_PX, _COARSE_STEP_PX, dtype=np.float64)
+        gy = np.arange(0, h + _COARSE_STEP_PX, _COARSE_STEP_PX, dtype=np.float64)
+        u, v = np.meshgrid(gx, gy)
+        pts = cam.intersect_plane(np.column_stack([u.ravel(), v.ravel()]), 0.0)
+        far = 50.0  # [m] pixels seeing the floor farther away than this are "sky"
+        xy = pts[:, :2].reshape(len(gy), len(gx), 2)
+        bad = ~np.isfinite(xy).all(axis=2) | (
+            np.linalg.norm(xy - cam.camera_centre_m[:2], axis=2) > far
+        )
+        xy[bad] = np.nan
+        # the coarse grid is exact; bilinear in between is far finer than a floor texel
+        coarse = xy.astype(np.float32)
+        map_x = np.broadcast_to(np.arange(w, dtype=np.float32) / _COARSE_STEP_PX, (h, w))
+        map_y = np.broadcast_to(np.arange(h, dtype=np.float32)[:, None] / _COARSE_STEP_PX, (h, w))
+        fine = cv2.remap(
+            coarse, np.ascontiguousarray(map_x), np.ascontiguousarray(map_y), cv2.INTER_LINEAR
+        )
+        return fine[..., 0], fine[..., 1]
+
+    def _render_floor(self, textured: bool) -> np.ndarray:
+        cam = self.camera
+        w, h = cam.image_size
+        fx, fy = self._floor_coordinates()
+        sky = ~np.isfinite(fx)
+        fx = np.where(sky, 0.0, fx).astype(np.float32)
+        fy = np.where(sky, 0.0, fy).astype(np.float32)
+        base = np.array([178.0, 186.0, 194.0], np.float32)
+        shade = np.ones((h, w), np.float32)
+        if textured:
+            tex = _periodic_texture(self._rng, _TEXTURE_SIZE)
+            shade *= cv2.remap(
+                tex, fx / _TEXEL_M, fy / _TEXEL_M, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP
+            )
+        # scene lighting: a lamp beside the camera, brightest under it
+        centre = cam.camera_centre_m
+        r2 = (fx - centre[0] - 0.7) ** 2 + (fy - centre[1] - 0.4) ** 2
+        shade *= 1.0 - 0.25 * np.minimum(r2 / (3.0 * centre[2]) ** 2, 1.0)
+        img = shade[..., None] * base
+        if self.path_xy_m is not None:
+            alpha = self._tape_coverage((h, w))
+            tape = shade[..., None] * np.asarray(self.tape.colour_bgr, np.float32)
+            img = img * (1.0 - alpha[..., None]) + tape * alpha[..., None]
+        img[sky] = (90.0, 90.0, 90.0)  # a wall, where the view rises above the floor
+        return np.clip(img + 0.5, 0, 255).astype(np.uint8)
+
+    def _tape_coverage(self, shape: tuple[int, int]) -> np.ndarray:
+        """Area coverage of the tape, from one quad per short piece of centreline."""
+        path = _resample_polyline(self.path_xy_m, 0.01)
+        d = np.diff(path, axis=0)
+        seg_n = np.column_stack([-d[:, 1], d[:, 0]]) / np.linalg.norm(d, axis=1, keepdims=True)
+        half = self.tape.width_m / 2.0
+        quads = []
+        for i in range(len(d)):
+            a, b, n = path[i], path[i + 1], seg_n[i] * half
+            quads.append(np.array([[*(a - n), 0], [*(b - n), 0], [*(b + n), 0], [*(a + n), 0]]))
+        # round joins: a disc at every interior vertex closes the gaps at bends
+        ang = np.linspace(0.0, 2 * math.pi, 24, endpoint=False)
+        disc = np.column_stack([np.cos(ang), np.sin(ang)]) * half
+        turn = np.abs(np.cross(d[:-1], d[1:])) / (
+            np.linalg.norm(d[:-1], axis=1) * np.linalg.norm(d[1:], axis=1)
+        )
+        for i in np.nonzero(turn > 1e-3)[0]:
+            p = path[i + 1] + disc
+            quads.append(np.column_stack([p, np.zeros(len(p))]))
+        outlines = [o for q in quads if (o := self.raster.outline_px(q)) is not None]
+        return self.raster.coverage(outlines, shape)
+
+    def _brightness_map(self, shape: tuple[int, int]) -> np.ndarray | None:
+        g = self.degradation
+        if g.gain == 1.0 and g.gradient == 0.0:
+            return None
+        h, w = shape
+        ramp = np.linspace(-0.5, 0.5, w, dtype=np.float32) * g.gradient
+        return np.broadcast_to((g.gain * (1.0 + ramp))[None, :, None], (h, w, 1))
+
+    def _apply_light(self, img: np.ndarray, light: np.ndarray | None, x0: int = 0, y0: int = 0):
+        if light is None:
+            return img.copy()
+        h, w = img.shape[:2]
+        factor = light[y0 : y0 + h, x0 : x0 + w]
+        return np.clip(img.astype(np.float32) * factor + 0.5, 0, 255).astype(np.uint8)
+
+    # ------------------------------------------------------------- robot
+    def robot_polygons(self, pose: Pose) -> list[tuple[np.ndarray, tuple]]:
+        """The robot at ``pose`` as floor-frame polygons in paint order."""
+        polys: list[tuple[np.ndarray, tuple]] = []
+        if self.robot_body:
+            b = self.body
+            hl, hw = b.length_m / 2.0, b.width_m / 2.0
+            cx, cy = b.centre_m
+            top_z = self.marker.height_m
+            foot = np.array(
+                [[cx + hl, cy + hw], [cx + hl, cy - hw], [cx - hl, cy - hw], [cx - hl, cy + hw]]
+            )
+            bottom = robot_to_floor(pose, np.column_stack([foot, np.zeros(4)]))
+            top = robot_to_floor(pose, np.column_stack([foot, np.full(4, top_z)]))
+            centre = self.camera.camera_centre_m
+            sides = []
+            for i in range(4):
+                j = (i + 1) % 4
+                face = np.array([bottom[i], bottom[j], top[j], top[i]])
+                mid = face.mean(axis=0)
+                outward = mid - np.array([*top[:, :2].mean(axis=0), mid[2]])
+                facing = float(np.dot(outward, centre - mid))
+                sides.append((facing, face))
+            for _, face in sorted(sides, key=lambda s: s[0]):  # back faces first
+                polys.append((face, b.side_bgr))
+            polys.append((top, b.top_bgr))
+        polys += [(robot_to_floor(pose, p), c) for p, c in self._marker_polys_robot]
+        return polys
+
+    def _truth(self, pose: Pose | None, t_s: float) -> FrameTruth:
+        if pose is None:
+            return FrameTruth(None, None, None, False, self.path_xy_m, t_s)
+        corners_floor = marker_corners_floor(self.marker, pose)
+        px = self.camera.project(corners_floor)
+        w, h = self.camera.image_size
+        visible = bool(
+            np.isfinite(px).all()
+            and (px[:, 0] >= 0).all()
+            and (px[:, 0] <= w - 1).all()
+            and (px[:, 1] >= 0).all()
+            and (px[:, 1] <= h - 1).all()
+        )
+        return FrameTruth(pose, px, corners_floor, visible, self.path_xy_m, t_s)
+
+    def render(
+        self, pose: Pose | None, t_s: float = 0.0, twist: Twist | None = None
+    ) -> tuple[np.ndarray, FrameTruth]:
+        """The frame with the robot at ``pose`` (None: empty floor), and its ground truth."""
+        img = self._background.copy()
+        if pose is not None:
+            poses = [pose]
+            g = self.degradation
+            if g.motion_blur and twist is not None:
+                poses = _exposure_poses(pose, twist, g.exposure_s, _MOTION_SUBFRAMES)
+            self._draw_objects(img, [self.robot_polygons(p) for p in poses])
+        return self._degrade(img, t_s), self._truth(pose, t_s)
+
+    def render_board(
+        self, board: BoardSpec, pose: BoardPose, t_s: float = 0.0
+    ) -> tuple[np.ndarray, BoardTruth]:
+        """A calibration board at ``pose`` over the empty floor, and its exact corners."""
+        img = self._background.copy()
+        polys = [(pose.to_floor(p), c) for p, c in board_polygons(board)]
+        self._draw_objects(img, [polys])
+        obj = board.object_points()
+        px = self.camera.project(pose.to_floor(obj))
+        w, h = self.camera.image_size
+        inside = (
+            np.isfinite(px).all(axis=1)
+            & (px[:, 0] >= 0)
+            & (px[:, 0] <= w - 1)
+            & (px[:, 1] >= 0)
+            & (px[:, 1] <= h - 1)
+        )
+        return self._degrade(img, t_s), BoardTruth(px, obj, inside, pose)
+
+    def _draw_objects(self, img: np.ndarray, polygon_sets: list[list]) -> None:
+        """Paint one object (or its motion-blur copies, averaged) over the albedo."""
+        outlines = []
+        for polys in polygon_sets:
+            outlines.append(
+                [(o, c) for p, c in polys if (o := self.raster.outline_px(p)) is not None]
+            )
+        roi = self.raster.bounds(o for group in outlines for o, _ in group)
+        if roi is None:
+            return
+        h, w = img.shape[:2]
+        x0, y0 = max(0, roi[0] - 1), max(0, roi[1] - 1)
+        x1, y1 = min(w, roi[2] + 1), min(h, roi[3] + 1)
+        if x1 <= x0 or y1 <= y0:
+            return
+        ss = self.raster.supersample
+        albedo = self._albedo[y0:y1, x0:x1]
+        fine0 = np.repeat(np.repeat(albedo, ss, axis=0), ss, axis=1)
+        acc = None
+        for group in outlines:
+            fine = fine0.copy()
+            for o, colour in group:
+                pts = self.raster.fine_outline(o, (x0, y0))
+                cv2.fillPoly(fine, [pts], colour, cv2.LINE_8, 8)
+            small = cv2.resize(fine, (x1 - x0, y1 - y0), interpolation=cv2.INTER_AREA)
+            if len(outlines) == 1:
+                acc = small
+            else:
+                acc = small.astype(np.float32) if acc is None else acc + small
+        if len(outlines) > 1:
+            acc = np.clip(acc / len(outlines) + 0.5, 0, 255).astype(np.uint8)
+        img[y0:y1, x0:x1] = self._apply_light(acc, self._light, x0, y0)
+
+    # ------------------------------------------------------------- degradations
+    def _degrade(self, img: np.ndarray, t_s: float) -> np.ndarray:
+        g = self.degradation
+        if g.blur_px > 0:
+            img = cv2.GaussianBlur(img, (0, 0), g.blur_px)
+        if g.noise_sigma > 0:
+            # seeded per frame from the time, so a frame is the same however it is reached
+            frame_seed = (self.seed * 1_000_003 + round(t_s * 1e6)) & 0x7FFFFFFF
+            cv2.setRNGSeed(frame_seed)
+            noise = np.empty(img.shape, np.int16)
+            cv2.randn(noise, 0.0, g.noise_sigma)
+            img = cv2.add(img, noise, dtype=cv2.CV_8U)
+        if g.jpeg_quality is not None:
+            _ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, int(g.jpeg_quality)])
+            img = cv2.imdecode(buf, cv2.IMREAD_COLOR)
+        return img
+
+
+def _exposure_poses(pose: Pose, twist: Twist, exposure_s: float, n: int) -> list[Pose]:
+    """Poses across an exposure centred on ``pose``, moving with a constant ``twist``."""
+    out = []
+    for dt in np.linspace(-exposure_s / 2.0, exposure_s / 2.0, n):
+        dphi = twist.omega_radps * dt
+        heading = pose.heading_rad + dphi
+        mid = pose.heading_rad + dphi / 2.0  # midpoint rule along the arc
+        dist = twist.v_mps * dt
+        out.append(Pose(pose.x_m + dist * math.cos(mid), pose.y_m + dist * math.sin(mid), heading))
+    return out
+
+
+class SyntheticCamera:
+    """A ``FrameSource`` over a :class:`SyntheticScene` and a pose trajectory.
+
+    ``pose_at(t_s)`` gives the robot's pose (or None) at time t_s; frame i is at
+    ``t0_s + i / fps``. The source ends after ``n_frames`` frames (None: never).
+    """
+
+    def __init__(
+        self,
+        scene: SyntheticScene,
+        pose_at: Callable[[float], Pose | None],
+        fps: float = 30.0,
+        n_frames: int | None = None,
+        t0_s: float = 0.0,
+    ) -> None:
+        if not fps > 0:
+            raise ValueError(f"fps must be positive, got {fps}")
+        self.scene = scene
+        self.pose_at = pose_at
+        self.fps = fps
+        self.n_frames = n_frames
+        self.t0_s = t0_s
+        self._index = 0
+        self._closed = False
+
+    def read(self) -> Frame | None:
+        if self._closed or (self.n_frames is not None and self._index >= self.n_frames):
+            return None
+        t_s = self.t0_s + self._index / self.fps
+        pose = self.pose_at(t_s)
+        twist = None
+        if pose is not None and self.scene.degradation.motion_blur:
+            twist = _twist_between(self.pose_at(t_s - 1e-3), self.pose_at(t_s + 1e-3), 2e-3)
+        image, truth = self.scene.render(pose, t_s, twist)
+        frame = Frame(image=image, t_s=t_s, index=self._index, truth=truth)
+        self._index += 1
+        return frame
+
+    def close(self) -> None:
+        self._closed = True
+
+
+def _twist_between(a: Pose | None, b: Pose | None, dt_s: float) -> Twist | None:
+    if a is None or b is None:
+        return None
+    dx, dy = b.x_m - a.x_m, b.y_m - a.y_m
+    heading = (a.heading_rad + b.heading_rad) / 2.0
+    v = (dx * math.cos(heading) + dy * math.sin(heading)) / dt_s
+    dphi = math.remainder(b.heading_rad - a.heading_rad, 2 * math.pi)
+    return Twist(v, dphi / dt_s)
