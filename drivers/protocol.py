@@ -1,6 +1,6 @@
 """The STM32 link codec (docs/protocol.md): frames, CRC and messages. Pure: no I/O, no clock.
 
-A frame on the wire is ``COBS(header | payload | crc) 0x00`` where the header is
+A frame on the wire is ``0x00 COBS(header | payload | crc) 0x00`` where the header is
 ``version u8, type u8, seq u16, length u8``, the CRC is CRC-16/CCITT-FALSE (poly 0x1021,
 init 0xFFFF; ``binascii.crc_hqx``) over header and payload, and everything is little-endian.
 The same codec in C lives in firmware/wmr_link.c; tests/data/protocol_vectors.json holds the
@@ -118,11 +118,15 @@ class Frame:
 
 
 def encode_frame(msg_type: int, seq: int, payload: bytes, version: int = PROTOCOL_VERSION) -> bytes:
-    """The wire bytes of one frame, COBS-encoded and ending in the 0x00 delimiter."""
+    """The wire bytes of one frame: 0x00, the COBS-encoded frame, 0x00.
+
+    The leading delimiter costs a byte and buys resynchronisation: whatever noise preceded
+    the frame ends at it, so line noise can cost at most the frames it overlaps.
+    """
     if len(payload) > MAX_PAYLOAD:
         raise ProtocolError(f"payload of {len(payload)} bytes exceeds {MAX_PAYLOAD}")
     body = _HEADER.pack(version, msg_type, seq & 0xFFFF, len(payload)) + payload
-    return cobs_encode(body + _CRC.pack(crc16(body))) + b"\x00"
+    return b"\x00" + cobs_encode(body + _CRC.pack(crc16(body))) + b"\x00"
 
 
 def parse_frame(block: bytes) -> Frame:
