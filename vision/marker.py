@@ -8,10 +8,12 @@ give the marker centre and, by a rigid fit of the known square, its heading; the
 turns that into the axle-centre pose P_o of the paper (the tracking point P = P_o + d·(cos φ,
 sin φ), eq. 15, is the control core's business).
 
-Conventions: the marker's own axes are OpenCV's (x toward the printed image's right, y toward
-its top, z out of the face = floor up). ``yaw_offset_rad`` is the robot heading minus the
-marker x-axis heading; ``offset_xy_m`` is the marker centre in the robot frame (x forward,
-y left) relative to P_o.
+Conventions (shared with drivers/synthetic_camera.py): the marker lies face up with the top
+edge of the printed image (ArUco corner 0 → 1) at the robot's front, so corner 0 is
+front-left, 1 front-right, 2 rear-right, 3 rear-left; the marker's *heading* is the direction
+its top points. ``offset_m`` is the marker centre in the robot frame (x forward, y left)
+relative to P_o, and ``yaw_rad`` turns the marker in that frame (robot heading = marker
+heading − yaw_rad).
 """
 
 from __future__ import annotations
@@ -31,8 +33,9 @@ class MarkerError(ValueError):
     """A marker specification that cannot be used (unknown dictionary, bad id or size)."""
 
 
-# corner order of cv2.aruco (TL, TR, BR, BL of the printed image) in the marker frame [unit]
-_UNIT_SQUARE = np.array([[-0.5, 0.5], [0.5, 0.5], [0.5, -0.5], [-0.5, -0.5]])
+# cv2.aruco's corners (TL, TR, BR, BL of the printed image) in a frame whose x is the
+# marker's heading (its top) and y its left: front-left, front-right, rear-right, rear-left
+_UNIT_SQUARE = np.array([[0.5, 0.5], [0.5, -0.5], [-0.5, -0.5], [-0.5, 0.5]])
 
 # flags a detection can carry; the caller decides what to do with a flagged pose
 FLAG_POSITION_JUMP = "position_jump"
@@ -58,26 +61,26 @@ class MarkerSpec:
         Side of the black square (outer edge of the border) [m].
     height_m
         Height of the marker face above the floor [m].
-    offset_xy_m
+    offset_m
         Marker centre in the robot frame (x forward, y left) relative to the axle centre [m].
-    yaw_offset_rad
-        Robot heading minus the heading of the marker's x-axis [rad].
+    yaw_rad
+        The marker's turn in the robot frame: robot heading = marker heading − yaw_rad.
     """
 
     dictionary: str = "DICT_4X4_50"
     marker_id: int = 0
     size_m: float = 0.08
     height_m: float = 0.15
-    offset_xy_m: tuple[float, float] = (0.0, 0.0)
-    yaw_offset_rad: float = 0.0
+    offset_m: tuple[float, float] = (0.0, 0.0)
+    yaw_rad: float = 0.0
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.size_m) and self.size_m > 0.0):
             raise MarkerError(f"marker size must be > 0 m, got {self.size_m!r}")
         if not (math.isfinite(self.height_m) and self.height_m >= 0.0):
             raise MarkerError(f"marker height must be ≥ 0 m, got {self.height_m!r}")
-        if not all(math.isfinite(v) for v in self.offset_xy_m) or len(self.offset_xy_m) != 2:
-            raise MarkerError(f"marker offset must be two finite numbers, got {self.offset_xy_m}")
+        if len(self.offset_m) != 2 or not all(math.isfinite(v) for v in self.offset_m):
+            raise MarkerError(f"marker offset must be two finite numbers, got {self.offset_m}")
         dictionary = aruco_dictionary(self.dictionary)
         n_ids = dictionary.bytesList.shape[0]
         if not 0 <= self.marker_id < n_ids:
@@ -129,7 +132,7 @@ class MarkerDetection:
     ``corners_px`` (4, 2) are the refined corners in distorted image pixels (ArUco order
     TL, TR, BR, BL of the printed marker); ``corners_floor_m`` (4, 3) the same corners on the
     plane z = h; ``centre_m`` the marker centre (x, y) on that plane; ``marker_heading_rad``
-    the heading of the marker's x-axis.
+    the direction the marker's top points.
     """
 
     marker_id: int
@@ -163,7 +166,8 @@ def fit_square(corners_xy_m: np.ndarray, size_m: float) -> tuple[np.ndarray, flo
 
     Returns
     -------
-    centre (2,) [m], heading of the marker x-axis [rad], RMS corner residual [m].
+    centre (2,) [m], marker heading (the direction its top points) [rad], RMS corner
+    residual [m].
 
     .. math:: \\theta = \\operatorname{atan2}\\Big(\\sum_i m_i \\times q_i,
               \\sum_i m_i \\cdot q_i\\Big)
@@ -188,9 +192,9 @@ def robot_pose_from_marker(
     centre_xy_m: np.ndarray, marker_heading_rad: float, spec: MarkerSpec
 ) -> Pose:
     """Axle-centre pose P_o from the marker centre and heading and the mount offset."""
-    heading = wrap_angle(marker_heading_rad + spec.yaw_offset_rad)
+    heading = wrap_angle(marker_heading_rad - spec.yaw_rad)
     c, s = math.cos(heading), math.sin(heading)
-    ox, oy = spec.offset_xy_m
+    ox, oy = spec.offset_m
     # marker centre = P_o + R(φ)·offset
     x = float(centre_xy_m[0]) - (c * ox - s * oy)
     y = float(centre_xy_m[1]) - (s * ox + c * oy)

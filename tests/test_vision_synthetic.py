@@ -1,0 +1,182 @@
+"""Marker pose and path centreline against the synthetic renderer's exact ground truth.
+
+Setups span the issue's range (camera 1.5–3 m, tilt 0–30°, real distortion, poses over the
+whole view to within 30 px of the border); the bounds of issue 4 are asserted on clean and
+mild images, medium and hard are printed (benchmarks/bench_vision.py prints the full
+table). Lenses: the focal length grows with the height so the floor seen stays ~2–3 m wide,
+as one would choose it; the marker is then 25–60 px wide.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from wmrtrack.calibration.camera import CameraModel
+from wmrtrack.control.path import Arc, Line, ReferencePath
+from wmrtrack.control.types import Pose, wrap_angle
+from wmrtrack.drivers.synthetic_camera import Degradation, SyntheticScene
+from wmrtrack.drivers.synthetic_camera import MarkerSpec as SceneMarker
+from wmrtrack.vision.marker import MarkerDetector, MarkerSpec
+from wmrtrack.vision.path_line import detect_path, robot_exclusion_px
+
+LEVELS = {
+    "clean": Degradation(),
+    "mild": Degradation(noise_sigma=2.0, blur_px=0.6),
+    "medium": Degradation(noise_sigma=4.0, blur_px=1.0, gradient=0.3, jpeg_quality=90),
+    "hard": Degradation(noise_sigma=8.0, blur_px=1.4, gradient=0.5, gain=0.7, jpeg_quality=75),
+}
+
+# (height m, tilt deg, distortion, focal px)
+SETUPS = {
+    "1.5m-down": (1.5, 0.0, (-0.28, 0.09, 0.0005, -0.0005, -0.01), 800.0),
+    "2.2m-15deg": (2.2, 15.0, (-0.30, 0.10, 0.001, -0.001, 0.0), 1000.0),
+    "3m-30deg": (3.0, 30.0, (-0.25, 0.08, 0.0, 0.0, 0.0), 1300.0),
+}
+ROBOT_RADIUS_M = 0.17  # circumscribes the renderer's 0.24 × 0.20 m body, with margin
+
+
+def make_camera(setup: str) -> CameraModel:
+    height, tilt_deg, dist, focal = SETUPS[setup]
+    tilt = math.radians(tilt_deg)
+    # look at the floor origin
+    return CameraModel.looking_at(
+        (0.0, -height * math.tan(tilt), height), tilt_rad=tilt, dist_coeffs=dist, focal_px=focal
+    )
+
+
+def view_path(camera: CameraModel) -> ReferencePath:
+    """An S-shaped path scaled to lie inside the central ~70 % of the view."""
+    w, h = camera.image_size
+    box = camera.intersect_plane(
+        np.array([[0.2 * w, 0.8 * h], [0.8 * w, 0.8 * h], [0.2 * w, 0.2 * h], [0.8 * w, 0.2 * h]])
+    )
+    span_x = min(box[1, 0] - box[0, 0], box[3, 0] - box[2, 0])
+    span_y = min(box[2, 1] - box[0, 1], box[3, 1] - box[1, 1])
+    k = min(span_x / 1.0, span_y / 0.8)
+    x0, y0 = float(box[:, 0].mean()) - 0.5 * k, float(box[:, 1].mean()) - 0.4 * k
+    return ReferencePath.from_segments(
+        (x0, y0),
+        0.0,
+        [Line(0.25 * k), Arc(0.3 * k, math.pi / 2), Arc(0.25 * k, -math.pi / 2), Line(0.2 * k)],
+    )
+
+
+def poses_over_view(camera: CameraModel, n: int, seed: int) -> list[Pose]:
+    """Marker centres spread over the image, a third of them near a border (≤ 30 px)."""
+    rng = np.random.default_rng(seed)
+    w, h = camera.image_size
+    out = []
+    while len(out) < n:
+        if len(out) % 3 == 0:
+            side = rng.integers(4)
+            u = rng.uniform(30, w - 30) if side < 2 else (45.0 if side == 2 else w - 45.0)
+            v = rng.uniform(30, h - 30) if side >= 2 else (45.0 if side == 0 else h - 45.0)
+        else:
+            u, v = rng.uniform(60, w - 60), rng.uniform(60, h - 60)
+        p = camera.intersect_plane(np.array([[u, v]]), 0.15)[0]
+        out.append(Pose(float(p[0]), float(p[1]), float(rng.uniform(-math.pi, math.pi))))
+    return out
+
+
+def marker_errors(setup: str, level: str, n: int, seed: int = 0):
+    camera = make_camera(setup)
+    scene = SyntheticScene(camera, None, marker=SceneMarker(), degradation=LEVELS[level], seed=seed)
+    detector = MarkerDetector(camera, MarkerSpec())
+    pos, head, missed, visible = [], [], 0, 0
+    for i, pose in enumerate(poses_over_view(camera, n, seed)):
+        image, truth = scene.render(pose, t_s=i / 30.0)
+        if not truth.marker_visible:
+            continue
+        visible += 1
+        det = detector.detect(image, t_s=i / 30.0)
+        if det is None:
+            missed += 1
+            continue
+        pos.append(math.hypot(det.pose.x_m - pose.x_m, det.pose.y_m - pose.y_m))
+        head.append(abs(wrap_angle(det.pose.heading_rad - pose.heading_rad)))
+    return np.array(pos), np.degrees(np.array(head)), missed, visible
+
+
+@pytest.mark.parametrize("setup", list(SETUPS))
+@pytest.mark.parametrize("level", ["clean", "mild"])
+def test_marker_pose_accuracy(setup: str, level: str) -> None:
+    pos, head, missed, visible = marker_errors(setup, level, n=9)
+    assert visible >= 6
+    assert missed == 0
+    assert pos.mean() <= 0.5e-3 and pos.max() <= 2e-3, pos
+    assert head.mean() <= 0.3 and head.max() <= 1.0, head
+
+
+@pytest.mark.parametrize("setup", list(SETUPS))
+@pytest.mark.parametrize("level", ["medium", "hard"])
+def test_marker_pose_degraded_reported(setup: str, level: str, capsys) -> None:
+    pos, head, missed, visible = marker_errors(setup, level, n=6, seed=1)
+    with capsys.disabled():
+        print(
+            f"\n[marker {setup} {level}] detected {visible - missed}/{visible}, "
+            f"pos mean {1e3 * pos.mean():.3f} max {1e3 * pos.max():.3f} mm, "
+            f"heading mean {head.mean():.3f} max {head.max():.3f} deg"
+        )
+    if level == "medium":
+        assert missed == 0  # issue: detected in every clean/mild/medium frame
+    assert len(pos) > 0
+
+
+@pytest.mark.parametrize("setup", list(SETUPS))
+def test_no_detection_without_marker(setup: str) -> None:
+    camera = make_camera(setup)
+    scene = SyntheticScene(camera, view_path(camera).points_m, degradation=LEVELS["mild"])
+    image, _ = scene.render(None)
+    assert MarkerDetector(camera).detect(image, t_s=0.0) is None
+
+
+def path_errors(setup: str, level: str, robot_s_frac: float | None):
+    camera = make_camera(setup)
+    path = view_path(camera)
+    scene = SyntheticScene(camera, path.points_m, degradation=LEVELS[level], seed=3)
+    exclude, start = [], None
+    pose = None
+    if robot_s_frac is not None:
+        p = path.at(robot_s_frac * path.length_m)
+        pose = Pose(p.x_m, p.y_m, p.heading_rad)
+    image, _ = scene.render(pose)
+    if pose is not None:
+        det = MarkerDetector(camera).detect(image, t_s=0.0)
+        assert det is not None
+        exclude = [robot_exclusion_px(camera, det.centre_m, ROBOT_RADIUS_M, 0.15)]
+        start = (det.pose.x_m, det.pose.y_m)
+    line = detect_path(image, camera, start_near_xy_m=start, exclude_px=exclude)
+    dist = path.distance_to(line.points_m[:, 0], line.points_m[:, 1])
+    return path, line, dist
+
+
+@pytest.mark.parametrize("setup", list(SETUPS))
+@pytest.mark.parametrize("level", ["clean", "mild"])
+def test_path_centreline_with_robot_on_tape(setup: str, level: str) -> None:
+    path, line, dist = path_errors(setup, level, robot_s_frac=0.45)
+    assert dist.mean() <= 1e-3 and dist.max() <= 3e-3, (dist.mean(), dist.max())
+    assert abs(line.length_m / path.length_m - 1.0) <= 0.01
+    assert len(line.gaps_m) == 1  # the stretch under the robot, bridged
+    steps = np.linalg.norm(np.diff(line.points_m, axis=0), axis=1)
+    assert np.allclose(steps, 0.005, atol=0.0005)
+
+
+@pytest.mark.parametrize("setup", list(SETUPS))
+def test_path_starts_at_the_end_nearest_the_robot(setup: str) -> None:
+    path, line, _ = path_errors(setup, "clean", robot_s_frac=0.9)
+    end = path.at(path.length_m)
+    assert math.hypot(line.points_m[0, 0] - end.x_m, line.points_m[0, 1] - end.y_m) < 0.02
+
+
+@pytest.mark.parametrize("level", ["medium", "hard"])
+def test_path_degraded_reported(level: str, capsys) -> None:
+    path, line, dist = path_errors("2.2m-15deg", level, robot_s_frac=0.45)
+    with capsys.disabled():
+        print(
+            f"\n[path 2.2m-15deg {level}] mean {1e3 * dist.mean():.2f} max "
+            f"{1e3 * dist.max():.2f} mm, length {100 * (line.length_m / path.length_m - 1):+.2f} %"
+        )
+    assert dist.mean() < 5e-3
