@@ -1,0 +1,185 @@
+"""`wmrtrack detect`: the robot's pose and the taped path in one image, as JSON.
+
+Exit codes: 0 marker found; 2 bad input (unreadable image or calibration, size mismatch,
+bad option); 3 no marker (the JSON is still printed, with ``"robot": null``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from wmrtrack.app.errors import UserError
+from wmrtrack.calibration.calib_file import load_calibration
+from wmrtrack.calibration.errors import CalibrationError
+from wmrtrack.vision.marker import MarkerDetection, MarkerDetector, MarkerError, MarkerSpec
+from wmrtrack.vision.path_line import (
+    PathDetectionError,
+    PathLine,
+    PathSettings,
+    TapeSpec,
+    detect_path,
+    robot_exclusion_px,
+)
+
+EXIT_NO_MARKER = 3
+ROBOT_RADIUS_M = 0.17  # [m] the body hidden from the tape search around the marker
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "detect",
+        help="robot pose and taped path in one image, as JSON",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("image", type=Path, help="the camera image (any format OpenCV reads)")
+    p.add_argument("--calib", type=Path, required=True, help="calibration file (with floor)")
+    p.add_argument("--config", type=Path, help="TOML config ([marker], [tape] sections)")
+    p.add_argument("--marker-dict", help="ArUco dictionary (default DICT_4X4_50)")
+    p.add_argument("--marker-id", type=int, help="marker id (default 0)")
+    p.add_argument("--marker-size", type=float, help="marker side [m] (default 0.08)")
+    p.add_argument("--marker-height", type=float, help="marker height [m] (default 0.15)")
+    p.add_argument(
+        "--robot-radius",
+        type=float,
+        default=ROBOT_RADIUS_M,
+        help=f"radius hidden from the tape search around the robot [m] (default {ROBOT_RADIUS_M})",
+    )
+    p.add_argument("--no-path", action="store_true", help="skip the path detection")
+    p.add_argument("--overlay", type=Path, help="write the image with both drawn on it")
+    p.set_defaults(func=run)
+
+
+def _settings(args: argparse.Namespace) -> tuple[MarkerSpec, TapeSpec, PathSettings]:
+    marker, tape, path = MarkerSpec(), TapeSpec(), PathSettings()
+    if args.config is not None:
+        from wmrtrack.app.config import load_config
+
+        cfg = load_config(args.config)
+        marker, tape, path = cfg.marker, cfg.tape, cfg.path_detection
+    overrides = {
+        "dictionary": args.marker_dict,
+        "marker_id": args.marker_id,
+        "size_m": args.marker_size,
+        "height_m": args.marker_height,
+    }
+    try:
+        marker = dataclasses.replace(
+            marker, **{k: v for k, v in overrides.items() if v is not None}
+        )
+    except MarkerError as exc:
+        raise UserError(str(exc)) from exc
+    return marker, tape, path
+
+
+def _robot_json(det: MarkerDetection | None) -> dict | None:
+    if det is None:
+        return None
+    return {
+        "x_m": det.pose.x_m,
+        "y_m": det.pose.y_m,
+        "heading_rad": det.pose.heading_rad,
+        "flags": sorted(det.flags),
+        "residual_m": det.quality.residual_m,
+        "size_px": det.quality.size_px,
+    }
+
+
+def _marker_json(det: MarkerDetection | None) -> dict | None:
+    if det is None:
+        return None
+    return {
+        "id": det.marker_id,
+        "x_m": det.centre_m[0],
+        "y_m": det.centre_m[1],
+        "corners_px": np.round(det.corners_px, 3).tolist(),
+    }
+
+
+def _draw_overlay(image: np.ndarray, camera, det: MarkerDetection | None, line: PathLine | None):
+    out = image.copy() if image.ndim == 3 else cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)
+    if line is not None:
+        px = camera.project(np.column_stack([line.points_m, np.zeros(len(line.points_m))]))
+        px = px[np.all(np.isfinite(px), axis=1)]
+        cv2.polylines(
+            out, [np.round(px * 4).astype(np.int32)], False, (0, 200, 0), 1, cv2.LINE_AA, 2
+        )
+        if len(px):
+            cv2.circle(out, tuple(np.round(px[0]).astype(int)), 5, (0, 200, 0), 2)
+    if det is not None:
+        cv2.polylines(
+            out,
+            [np.round(det.corners_px * 4).astype(np.int32)],
+            True,
+            (0, 0, 255),
+            1,
+            cv2.LINE_AA,
+            2,
+        )
+        p0 = np.array([[det.pose.x_m, det.pose.y_m, 0.0]])
+        tip = p0 + 0.1 * np.array([[np.cos(det.pose.heading_rad), np.sin(det.pose.heading_rad), 0]])
+        a, b = camera.project(np.vstack([p0, tip]))
+        if np.all(np.isfinite([a, b])):
+            cv2.arrowedLine(
+                out, tuple(np.round(a).astype(int)), tuple(np.round(b).astype(int)), (0, 0, 255), 2
+            )
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    marker_spec, tape, path_settings = _settings(args)
+    try:
+        camera = load_calibration(args.calib).camera_model()
+    except CalibrationError as exc:
+        raise UserError(f"calibration: {exc}") from exc
+    image = cv2.imread(str(args.image), cv2.IMREAD_COLOR)
+    if image is None:
+        raise UserError(f"{args.image}: cannot read the image (missing or not an image)")
+    h, w = image.shape[:2]
+    if (w, h) != tuple(camera.image_size):
+        cw, ch = camera.image_size
+        raise UserError(f"{args.image}: image is {w}x{h} but the calibration is for {cw}x{ch}")
+    det = MarkerDetector(camera, marker_spec).detect(image, t_s=0.0)
+    line = None
+    path_error = None
+    if not args.no_path:
+        exclude = []
+        start = None
+        if det is not None:
+            exclude = [
+                robot_exclusion_px(camera, det.centre_m, args.robot_radius, marker_spec.height_m)
+            ]
+            start = (det.pose.x_m, det.pose.y_m)
+        try:
+            line = detect_path(image, camera, tape, path_settings, start, exclude)
+        except PathDetectionError as exc:
+            path_error = str(exc)
+    result = {
+        "robot": _robot_json(det),
+        "marker": _marker_json(det),
+        "path": None if line is None else np.round(line.points_m, 6).tolist(),
+    }
+    if line is not None:
+        result["path_length_m"] = line.length_m
+        result["path_gaps_m"] = [list(g) for g in line.gaps_m]
+    if path_error is not None:
+        result["path_error"] = path_error
+    print(json.dumps(result))
+    if args.overlay is not None and not cv2.imwrite(
+        str(args.overlay), _draw_overlay(image, camera, det, line)
+    ):
+        raise UserError(f"{args.overlay}: cannot write the overlay image")
+    if det is None:
+        print(
+            f"wmrtrack detect: no marker {marker_spec.dictionary} id {marker_spec.marker_id} found",
+            file=sys.stderr,
+        )
+        return EXIT_NO_MARKER
+    return 0
