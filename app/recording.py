@@ -1,0 +1,424 @@
+"""Run recordings that stay readable when the process is killed mid-run.
+
+Layout of a recording folder::
+
+    recording.json        format marker; rewritten at close with counts and "closed": true
+    frames/000000.png     one image per recorded frame (png lossless, or jpg)
+    frames.csv            index, t_capture_s, t_processed_s, file — one row per frame on disk
+    log.csv               the per-tick run log (app/runlog.py), written by the loop
+    versions.json         python, numpy, cv2, wmrtrack, platform
+    config.json, ...      whatever the app adds with write_json / copy_file
+
+Why it survives SIGKILL: each image goes to a temp file that ``os.replace`` renames into
+place (atomic on POSIX), and only then is its row appended to frames.csv and flushed. So a
+row never names a half-written image; at worst the kill tears the last row, which the reader
+drops, or leaves a stray temp file, which it ignores. Flushing hands the bytes to the OS,
+which keeps them across a process kill; surviving power loss would need an fsync per frame,
+which costs more than the frame period, so only ``close()`` fsyncs.
+
+Why a writer thread: encoding a 1280×720 png takes longer than the control loop can wait
+(benchmarks/bench_recording.py). ``write_frame`` only queues the frame; when the queue is
+full the frame is dropped and counted, so the loop never blocks on the disk. cv2.imencode
+releases the GIL, so the encoding runs on another core.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import math
+import os
+import platform
+import queue
+import shutil
+import sys
+import threading
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from importlib import metadata
+from pathlib import Path
+from typing import Any, Literal
+
+import cv2
+import numpy as np
+
+from wmrtrack.drivers.interfaces import Frame
+
+FORMAT_NAME = "wmrtrack-recording"
+FORMAT_VERSION = 1
+MARKER_FILE = "recording.json"
+FRAMES_CSV = "frames.csv"
+FRAMES_DIR = "frames"
+LOG_FILE = "log.csv"
+FRAME_FIELDS = ("index", "t_capture_s", "t_processed_s", "file")
+
+ImageFormat = Literal["png", "jpg"]
+Encoder = Callable[[np.ndarray], bytes]
+
+
+class RecordingError(ValueError):
+    """A folder that is not a (readable) recording, or a bad recording request."""
+
+
+@dataclass(frozen=True)
+class RecordingStats:
+    """What a writer did: frames on disk, frames dropped because the queue was full, frames
+    that failed to encode or write, and the first such error."""
+
+    frames_written: int
+    dropped_frames: int
+    failed_frames: int
+    error: str | None
+
+
+@dataclass(frozen=True)
+class FrameTimes:
+    """Per-frame columns of frames.csv, shape (n,) each."""
+
+    index: np.ndarray
+    t_capture_s: np.ndarray
+    t_processed_s: np.ndarray
+
+
+def versions() -> dict[str, str]:
+    """Versions of what produced a recording."""
+    try:
+        own = metadata.version("wmrtrack")
+    except metadata.PackageNotFoundError:
+        own = "unknown"
+    return {
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "cv2": cv2.__version__,
+        "wmrtrack": own,
+        "platform": platform.platform(),
+        "executable": sys.executable,
+    }
+
+
+def _json_default(obj: object) -> object:
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return dataclasses.asdict(obj)
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, Path):
+        return str(obj)
+    raise TypeError(f"{type(obj).__name__} is not JSON serialisable")
+
+
+def _atomic_write_bytes(path: Path, data: bytes) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    with open(tmp, "wb") as fh:
+        fh.write(data)
+    os.replace(tmp, path)
+
+
+def _make_encoder(image_format: ImageFormat, jpeg_quality: int, png_compression: int) -> Encoder:
+    if image_format == "png":
+        ext, params = ".png", [cv2.IMWRITE_PNG_COMPRESSION, png_compression]
+    else:
+        ext, params = ".jpg", [cv2.IMWRITE_JPEG_QUALITY, jpeg_quality]
+
+    def encode(image: np.ndarray) -> bytes:
+        ok, buf = cv2.imencode(ext, image, params)
+        if not ok:
+            raise ValueError(f"cv2.imencode({ext}) failed for an image of shape {image.shape}")
+        return buf.tobytes()
+
+    return encode
+
+
+class RecordingWriter:
+    """Writes a recording folder; ``write_frame`` never blocks.
+
+    Parameters
+    ----------
+    folder
+        Created if missing; must not already hold a recording.
+    image_format
+        ``"png"`` (lossless) or ``"jpg"``.
+    jpeg_quality, png_compression
+        Encoder settings (0–100, 0–9).
+    max_queue
+        Frames waiting for the writer thread; beyond this, frames are dropped.
+    encode
+        ``image -> bytes`` replacing the cv2 encoder (tests inject a slow one).
+    copy_images
+        Copy each image when queued, so that the caller may draw on it afterwards.
+    """
+
+    def __init__(
+        self,
+        folder: str | Path,
+        image_format: ImageFormat = "png",
+        jpeg_quality: int = 95,
+        png_compression: int = 1,
+        max_queue: int = 64,
+        *,
+        encode: Encoder | None = None,
+        copy_images: bool = True,
+    ) -> None:
+        if image_format not in ("png", "jpg"):
+            raise RecordingError(f"image format must be png or jpg, got {image_format!r}")
+        if not 0 <= jpeg_quality <= 100 or not 0 <= png_compression <= 9:
+            raise RecordingError("jpeg_quality must be 0–100 and png_compression 0–9")
+        if max_queue < 1:
+            raise RecordingError(f"max_queue must be at least 1, got {max_queue}")
+        self.folder = Path(folder)
+        if (self.folder / MARKER_FILE).exists() or (self.folder / FRAMES_CSV).exists():
+            raise RecordingError(f"{self.folder} already holds a recording; pick a new folder")
+        try:
+            (self.folder / FRAMES_DIR).mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise RecordingError(f"cannot create recording folder {self.folder}: {exc}") from None
+        self.image_format = image_format
+        self.copy_images = copy_images
+        self._encode = encode or _make_encoder(image_format, jpeg_quality, png_compression)
+        self._settings = {
+            "image_format": image_format,
+            "jpeg_quality": jpeg_quality,
+            "png_compression": png_compression,
+        }
+        self._write_marker(closed=False)
+        self.write_json("versions", versions())
+        self._csv_fh = open(self.folder / FRAMES_CSV, "w", newline="", encoding="utf-8")
+        self._csv = csv.writer(self._csv_fh, lineterminator="\n")
+        self._csv.writerow(FRAME_FIELDS)
+        self._csv_fh.flush()
+
+        self.dropped_frames = 0
+        self.frames_written = 0
+        self.failed_frames = 0
+        self.error: str | None = None
+        self._sequence = 0
+        self._closed = False
+        self._queue: queue.Queue[tuple[int, Frame, float] | None] = queue.Queue(max_queue)
+        self._thread = threading.Thread(target=self._writer, name="recording-writer", daemon=True)
+        self._thread.start()
+
+    # ------------------------------------------------------------------ loop side
+
+    def write_frame(self, frame: Frame, t_processed_s: float) -> bool:
+        """Queue ``frame`` for writing; False if it was dropped (queue full or closed)."""
+        if self._closed:
+            self.dropped_frames += 1
+            return False
+        if self._queue.full():  # decide before paying for the copy
+            self.dropped_frames += 1
+            return False
+        image = frame.image.copy() if self.copy_images else frame.image
+        item = (self._sequence, Frame(image=image, t_s=frame.t_s, index=frame.index), t_processed_s)
+        try:
+            self._queue.put_nowait(item)
+        except queue.Full:
+            self.dropped_frames += 1
+            return False
+        self._sequence += 1
+        return True
+
+    @property
+    def queued_frames(self) -> int:
+        """Frames waiting for the writer thread (approximate, for monitoring)."""
+        return self._queue.qsize()
+
+    def stats(self) -> RecordingStats:
+        return RecordingStats(
+            self.frames_written, self.dropped_frames, self.failed_frames, self.error
+        )
+
+    # ------------------------------------------------------------------ side files
+
+    def write_json(self, name: str, obj: Any) -> Path:
+        """Write ``obj`` (dataclasses, numpy values and paths allowed) to ``name``.json,
+        atomically."""
+        path = self.folder / (name if name.endswith(".json") else f"{name}.json")
+        text = json.dumps(obj, indent=2, sort_keys=True, default=_json_default, allow_nan=True)
+        _atomic_write_bytes(path, (text + "\n").encode("utf-8"))
+        return path
+
+    def copy_file(self, src: str | Path, name: str | None = None) -> Path:
+        """Copy ``src`` (e.g. the calibration file) into the recording, atomically."""
+        src = Path(src)
+        dst = self.folder / (name or src.name)
+        tmp = dst.with_name(f".{dst.name}.tmp")
+        shutil.copyfile(src, tmp)
+        os.replace(tmp, dst)
+        return dst
+
+    @property
+    def log_path(self) -> Path:
+        """Where the loop's RunLogWriter should write, so the reader finds the log."""
+        return self.folder / LOG_FILE
+
+    # ------------------------------------------------------------------ writer thread
+
+    def _writer(self) -> None:
+        frames_dir = self.folder / FRAMES_DIR
+        while True:
+            item = self._queue.get()
+            if item is None:
+                return
+            seq, frame, t_processed_s = item
+            name = f"{FRAMES_DIR}/{seq:06d}.{self.image_format}"
+            try:
+                data = self._encode(frame.image)
+                _atomic_write_bytes(frames_dir / f"{seq:06d}.{self.image_format}", data)
+                self._csv.writerow([frame.index, repr(frame.t_s), repr(t_processed_s), name])
+                self._csv_fh.flush()
+            except (OSError, ValueError, cv2.error) as exc:
+                # a full disk must not stop the robot: count, remember, keep going
+                self.failed_frames += 1
+                if self.error is None:
+                    self.error = f"recording frame {seq} failed: {exc}"
+                continue
+            self.frames_written += 1
+
+    def _write_marker(self, closed: bool) -> None:
+        marker: dict[str, Any] = {
+            "format": FORMAT_NAME,
+            "version": FORMAT_VERSION,
+            "closed": closed,
+            **self._settings,
+        }
+        if closed:
+            marker.update(dataclasses.asdict(self.stats()))
+        self.write_json(MARKER_FILE, marker)
+
+    def close(self) -> RecordingStats:
+        """Write every queued frame, fsync, and mark the recording closed. Idempotent."""
+        if self._closed:
+            return self.stats()
+        self._closed = True
+        self._queue.put(None)  # blocks only while the queue is full; draining is the point
+        self._thread.join()
+        self._csv_fh.flush()
+        os.fsync(self._csv_fh.fileno())
+        self._csv_fh.close()
+        self._write_marker(closed=True)
+        return self.stats()
+
+    def __enter__(self) -> RecordingWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class RecordedFrames:
+    """FrameSource over a recording's frames, in order; ends at the first unreadable one."""
+
+    def __init__(self, folder: Path, rows: list[tuple[int, float, float, str]]) -> None:
+        self._folder = folder
+        self._rows = iter(rows)
+        self.stopped_early: str | None = None  # why the sequence ended before frames.csv did
+
+    def read(self, timeout_s: float | None = None) -> Frame | None:
+        """The next recorded frame, or None at the end (``timeout_s`` is ignored)."""
+        del timeout_s
+        row = next(self._rows, None)
+        if row is None or self.stopped_early is not None:
+            return None
+        index, t_capture_s, _, file = row
+        image = cv2.imread(str(self._folder / file), cv2.IMREAD_UNCHANGED)
+        if image is None:
+            # the writer died around this frame (or the file was removed): end here
+            self.stopped_early = f"{file} is missing or not decodable"
+            self._rows = iter(())
+            return None
+        return Frame(image=image, t_s=t_capture_s, index=index)
+
+    def __iter__(self) -> Iterator[Frame]:
+        while (frame := self.read()) is not None:
+            yield frame
+
+    def close(self) -> None:
+        self._rows = iter(())
+
+
+class RecordingReader:
+    """Reads a recording folder written by RecordingWriter, complete or cut short.
+
+    Raises
+    ------
+    RecordingError
+        ``folder`` is not a recording.
+    """
+
+    def __init__(self, folder: str | Path) -> None:
+        self.folder = Path(folder)
+        if not self.folder.is_dir():
+            raise RecordingError(f"{self.folder} is not a recording: no such folder")
+        csv_path = self.folder / FRAMES_CSV
+        has_marker = (self.folder / MARKER_FILE).is_file()
+        if not csv_path.is_file() and not has_marker:
+            raise RecordingError(f"{self.folder} is not a recording: no {FRAMES_CSV}")
+        # a marker without frames.csv: killed right after creation, an empty recording
+        self._rows = _read_frame_rows(csv_path) if csv_path.is_file() else []
+        marker = self.read_json(MARKER_FILE)
+        self.marker: dict[str, Any] = marker if isinstance(marker, dict) else {}
+
+    @property
+    def complete(self) -> bool:
+        """True if the writer was closed; False if the process died mid-run."""
+        return bool(self.marker.get("closed", False))
+
+    def __len__(self) -> int:
+        """Rows in frames.csv (frames that reached the disk)."""
+        return len(self._rows)
+
+    def frames(self) -> RecordedFrames:
+        """A fresh FrameSource over the recorded frames."""
+        return RecordedFrames(self.folder, self._rows)
+
+    def frame_times(self) -> FrameTimes:
+        return FrameTimes(
+            index=np.array([r[0] for r in self._rows], dtype=np.int64),
+            t_capture_s=np.array([r[1] for r in self._rows], dtype=float),
+            t_processed_s=np.array([r[2] for r in self._rows], dtype=float),
+        )
+
+    @property
+    def log_path(self) -> Path:
+        return self.folder / LOG_FILE
+
+    @property
+    def has_log(self) -> bool:
+        return self.log_path.is_file()
+
+    def read_json(self, name: str) -> Any | None:
+        """The content of ``name``.json, or None if it is absent or unreadable."""
+        path = self.folder / (name if name.endswith(".json") else f"{name}.json")
+        try:
+            return json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            return None
+
+    def config(self) -> Any | None:
+        """The effective config the app stored as config.json, if any."""
+        return self.read_json("config")
+
+    def versions(self) -> dict[str, str] | None:
+        return self.read_json("versions")
+
+
+def _read_frame_rows(path: Path) -> list[tuple[int, float, float, str]]:
+    text = path.read_text(encoding="utf-8")
+    if text and not text.endswith("\n"):
+        text = text[: text.rfind("\n") + 1]  # the writer died mid-row: drop the torn row
+    lines = list(csv.reader(text.splitlines()))
+    if not lines or tuple(lines[0]) != FRAME_FIELDS:
+        raise RecordingError(f"{path} is not a recording's frame list (bad header)")
+    rows: list[tuple[int, float, float, str]] = []
+    for line in lines[1:]:
+        try:
+            index, t_capture_s, t_processed_s, file = line
+            row = (int(index), float(t_capture_s), float(t_processed_s), file)
+        except ValueError:
+            break  # a damaged row: everything after it is suspect
+        if not math.isfinite(row[1]) or Path(file).is_absolute() or ".." in Path(file).parts:
+            break
+        rows.append(row)
+    return rows
