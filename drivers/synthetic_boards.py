@@ -134,3 +134,36 @@ def pose_in_view(
     rotation = r_cf @ r_board_cam
     translation = r_cf @ (t_board_cam - camera.tvec)
     return BoardPose(rotation, translation)
+
+
+def calibration_poses(
+    camera: CameraModel,
+    board: BoardSpec,
+    n_views: int,
+    seed: int = 0,
+    fill: float = 0.3,
+    max_tilt_rad: float = 0.6,
+) -> list[BoardPose]:
+    """Board poses in the air for an intrinsics calibration, spread over the image.
+
+    Centres walk a grid over the image (corners included, where distortion shows most);
+    each board spans about ``fill`` of the image width and is tilted by up to
+    ``max_tilt_rad`` about both its axes, seeded.
+    """
+    rng = np.random.default_rng(seed)
+    w, h = camera.image_size
+    x0, _, x1, _ = board.extent_m()
+    distance = camera.fx * (x1 - x0) / (fill * w)
+    grid = [(u, v) for v in (0.27, 0.5, 0.73) for u in (0.22, 0.5, 0.78)]
+    poses = []
+    for i in range(n_views):
+        gu, gv = grid[i % len(grid)]
+        centre = (gu * w + rng.uniform(-0.03, 0.03) * w, gv * h + rng.uniform(-0.03, 0.03) * h)
+        tx, ty = rng.uniform(-max_tilt_rad, max_tilt_rad, 2)
+        # keep at least a moderate tilt: fronto-parallel views say little about focal length
+        if abs(tx) + abs(ty) < 0.3 * max_tilt_rad:
+            tx = 0.5 * max_tilt_rad * np.sign(tx or 1.0)
+        spin = rng.uniform(-0.3, 0.3)
+        dist = distance * rng.uniform(0.9, 1.15)
+        poses.append(pose_in_view(camera, board, centre, dist, tx, ty, spin))
+    return poses

@@ -1,0 +1,192 @@
+"""The calibration file: OpenCV-style YAML through cv2.FileStorage.
+
+Fields: ``camera_matrix`` (3x3), ``distortion_coefficients`` (4, 5 or 8), ``image_width``,
+``image_height``; optional ``floor_to_camera_rvec`` and ``floor_to_camera_tvec`` (3 each,
+X_cam = R(rvec)·X_floor + tvec, tvec in metres); metadata ``rms_px``, ``floor_rms_px``,
+``board``, ``n_views``, ``calibration_time``. This is the package's one module that
+touches files; every problem raises :class:`CalibrationError` naming the field.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from wmrtrack.calibration.camera import CameraModel, CameraModelError
+from wmrtrack.calibration.errors import CalibrationError
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """Intrinsics, optionally floor extrinsics, and how they were obtained."""
+
+    camera_matrix: np.ndarray
+    dist_coeffs: np.ndarray
+    image_size: tuple[int, int]
+    rvec: np.ndarray | None = None
+    tvec: np.ndarray | None = None
+    rms_px: float | None = None
+    floor_rms_px: float | None = None
+    board: str = ""
+    n_views: int = 0
+    calibration_time: str = ""
+
+    @property
+    def has_floor(self) -> bool:
+        return self.rvec is not None and self.tvec is not None
+
+    def camera_model(self) -> CameraModel:
+        """The full camera model; needs the floor extrinsics."""
+        if not self.has_floor:
+            raise CalibrationError(
+                "floor_to_camera_rvec: missing (intrinsics only; run `wmrtrack calibrate floor`)"
+            )
+        return CameraModel(
+            self.camera_matrix, self.dist_coeffs, self.image_size, self.rvec, self.tvec
+        )
+
+    def intrinsics_model(self) -> CameraModel:
+        """The intrinsics with the camera's pose set to the identity (for solvePnP etc.)."""
+        return CameraModel(
+            self.camera_matrix, self.dist_coeffs, self.image_size, np.zeros(3), np.zeros(3)
+        )
+
+
+def save_calibration(path: str | Path, calib: Calibration) -> None:
+    """Write ``calib`` to ``path`` atomically (a failed write leaves no partial file)."""
+    path = Path(path)
+    directory = path.parent if str(path.parent) else Path(".")
+    fd, tmp = tempfile.mkstemp(suffix=".yaml", dir=directory)
+    os.close(fd)
+    try:
+        fs = cv2.FileStorage(tmp, cv2.FILE_STORAGE_WRITE | cv2.FILE_STORAGE_FORMAT_YAML)
+        fs.write("image_width", int(calib.image_size[0]))
+        fs.write("image_height", int(calib.image_size[1]))
+        fs.write("camera_matrix", np.asarray(calib.camera_matrix, dtype=np.float64))
+        fs.write(
+            "distortion_coefficients",
+            np.asarray(calib.dist_coeffs, dtype=np.float64).reshape(1, -1),
+        )
+        if calib.has_floor:
+            fs.write("floor_to_camera_rvec", np.asarray(calib.rvec, np.float64).reshape(3, 1))
+            fs.write("floor_to_camera_tvec", np.asarray(calib.tvec, np.float64).reshape(3, 1))
+        if calib.rms_px is not None:
+            fs.write("rms_px", float(calib.rms_px))
+        if calib.floor_rms_px is not None:
+            fs.write("floor_rms_px", float(calib.floor_rms_px))
+        fs.write("board", calib.board)
+        fs.write("n_views", int(calib.n_views))
+        fs.write("calibration_time", calib.calibration_time)
+        fs.release()
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _matrix(fs: cv2.FileStorage, name: str, sizes: tuple[int, ...], required: bool):
+    node = fs.getNode(name)
+    if node.empty() or node.isNone():
+        if required:
+            raise CalibrationError(f"{name}: missing")
+        return None
+    mat = node.mat()
+    if mat is None:
+        raise CalibrationError(f"{name}: not a matrix")
+    mat = np.asarray(mat, dtype=np.float64)
+    if mat.size not in sizes:
+        raise CalibrationError(
+            f"{name}: has {mat.size} values, expected {' or '.join(map(str, sizes))}"
+        )
+    if not np.isfinite(mat).all():
+        raise CalibrationError(f"{name}: contains non-finite values")
+    return mat
+
+
+def _int(fs: cv2.FileStorage, name: str) -> int:
+    node = fs.getNode(name)
+    if node.empty() or node.isNone():
+        raise CalibrationError(f"{name}: missing")
+    if not (node.isInt() or node.isReal()):
+        raise CalibrationError(f"{name}: not a number")
+    value = node.real()
+    if value != int(value) or value <= 0:
+        raise CalibrationError(f"{name}: must be a positive integer, got {value:g}")
+    return int(value)
+
+
+def _optional_real(fs: cv2.FileStorage, name: str) -> float | None:
+    node = fs.getNode(name)
+    if node.empty() or node.isNone():
+        return None
+    if not (node.isInt() or node.isReal()):
+        raise CalibrationError(f"{name}: not a number")
+    return float(node.real())
+
+
+def _optional_string(fs: cv2.FileStorage, name: str) -> str:
+    node = fs.getNode(name)
+    return node.string() if node.isString() else ""
+
+
+def load_calibration(
+    path: str | Path, expected_image_size: tuple[int, int] | None = None
+) -> Calibration:
+    """Read a calibration file; with ``expected_image_size`` also check it matches the camera.
+
+    Raises
+    ------
+    CalibrationError
+        Missing, unreadable or malformed file; the message names the file and the field.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise CalibrationError(f"{path}: no such file")
+    try:
+        fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ | cv2.FILE_STORAGE_FORMAT_YAML)
+    except (cv2.error, SystemError) as exc:  # the binding wraps parse errors in SystemError
+        raise CalibrationError(f"{path}: not a calibration file (unreadable YAML)") from exc
+    if not fs.isOpened():
+        raise CalibrationError(f"{path}: not a calibration file (cannot be parsed)")
+    try:
+        try:
+            k = _matrix(fs, "camera_matrix", (9,), True).reshape(3, 3)
+            dist = _matrix(fs, "distortion_coefficients", (4, 5, 8), True).reshape(-1)
+            size = (_int(fs, "image_width"), _int(fs, "image_height"))
+            rvec = _matrix(fs, "floor_to_camera_rvec", (3,), False)
+            tvec = _matrix(fs, "floor_to_camera_tvec", (3,), False)
+            if (rvec is None) != (tvec is None):
+                missing = "floor_to_camera_tvec" if tvec is None else "floor_to_camera_rvec"
+                raise CalibrationError(f"{missing}: missing (the other half of the pose is there)")
+            calib = Calibration(
+                camera_matrix=k,
+                dist_coeffs=dist,
+                image_size=size,
+                rvec=None if rvec is None else rvec.reshape(3),
+                tvec=None if tvec is None else tvec.reshape(3),
+                rms_px=_optional_real(fs, "rms_px"),
+                floor_rms_px=_optional_real(fs, "floor_rms_px"),
+                board=_optional_string(fs, "board"),
+                n_views=int(_optional_real(fs, "n_views") or 0),
+                calibration_time=_optional_string(fs, "calibration_time"),
+            )
+        finally:
+            fs.release()
+        try:
+            calib.intrinsics_model()  # validates K (positive focal lengths, last row)
+        except CameraModelError as exc:
+            raise CalibrationError(f"camera_matrix: {exc}") from exc
+    except CalibrationError as exc:
+        raise CalibrationError(f"{path}: {exc}") from None
+    if expected_image_size is not None and tuple(expected_image_size) != calib.image_size:
+        w, h = expected_image_size
+        raise CalibrationError(
+            f"{path}: image_width/image_height {calib.image_size[0]}x{calib.image_size[1]} "
+            f"do not match the camera's {w}x{h}"
+        )
+    return calib

@@ -1,0 +1,55 @@
+"""Floor extrinsics from one view of a board lying face up on the floor.
+
+The floor frame is the board's, turned half a turn about x so that z points up
+(calibration/boards.py): X_cam = R_board·D·X_floor + t_board with D = diag(1, −1, −1).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from wmrtrack.calibration.boards import BOARD_TO_FLOOR_ON_FLOOR, BoardDetection
+from wmrtrack.calibration.camera import CameraModel
+from wmrtrack.calibration.errors import CalibrationError
+
+
+@dataclass(frozen=True)
+class FloorResult:
+    camera: CameraModel  # the intrinsics with the floor extrinsics
+    rms_px: float
+    camera_height_m: float
+
+
+def floor_extrinsics(intrinsics: CameraModel, detection: BoardDetection) -> FloorResult:
+    """The floor → camera pose from a floor board's corners, and its reprojection RMS."""
+    if len(detection.ids) < 4:
+        raise CalibrationError(f"floor board: {len(detection.ids)} corners found, need 4")
+    k, dist = intrinsics.camera_matrix, intrinsics.dist_coeffs
+    obj, img = detection.object_points_m, detection.image_points_px
+    ok, rvec, tvec = cv2.solvePnP(obj, img, k, dist, flags=cv2.SOLVEPNP_IPPE)
+    if not ok:
+        raise CalibrationError("floor board: no pose fits its corners")
+    rvec, tvec = cv2.solvePnPRefineLM(
+        obj,
+        img,
+        k,
+        dist,
+        rvec,
+        tvec,
+        (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 100, 1e-12),
+    )
+    proj, _ = cv2.projectPoints(obj, rvec, tvec, k, dist)
+    err = proj.reshape(-1, 2) - img
+    rms = float(np.sqrt(np.mean(np.sum(err * err, axis=1))))
+    # X_board = D X_floor with D its own inverse
+    r_floor = cv2.Rodrigues(rvec)[0] @ BOARD_TO_FLOOR_ON_FLOOR
+    cam = intrinsics.with_extrinsics(cv2.Rodrigues(r_floor)[0].reshape(3), tvec.reshape(3))
+    height = float(cam.camera_centre_m[2])
+    if height <= 0:
+        raise CalibrationError(
+            "floor board: the camera comes out below the floor; is the board face down?"
+        )
+    return FloorResult(cam, rms, height)
