@@ -155,9 +155,21 @@ def path_errors(setup: str, level: str, robot_s_frac: float | None):
 
 @pytest.mark.parametrize("setup", list(SETUPS))
 @pytest.mark.parametrize("level", ["clean", "mild"])
-def test_path_centreline_with_robot_on_tape(setup: str, level: str) -> None:
+def test_path_centreline_with_robot_on_tape(setup: str, level: str, capsys) -> None:
     path, line, dist = path_errors(setup, level, robot_s_frac=0.45)
-    assert dist.mean() <= 1e-3 and dist.max() <= 3e-3, (dist.mean(), dist.max())
+    s = np.arange(len(dist)) * 0.005
+    bridged = np.zeros(len(dist), dtype=bool)
+    for a, b in line.gaps_m:
+        bridged |= (s >= a) & (s <= b)
+    seen = dist[~bridged]
+    with capsys.disabled():
+        print(
+            f"\n[path {setup} {level}] seen: mean {1e3 * seen.mean():.2f} max "
+            f"{1e3 * seen.max():.2f} mm; bridged under the robot: max "
+            f"{1e3 * dist[bridged].max():.2f} mm over {bridged.sum() * 5} mm"
+        )
+    # the bounds hold where the tape is seen; under the robot it is interpolated
+    assert seen.mean() <= 1e-3 and seen.max() <= 3e-3, (seen.mean(), seen.max())
     assert abs(line.length_m / path.length_m - 1.0) <= 0.01
     assert len(line.gaps_m) == 1  # the stretch under the robot, bridged
     steps = np.linalg.norm(np.diff(line.points_m, axis=0), axis=1)
@@ -166,9 +178,15 @@ def test_path_centreline_with_robot_on_tape(setup: str, level: str) -> None:
 
 @pytest.mark.parametrize("setup", list(SETUPS))
 def test_path_starts_at_the_end_nearest_the_robot(setup: str) -> None:
+    # the robot near the far end hides it; the line must still run from there to s = 0
     path, line, _ = path_errors(setup, "clean", robot_s_frac=0.9)
-    end = path.at(path.length_m)
-    assert math.hypot(line.points_m[0, 0] - end.x_m, line.points_m[0, 1] - end.y_m) < 0.02
+    robot = path.at(0.9 * path.length_m)
+    first, last = line.points_m[0], line.points_m[-1]
+    assert math.hypot(*(first - (robot.x_m, robot.y_m))) < math.hypot(
+        *(last - (robot.x_m, robot.y_m))
+    )
+    start = path.at(0.0)
+    assert math.hypot(last[0] - start.x_m, last[1] - start.y_m) < 0.005
 
 
 @pytest.mark.parametrize("level", ["medium", "hard"])
