@@ -46,6 +46,8 @@ class BoardServer:
             plant, config, t_s=clock(), seed=seed, telemetry_noise_radps=telemetry_noise_radps
         )
         self.tx_dropped = 0  # bytes the board could not send because nobody was reading
+        # fault injection: drop everything the board sends (a broken TX wire, a hung UART)
+        self.tx_muted = False
         self.device_path: str | None = None
         self._fixed_fds = fds
         self._rfd: int | None = None
@@ -130,7 +132,7 @@ class BoardServer:
     def _transmit(self, data: bytes) -> None:
         if not data:
             return
-        if self._wfd is None:
+        if self._wfd is None or self.tx_muted:
             self.tx_dropped += len(data)
             return
         try:

@@ -15,7 +15,7 @@ import pytest
 from wmrtrack.control.types import Pose
 from wmrtrack.drivers.board_server import BoardServer
 from wmrtrack.drivers.plant import PlantConfig, RobotPlant
-from wmrtrack.drivers.protocol import BoardState, FaultBits, Param
+from wmrtrack.drivers.protocol import BoardState, FaultBits
 from wmrtrack.drivers.serial_link import LinkUnavailable, SerialLink
 
 TELEMETRY_PERIOD_S = 1.0 / 200.0
@@ -125,21 +125,23 @@ def test_unplug_is_noticed_within_half_a_second_and_reconnect_comes_back_disarme
 
 
 def test_stale_telemetry_stops_torque(server, link) -> None:
-    link.host.param_set(Param.TELEMETRY_RATE_HZ, 5.0)  # 200 ms between reports
-    assert link.wait_for(lambda: link.host.params.get(Param.TELEMETRY_RATE_HZ) == 5.0, 0.5)
     link.arm()
-    assert link.wait_for(lambda: link.health().armed, 0.5)
-    fresh_at = link.telemetry().received_t_s
+    assert armed(link)
+    run_torque(link, 0.05)
+    server.tx_muted = True  # the board's replies stop arriving; the port stays up
+    t_mute = time.monotonic()
     sent, refused_at, why = [], None, ""
-    while time.monotonic() < fresh_at + 0.15:
+    while time.monotonic() < t_mute + 0.15:
         if link.send_torque(0.1, 0.1):
             sent.append(time.monotonic())
         elif refused_at is None:
             refused_at, why = time.monotonic(), link.health().refusal
         time.sleep(0.002)
-    assert sent and refused_at is not None
-    assert max(sent) - fresh_at <= 0.05 + 0.003  # the last one went out on fresh telemetry
-    assert refused_at - fresh_at >= 0.05
-    assert "stale" in why
-    # with no torque coming, the board's watchdog then does its part
-    assert link.wait_for(lambda: link.health().board_state is BoardState.FAULT, 0.5)
+    last_report = link.telemetry().received_t_s
+    assert refused_at is not None and "stale" in why
+    assert max(sent) - last_report <= 0.05  # nothing went out on telemetry older than 50 ms
+    assert refused_at - last_report <= 0.05 + SCHED_ALLOWANCE_S  # and refusal came promptly
+    # with no torque coming, the board's own watchdog does its part
+    time.sleep(0.15)
+    assert server.board.state is BoardState.FAULT
+    assert server.board.faults == FaultBits.WATCHDOG
