@@ -7,6 +7,8 @@ import math
 import time
 from pathlib import Path
 
+import numpy as np
+
 from wmrtrack.app import report
 from wmrtrack.app.config import load_config
 from wmrtrack.app.errors import UserError
@@ -15,7 +17,7 @@ from wmrtrack.app.scenario import load_scenario
 from wmrtrack.app.sim import run_sim
 from wmrtrack.app.summary import control_summary
 
-CAMERAS = ("none",)
+CAMERAS = ("synthetic", "none")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -23,9 +25,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--scenario", default="paper", help="built-in name or a scenario TOML file")
     p.add_argument(
         "--camera",
-        default="none",
+        default="synthetic",
         choices=CAMERAS,
-        help="none: the controller reads the true pose (plus --pose-noise)",
+        help="synthetic: rendered frames through vision (default); "
+        "none: the controller reads the true pose (plus --pose-noise)",
     )
     p.add_argument("--out", type=Path, default=Path("out/sim"), help="output folder")
     p.add_argument("--config", type=Path, help="TOML file over data/default.toml")
@@ -50,6 +53,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--mass-factor", type=float, help="plant mass / model mass")
     p.add_argument("--inertia-factor", type=float, help="plant inertia / model inertia")
     p.add_argument("--no-plots", action="store_true", help="skip plots/ (faster)")
+    p.add_argument("--viewer", action="store_true", help="also stream to a spawned rerun viewer")
+    p.add_argument("--connect", metavar="URL", help="also stream to a running rerun viewer")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
     p.set_defaults(func=run)
 
@@ -73,17 +78,92 @@ def _overrides(args: argparse.Namespace) -> list[str]:
     return o
 
 
+def _vision_setup(cfg, scenario, rec):
+    """Camera model, scene, perception; the path detected in the first frame; the hook."""
+    from wmrtrack.app import viz
+    from wmrtrack.app.perception import Perception
+    from wmrtrack.app.sim_camera import (
+        FrameStats,
+        detect_start,
+        synthetic_camera_model,
+        synthetic_scene,
+        vision_measure,
+    )
+    from wmrtrack.control.laws import tracking_point
+    from wmrtrack.control.reference import reference_at
+
+    camera = synthetic_camera_model(cfg)
+    scene = synthetic_scene(cfg, camera, scenario.path.points_m)
+    perception = Perception(camera, cfg)
+    start = detect_start(cfg, scenario, camera, scene, perception)
+    v = cfg.viewer
+    line = start.line.points_m
+    viz.log_image_path(
+        rec, camera.project(np.column_stack([line, np.zeros(len(line))])), v.image_scale
+    )
+    viz.log_path(rec, line, "floor/detected_path")
+
+    def on_frame(frame, result) -> None:
+        if frame.index % max(1, v.image_every_n_frames):
+            return
+        ref = reference_at(start.path, cfg.reference, frame.t_s)
+        r_px = camera.project(np.array([[ref.x_m, ref.y_m, 0.0]]))[0]
+        p_px = marker = None
+        if result.detection is not None:
+            xp, yp = tracking_point(result.detection.pose, cfg.robot.point_offset_m)
+            p_px = camera.project(np.array([[xp, yp, 0.0]]))[0]
+            marker = result.detection.corners_px
+        viz.log_camera_frame(
+            rec,
+            frame.t_s,
+            frame.index,
+            frame.image,
+            scale=v.image_scale,
+            jpeg_quality=v.jpeg_quality,
+            marker_px=marker,
+            r_px=r_px,
+            p_px=p_px,
+        )
+
+    stats = FrameStats()
+    return start, stats, vision_measure(scene, perception, stats, on_frame)
+
+
+def _latency(cols) -> dict:
+    age = cols["pose_age_s"][np.isfinite(cols["pose_age_s"])] * 1e3
+    if not len(age):
+        return {"pose_age_mean_ms": None, "pose_age_max_ms": None}
+    return {
+        "pose_age_mean_ms": round(float(age.mean()), 3),
+        "pose_age_max_ms": round(float(age.max()), 3),
+    }
+
+
 def run(args: argparse.Namespace) -> int:
+    from wmrtrack.app import viz
+
     if args.seconds is not None and not (math.isfinite(args.seconds) and args.seconds > 0):
         raise UserError(f"--seconds must be > 0, got {args.seconds}")
     cfg = load_config(args.config, _overrides(args))
     scenario = load_scenario(args.scenario)
     out = report.prepare_out_dir(args.out)
+    rec = viz.open_recording(
+        out / "recording.rrd",
+        spawn=args.viewer,
+        connect_url=args.connect,
+        with_camera=args.camera != "none",
+    )
+    measure = path = start = stats = None
+    if args.camera == "synthetic":
+        start, stats, measure = _vision_setup(cfg, scenario, rec)
+        path = start.path
     progress = report.Progress("sim", args.quiet)
     log = RunLogWriter(out / "log.csv")
     wall0 = time.perf_counter()
     try:
-        result = run_sim(cfg, scenario, args.seconds, sink=log, progress=progress)
+        result = run_sim(
+            cfg, scenario, args.seconds, measure=measure, sink=log, progress=progress, path=path
+        )
     finally:
         log.close()
         progress.finish()
@@ -98,8 +178,12 @@ def run(args: argparse.Namespace) -> int:
         "wall_s": round(wall, 4),
         "realtime_factor": round(result.sim_time_s / wall, 2) if wall > 0 else None,
         **control_summary(cols, scenario.path, cfg.reference, cfg.robot.point_offset_m),
+        "latency": _latency(cols),
         "stop_reason": result.stop_reason,
     }
+    if stats is not None:
+        summary["vision"] = {**stats.summary(), "path_error_mm": start.path_error_mm}
+        write_frame_stats(out / "frames.csv", stats)
     report.write_summary(out, summary)
     outputs = [out / "summary.json", out / "log.csv"]
     if not args.no_plots:
@@ -107,9 +191,6 @@ def run(args: argparse.Namespace) -> int:
 
         write_plots(cols, scenario.path, out / "plots")
         outputs.append(out / "plots")
-    from wmrtrack.app import viz
-
-    rec = viz.open_recording(out / "recording.rrd")
     viz.log_run_columns(rec, cols, scenario.path)
     viz.close(rec)
     outputs.append(out / "recording.rrd")
@@ -118,3 +199,12 @@ def run(args: argparse.Namespace) -> int:
         print("wrote " + ", ".join(str(p) for p in outputs))
         print(f"open the recording with:  rerun {out / 'recording.rrd'}")
     return 0
+
+
+def write_frame_stats(path: Path, stats) -> None:
+    import csv
+
+    with open(path, "w", newline="", encoding="utf-8") as fh:
+        w = csv.writer(fh, lineterminator="\n")
+        w.writerow(stats.HEADER)
+        w.writerows(stats.rows)

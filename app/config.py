@@ -88,12 +88,14 @@ class SyntheticCamera:
     height: int = 720
     fps: float = 30.0
     position_m: tuple[float, float, float] = (0.65, 0.35, 2.0)  # camera centre over the floor
-    look_at_m: tuple[float, float] = (0.65, 0.65)  # floor point at the image centre
+    tilt_deg: float = 8.5  # optical axis from straight down
+    yaw_deg: float = 90.0  # floor heading the camera tilts toward (90: +y is image up)
     focal_px: float = 1100.0
     distortion: tuple[float, float, float, float, float] = (-0.12, 0.03, 0.0, 0.0, 0.0)
     noise_sigma: float = 2.0  # "mild" degradation: sensor noise [grey levels]
     blur_px: float = 0.6  # defocus blur sigma [px]
     motion_blur: bool = True
+    jpeg_quality: int = 0  # 0: no JPEG round trip
 
 
 @dataclass(frozen=True)

@@ -82,12 +82,13 @@ class Progress:
 
     def __call__(self, done: float, total: float) -> None:
         now = time.perf_counter()
-        if self.quiet or now - self._start < 1.0 or now - self._last < 0.25:
+        tty = sys.stderr.isatty()
+        if self.quiet or now - self._start < 1.0 or now - self._last < (0.25 if tty else 5.0):
             return
         self._last = now
         self._shown = True
         pct = 100.0 * min(done / total, 1.0) if total > 0 else 0.0
-        end = "\r" if sys.stderr.isatty() else "\n"
+        end = "\r" if tty else "\n"
         print(f"{self.label}: {pct:5.1f}%  ({done:.1f} / {total:.1f} s)", end=end, file=sys.stderr)
 
     def finish(self) -> None:

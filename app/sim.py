@@ -3,7 +3,6 @@ at their own rates around one TrackingLoop. Deterministic for a given seed."""
 
 from __future__ import annotations
 
-import math
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -13,6 +12,7 @@ import numpy as np
 from wmrtrack.app.config import Config
 from wmrtrack.app.loop import PoseMeasurement, TickRecord, TrackingLoop
 from wmrtrack.app.scenario import Scenario
+from wmrtrack.control.path import ReferencePath
 from wmrtrack.control.types import Pose
 from wmrtrack.drivers.direct_sim_link import DirectSimLink
 from wmrtrack.drivers.emulated_board import BoardConfig
@@ -89,13 +89,15 @@ def run_sim(
     link_factory: Callable[[RobotPlant], SimLink] | None = None,
     sink: Callable[[TickRecord], None] | None = None,
     progress: Callable[[float, float], None] | None = None,
+    path: ReferencePath | None = None,
 ) -> SimResult:
     """Run the scenario on simulated time.
 
     Events: a camera frame every 1/camera_hz (its pose reaches the controller
     ``latency_frames`` frames later), a telemetry sample every 1/telemetry_hz, the plant
     integrated in between. Ends when the loop stops (path end, a safety stop) or at
-    ``duration_s``.
+    ``duration_s``. ``path`` is what the controller follows (default: the scenario's true
+    path; with a camera, the one vision detected).
     """
     rng = np.random.default_rng(cfg.sim.seed)
     plant = RobotPlant(plant_config(cfg), scenario.start_pose(cfg.robot.point_offset_m))
@@ -108,7 +110,7 @@ def run_sim(
         if sink is not None:
             sink(rec)
 
-    loop = TrackingLoop(cfg, scenario.path, link, sink=keep, truth=lambda: plant.pose)
+    loop = TrackingLoop(cfg, path or scenario.path, link, sink=keep, truth=lambda: plant.pose)
     duration = scenario.duration_s if duration_s is None else duration_s
     cam_dt, tel_dt = 1.0 / cfg.rates.camera_hz, 1.0 / cfg.rates.telemetry_hz
     latency_s = cfg.rates.latency_frames * cam_dt
@@ -140,7 +142,3 @@ def run_sim(
             loop.stop("duration")
         link.advance(tel_dt)  # let the stop reach the (emulated) board
     return SimResult(records, loop.stop_reason or "duration", t)
-
-
-def finite(values: list[float]) -> bool:
-    return all(math.isfinite(v) for v in values)

@@ -16,6 +16,7 @@ SETTLE_E1_M = 2e-3
 SETTLE_E2_M = 2e-3
 SETTLE_E3_RAD = math.radians(1.0)
 ARC_WARMUP_S = 2.0
+TURN_START_RADPS = 0.05  # [rad/s] the reference counts as turning above this ω_r
 
 
 def true_error_columns(
@@ -91,6 +92,11 @@ def control_summary(
         px, py = cols["xp_m"], cols["yp_m"]
     changes = path.curvature_changes_m()
     t_change = time_of_arc_length(float(changes[0]), path, profile) if len(changes) else t[-1]
+    # The reference the controller followed may turn earlier than the true path (a measured
+    # path's curvature step is smoothed): settling is judged until either starts to turn.
+    turning = np.nonzero(np.abs(cols["omega_r_radps"]) > TURN_START_RADPS)[0]
+    if len(turning):
+        t_change = min(t_change, float(t[turning[0]]))
     settle = settle_time(t, e1, e2, e3, t_change)
     after = t >= (settle if settle is not None else np.inf)
     moving = cols["phase"] == "tracking"

@@ -114,6 +114,48 @@ def log_run_columns(
         )
 
 
+def log_camera_frame(
+    rec: rr.RecordingStream,
+    t_s: float,
+    index: int,
+    image_bgr: np.ndarray,
+    *,
+    scale: float = 0.5,
+    jpeg_quality: int = 80,
+    marker_px: np.ndarray | None = None,
+    r_px: np.ndarray | None = None,
+    p_px: np.ndarray | None = None,
+) -> None:
+    """The camera image (downscaled, JPEG) with the marker, R and P drawn over it."""
+    import cv2
+
+    rec.set_time("time", duration=t_s)
+    rec.set_time("frame", sequence=index)
+    small = image_bgr
+    if scale != 1.0:
+        small = cv2.resize(image_bgr, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+    rgb = cv2.cvtColor(small, cv2.COLOR_BGR2RGB)
+    rec.log("camera/image", rr.Image(rgb).compress(jpeg_quality=jpeg_quality))
+    if marker_px is not None:
+        quad = np.vstack([marker_px, marker_px[:1]]) * scale
+        rec.log("camera/image/marker", rr.LineStrips2D([quad], colors=[(255, 200, 0)]))
+    else:
+        rec.log("camera/image/marker", rr.Clear(recursive=False))
+    for name, pt, colour in (("R", r_px, (230, 80, 60)), ("P", p_px, (60, 180, 90))):
+        if pt is not None and np.all(np.isfinite(pt)):
+            rec.log(
+                f"camera/image/{name}",
+                rr.Points2D([np.asarray(pt) * scale], radii=4, colors=[colour]),
+            )
+
+
+def log_image_path(rec: rr.RecordingStream, path_px: np.ndarray, scale: float = 0.5) -> None:
+    """The detected path drawn on the camera image (static: detected once)."""
+    pts = np.asarray(path_px, dtype=float)
+    pts = pts[np.all(np.isfinite(pts), axis=1)] * scale
+    rec.log("camera/image/path", rr.LineStrips2D([pts], colors=[(0, 200, 255)]), static=True)
+
+
 def close(rec: rr.RecordingStream) -> None:
     rec.flush()
     rec.disconnect()

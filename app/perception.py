@@ -1,0 +1,93 @@
+"""Vision as the loop uses it: the path once at start-up, the robot's pose every frame.
+
+Keeps the one piece of state vision needs between frames — the last accepted detection,
+for the search window and the jump check — so that vision/ itself stays pure.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from wmrtrack.app.config import Config
+from wmrtrack.app.loop import PoseMeasurement
+from wmrtrack.calibration.camera import CameraModel
+from wmrtrack.control.path import ReferencePath
+from wmrtrack.drivers.interfaces import Frame
+from wmrtrack.vision.marker import (
+    FLAG_DUPLICATE_ID,
+    FLAG_HEADING_JUMP,
+    FLAG_POSITION_JUMP,
+    FLAG_TIME_NOT_INCREASING,
+    MarkerDetection,
+    MarkerDetector,
+    roi_around,
+)
+from wmrtrack.vision.path_line import PathLine, detect_path, robot_exclusion_px
+
+# a detection carrying one of these is logged but never steers the robot
+REJECT_FLAGS = frozenset(
+    {FLAG_POSITION_JUMP, FLAG_HEADING_JUMP, FLAG_TIME_NOT_INCREASING, FLAG_DUPLICATE_ID}
+)
+ROBOT_RADIUS_M = 0.17  # [m] hides the body (and its shadow) from the tape search
+# Heading and curvature of a measured line: with σ = 20 mm the sub-millimetre ripple of the
+# centreline still gives ±1.3° of heading, which eq. 23 turns straight into ω; 40 mm gives
+# ±0.4° (measured on the synthetic paper scenario) at the cost of spreading a curvature step
+# over ±80 mm.
+REFERENCE_SMOOTH_M = 0.04
+
+
+@dataclass(frozen=True)
+class FrameResult:
+    """What vision made of one frame."""
+
+    detection: MarkerDetection | None  # as detected, flags included
+    measurement: PoseMeasurement | None  # what the controller gets (None: not usable)
+
+
+class Perception:
+    def __init__(self, camera: CameraModel, cfg: Config) -> None:
+        self.camera = camera
+        self.cfg = cfg
+        self.detector = MarkerDetector(camera, cfg.marker)
+        self._last: MarkerDetection | None = None
+
+    def reset(self) -> None:
+        self._last = None
+
+    def find_path(self, image: np.ndarray, robot: MarkerDetection | None) -> PathLine:
+        """The tape centreline, starting at the end nearest the robot (if it is seen)."""
+        exclude, near = None, None
+        if robot is not None:
+            near = (robot.pose.x_m, robot.pose.y_m)
+            exclude = [
+                robot_exclusion_px(self.camera, near, ROBOT_RADIUS_M, self.cfg.marker.height_m)
+            ]
+        return detect_path(
+            image, self.camera, self.cfg.tape, self.cfg.path_detection, near, exclude
+        )
+
+    def reference_path(self, line: PathLine) -> ReferencePath:
+        return ReferencePath.from_polyline(line.points_m, smooth_m=REFERENCE_SMOOTH_M)
+
+    def locate(self, frame: Frame) -> FrameResult:
+        """The robot pose in ``frame``; jumps relative to the last good pose are refused."""
+        roi = roi_around(self._last, self.camera.image_size) if self._last else None
+        det = self.detector.detect(frame.image, frame.t_s, previous=self._last, roi=roi)
+        if det is None:
+            return FrameResult(None, None)
+        if det.flags & REJECT_FLAGS:
+            return FrameResult(det, None)
+        self._last = det
+        return FrameResult(det, PoseMeasurement(det.pose, frame.t_s))
+
+
+def pose_error(
+    det: MarkerDetection, true_x: float, true_y: float, true_h: float
+) -> tuple[float, float]:
+    """(position error [m], heading error [rad]) of a detection against the truth."""
+    p = det.pose
+    dh = math.atan2(math.sin(p.heading_rad - true_h), math.cos(p.heading_rad - true_h))
+    return math.hypot(p.x_m - true_x, p.y_m - true_y), dh

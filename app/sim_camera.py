@@ -1,0 +1,191 @@
+"""`wmrtrack sim --camera synthetic`: the renderer stands in for the camera, vision runs on
+its frames, and every frame's ground truth scores what vision measured."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from wmrtrack.app.config import Config
+from wmrtrack.app.errors import UserError
+from wmrtrack.app.loop import PoseMeasurement
+from wmrtrack.app.perception import FrameResult, Perception, pose_error
+from wmrtrack.app.scenario import Scenario
+from wmrtrack.calibration.camera import CameraModel
+from wmrtrack.control.path import ReferencePath
+from wmrtrack.drivers.interfaces import Frame
+from wmrtrack.drivers.plant import RobotPlant
+from wmrtrack.drivers.synthetic_camera import Degradation, SyntheticScene
+from wmrtrack.drivers.synthetic_camera import MarkerSpec as RenderMarker
+from wmrtrack.drivers.synthetic_camera import TapeSpec as RenderTape
+from wmrtrack.vision.path_line import PathDetectionError, PathLine, detect_path
+
+
+def synthetic_camera_model(cfg: Config) -> CameraModel:
+    s = cfg.synthetic
+    return CameraModel.looking_at(
+        s.position_m,
+        tilt_rad=math.radians(s.tilt_deg),
+        yaw_rad=math.radians(s.yaw_deg),
+        focal_px=s.focal_px,
+        image_size=(s.width, s.height),
+        dist_coeffs=s.distortion,
+    )
+
+
+def synthetic_scene(cfg: Config, camera: CameraModel, path_xy_m: np.ndarray) -> SyntheticScene:
+    s, m = cfg.synthetic, cfg.marker
+    return SyntheticScene(
+        camera,
+        path_xy_m,
+        marker=RenderMarker(m.dictionary, m.marker_id, m.size_m, m.height_m, m.offset_m, m.yaw_rad),
+        tape=RenderTape(width_m=cfg.tape.width_m),
+        degradation=Degradation(
+            noise_sigma=s.noise_sigma,
+            blur_px=s.blur_px,
+            motion_blur=s.motion_blur,
+            exposure_s=0.5 / s.fps,
+            jpeg_quality=s.jpeg_quality or None,
+        ),
+        seed=cfg.sim.seed,
+    )
+
+
+@dataclass
+class FrameStats:
+    """Per-frame ground-truth scoring of vision (rows of frames.csv)."""
+
+    rows: list[tuple] = field(default_factory=list)
+
+    HEADER = (
+        "index",
+        "t_s",
+        "marker_visible",
+        "detected",
+        "used",
+        "pos_err_mm",
+        "heading_err_deg",
+        "size_px",
+        "residual_mm",
+        "flags",
+    )
+
+    def add(self, frame: Frame, result: FrameResult) -> None:
+        truth = frame.truth
+        det = result.detection
+        pos = head = size = res = math.nan
+        if det is not None and truth is not None and truth.pose is not None:
+            e_pos, e_head = pose_error(det, truth.pose.x_m, truth.pose.y_m, truth.pose.heading_rad)
+            pos, head = e_pos * 1e3, math.degrees(e_head)
+            size, res = det.quality.size_px, det.quality.residual_m * 1e3
+        flags = "|".join(sorted(det.flags)) if det is not None else ""
+        visible = bool(truth.marker_visible) if truth is not None else False
+        self.rows.append(
+            (
+                frame.index,
+                frame.t_s,
+                visible,
+                det is not None,
+                result.measurement is not None,
+                pos,
+                head,
+                size,
+                res,
+                flags,
+            )
+        )
+
+    def summary(self) -> dict:
+        n = len(self.rows)
+        visible = [r for r in self.rows if r[2]]
+        pos = np.array([r[5] for r in self.rows if math.isfinite(r[5])])
+        head = np.abs(np.array([r[6] for r in self.rows if math.isfinite(r[6])]))
+
+        def stats(a: np.ndarray) -> dict:
+            if not len(a):
+                return {"mean": None, "median": None, "max": None}
+            return {
+                "mean": round(float(a.mean()), 4),
+                "median": round(float(np.median(a)), 4),
+                "max": round(float(a.max()), 4),
+            }
+
+        return {
+            "frames": n,
+            "frames_marker_visible": len(visible),
+            "frames_no_marker": sum(1 for r in self.rows if not r[3]),
+            "frames_visible_but_missed": sum(1 for r in visible if not r[3]),
+            "frames_rejected": sum(1 for r in self.rows if r[3] and not r[4]),
+            "marker_position_error_mm": stats(pos),
+            "marker_heading_error_deg": stats(head),
+        }
+
+
+@dataclass(frozen=True)
+class VisionStart:
+    """What vision found in the first frame: the path the controller will follow."""
+
+    line: PathLine
+    path: ReferencePath
+    path_error_mm: dict
+
+
+def detect_start(
+    cfg: Config,
+    scenario: Scenario,
+    camera: CameraModel,
+    scene: SyntheticScene,
+    perception: Perception,
+) -> VisionStart:
+    """Find the robot in the first frame and the path in a survey frame without the robot.
+
+    The robot stands on the start of the tape, hiding it: a path found with the robot in
+    view would begin wherever its body ends. As on the real set-up, the path is surveyed
+    from an image of the empty floor (DESIGN.md: "from a survey image taken without the
+    robot"); the robot's position then says which end is the start.
+    """
+    start = scenario.start_pose(cfg.robot.point_offset_m)
+    image, _ = scene.render(start, 0.0)
+    first = perception.detector.detect(image, 0.0)
+    if first is None:
+        raise UserError("sim: the marker is not visible in the first frame (camera setup?)", 3)
+    survey, _ = scene.render(None, 0.0)
+    try:
+        line = detect_path(
+            survey, camera, cfg.tape, cfg.path_detection, (first.pose.x_m, first.pose.y_m)
+        )
+    except PathDetectionError as exc:
+        raise UserError(f"sim: no usable path in the survey frame: {exc}", 3) from None
+    d = scenario.path.distance_to(line.points_m[:, 0], line.points_m[:, 1]) * 1e3
+    err = {
+        "mean": round(float(d.mean()), 4),
+        "max": round(float(d.max()), 4),
+        "length_m": round(line.length_m, 4),
+        "true_length_m": round(scenario.path.length_m, 4),
+    }
+    return VisionStart(line, perception.reference_path(line), err)
+
+
+def vision_measure(
+    scene: SyntheticScene,
+    perception: Perception,
+    stats: FrameStats,
+    on_frame: Callable[[Frame, FrameResult], None] | None = None,
+) -> Callable[[RobotPlant, float], PoseMeasurement | None]:
+    """run_sim's measure hook: render the plant's true pose, run vision, score it."""
+    index = [0]
+
+    def measure(plant: RobotPlant, t_s: float) -> PoseMeasurement | None:
+        image, truth = scene.render(plant.pose, t_s, plant.twist)
+        index[0] += 1
+        frame = Frame(image, t_s, index[0], truth)
+        result = perception.locate(frame)
+        stats.add(frame, result)
+        if on_frame is not None:
+            on_frame(frame, result)
+        return result.measurement
+
+    return measure
