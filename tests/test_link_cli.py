@@ -1,0 +1,59 @@
+"""`wmrtrack emulate` and `wmrtrack link-check`, end to end and on bad input."""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import subprocess
+import sys
+
+import pytest
+
+from wmrtrack.app.cli import main
+
+
+def test_link_check_against_emulate_in_another_process(capsys, tmp_path) -> None:
+    link = str(tmp_path / "usb-emulated-if00")
+    cmd = [sys.executable, "-m", "wmrtrack.app.cli", "emulate", "--pty", "--link", link]
+    emu = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        path = emu.stdout.readline().strip()
+        assert path == link and os.path.islink(path)
+        assert main(["link-check", "--port", path, "--seconds", "0.5"]) == 0
+        out = capsys.readouterr().out
+        assert "protocol    v1" in out and "firmware    0.1.0" in out
+        rate = float(re.search(r"^telemetry +([\d.]+) Hz", out, re.M).group(1))
+        assert rate == pytest.approx(200.0, rel=0.05)
+        p50 = float(re.search(r"^rtt +p50 ([\d.]+) ms", out, re.M).group(1))
+        assert 0.0 < p50 < 20.0  # [ms]
+        assert "DISARMED" in out  # link-check arms nothing
+    finally:
+        emu.send_signal(signal.SIGTERM)
+        _, err = emu.communicate(timeout=5)
+    assert emu.returncode == 0 and "stopped; state DISARMED" in err
+
+
+@pytest.mark.parametrize(
+    ("argv", "code", "message"),
+    [
+        (["link-check", "--port", "/dev/does-not-exist"], 4, "no such port"),
+        (["link-check", "--port", "/dev/null", "--seconds", "0"], 2, "must be > 0"),
+        (["emulate", "--stdio", "--link", "/tmp/x"], 2, "--link needs a pty"),
+        (["emulate", "--watchdog-ms", "-5"], 2, "must be > 0"),
+    ],
+)
+def test_bad_input_is_one_line_and_an_exit_code(capsys, argv, code, message) -> None:
+    assert main(argv) == code
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1
+
+
+def test_link_check_on_a_silent_port_reports_unreachable(capsys) -> None:
+    master, slave = os.openpty()  # a port that exists but never answers
+    try:
+        assert main(["link-check", "--port", os.ttyname(slave), "--seconds", "0.2"]) == 4
+    finally:
+        os.close(master)
+        os.close(slave)
+    assert "no HELLO_ACK" in capsys.readouterr().err
