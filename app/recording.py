@@ -116,9 +116,19 @@ def _atomic_write_bytes(path: Path, data: bytes) -> None:
     os.replace(tmp, path)
 
 
-def _make_encoder(image_format: ImageFormat, jpeg_quality: int, png_compression: int) -> Encoder:
+def _make_encoder(
+    image_format: ImageFormat, jpeg_quality: int, png_compression: int, png_fast: bool
+) -> Encoder:
     if image_format == "png":
         ext, params = ".png", [cv2.IMWRITE_PNG_COMPRESSION, png_compression]
+        if png_compression == 0:
+            # stored, not deflated: filtering would only cost time
+            params += [cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_NONE]
+        elif png_fast:
+            # sensor noise leaves LZ77 nothing to match; the entropy coding of the filtered
+            # residuals is what compresses a camera frame, so skip the match search
+            params += [cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_SUB]
+            params += [cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_HUFFMAN_ONLY]
     else:
         ext, params = ".jpg", [cv2.IMWRITE_JPEG_QUALITY, jpeg_quality]
 
@@ -141,7 +151,12 @@ class RecordingWriter:
     image_format
         ``"png"`` (lossless) or ``"jpg"``.
     jpeg_quality, png_compression
-        Encoder settings (0–100, 0–9).
+        Encoder settings (0–100, 0–9). png_compression 0 stores the pixels undeflated
+        (fastest, largest).
+    png_fast
+        For png_compression > 0: SUB filter and Huffman-only deflate instead of zlib's full
+        search — still lossless png, on noisy 1280×720 frames about 2× faster to encode and
+        smaller (benchmarks/bench_recording.py); the level then matters little.
     max_queue
         Frames waiting for the writer thread; beyond this, frames are dropped.
     encode
@@ -158,6 +173,7 @@ class RecordingWriter:
         png_compression: int = 1,
         max_queue: int = 64,
         *,
+        png_fast: bool = True,
         encode: Encoder | None = None,
         copy_images: bool = True,
     ) -> None:
@@ -176,11 +192,14 @@ class RecordingWriter:
             raise RecordingError(f"cannot create recording folder {self.folder}: {exc}") from None
         self.image_format = image_format
         self.copy_images = copy_images
-        self._encode = encode or _make_encoder(image_format, jpeg_quality, png_compression)
+        self._encode = encode or _make_encoder(
+            image_format, jpeg_quality, png_compression, png_fast
+        )
         self._settings = {
             "image_format": image_format,
             "jpeg_quality": jpeg_quality,
             "png_compression": png_compression,
+            "png_fast": png_fast,
         }
         self._write_marker(closed=False)
         self.write_json("versions", versions())

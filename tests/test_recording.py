@@ -64,11 +64,15 @@ def _psnr_db(a: np.ndarray, b: np.ndarray) -> float:
     [((48, 64, 3), np.uint8), ((48, 64), np.uint8), ((30, 20), np.uint16), ((7, 5, 4), np.uint8)],
     ids=["bgr", "gray", "gray16", "bgra"],
 )
-@pytest.mark.parametrize("png_compression", [0, 1, 9])
-def test_png_round_trip_is_bit_identical_with_times(tmp_path, shape, dtype, png_compression):
+@pytest.mark.parametrize(("png_compression", "png_fast"), [(0, True), (1, True), (9, False)])
+def test_png_round_trip_is_bit_identical_with_times(
+    tmp_path, shape, dtype, png_compression, png_fast
+):
     rng = np.random.default_rng(3)
     images = [rng.integers(0, np.iinfo(dtype).max, shape, dtype=dtype) for _ in range(5)]
-    writer = _record(tmp_path / "rec", images, png_compression=png_compression)
+    images[0][:] = 7  # flat images take other filter paths than noise
+    kw = {"png_compression": png_compression, "png_fast": png_fast}
+    writer = _record(tmp_path / "rec", images, **kw)
     assert writer.stats().frames_written == 5 and writer.stats().dropped_frames == 0
     reader = RecordingReader(tmp_path / "rec")
     frames = list(reader.frames())
