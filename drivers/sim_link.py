@@ -8,6 +8,8 @@ drives the telemetry noise; nothing reads the wall clock).
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 from wmrtrack.drivers.byte_pipe import BytePipe
 from wmrtrack.drivers.emulated_board import BoardConfig, EmulatedBoard
 from wmrtrack.drivers.interfaces import Telemetry
@@ -37,7 +39,7 @@ class ProtocolSimLink:
     ) -> None:
         board = board or BoardConfig()
         if board.telemetry_rate_hz != telemetry_rate_hz:
-            board = BoardConfig(**{**board.__dict__, "telemetry_rate_hz": telemetry_rate_hz})
+            board = replace(board, telemetry_rate_hz=telemetry_rate_hz)
         self.plant = plant
         self.t_s = plant.t_s
         self.to_board = BytePipe()
