@@ -41,6 +41,8 @@ _V4L2_AUTO_EXPOSURE_MANUAL = 1.0
 _V4L2_AUTO_EXPOSURE_AUTO = 3.0
 # a corrupt MJPG frame makes one grab fail; a lost device makes every grab fail
 _MAX_CONSECUTIVE_GRAB_FAILURES = 3
+# stall allowance when neither the settings nor the device tell the frame rate [s]
+_UNKNOWN_RATE_STALL_S = 0.5
 # how often a waiting read() re-checks for a stall [s]
 _POLL_S = 0.01
 
@@ -128,7 +130,9 @@ class LiveCamera:
         Timestamp source for ``Frame.t_s`` and for stall detection [s].
     stall_timeout_s
         No new frame for this long → ``failure``. None: three frame periods of
-        ``settings.fps`` (0.1 s when the rate is unknown).
+        ``settings.fps``, else of the rate the device reports, else 0.5 s. Note that UVC
+        cameras on auto exposure may lower their frame rate in dim light; give a manual
+        ``exposure_s`` or a longer timeout if that trips the stall.
     first_frame_timeout_s
         Allowance for the first frame (cameras take a while to start streaming).
     capture_factory
@@ -146,9 +150,6 @@ class LiveCamera:
     ) -> None:
         self.settings = settings
         self.clock = clock
-        if stall_timeout_s is None:
-            stall_timeout_s = 3.0 / settings.fps if settings.fps else 0.1
-        self.stall_timeout_s = stall_timeout_s
         self.first_frame_timeout_s = first_frame_timeout_s
         self.warnings: list[str] = []
         self.frames_grabbed = 0
@@ -167,6 +168,10 @@ class LiveCamera:
             raise CameraError(f"cannot open {self._name}: no such device, busy, or unreadable")
         self._cap = cap
         self._apply_settings()
+        if stall_timeout_s is None:
+            fps = settings.fps or cap.get(cv2.CAP_PROP_FPS)
+            stall_timeout_s = 3.0 / fps if fps > 0 else _UNKNOWN_RATE_STALL_S
+        self.stall_timeout_s = stall_timeout_s
 
         self._cond = threading.Condition()
         self._latest: Frame | None = None

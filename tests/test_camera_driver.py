@@ -272,9 +272,16 @@ def test_settings_the_camera_ignores_become_warnings(make_camera) -> None:
     assert "asked 1280×720 px, got 640×480 px" in text and "asked 30 fps, got 15 fps" in text
 
 
-def test_default_stall_timeout_is_three_frame_periods(make_camera) -> None:
-    cam = make_camera(FakeCapture(period_s=0.01), CameraSettings(0, fps=60.0))
-    assert cam.stall_timeout_s == pytest.approx(3 / 60)
+@pytest.mark.parametrize(
+    ("asked_fps", "device_fps", "expected_s"),
+    [(60.0, 0.0, 3 / 60), (None, 25.0, 3 / 25), (None, 0.0, 0.5)],
+)
+def test_default_stall_timeout_is_three_frame_periods(
+    make_camera, asked_fps, device_fps, expected_s
+) -> None:
+    fake = FakeCapture(period_s=0.01, defaults={cv2.CAP_PROP_FPS: device_fps})
+    cam = make_camera(fake, CameraSettings(0, fps=asked_fps))
+    assert cam.stall_timeout_s == pytest.approx(expected_s)
 
 
 def _write_video(path: Path, n: int, fps: float = 30.0) -> None:
@@ -298,3 +305,16 @@ def test_a_real_video_file_through_cv2_grabs_every_frame_and_ends_reported(tmp_p
         assert got[0].image.shape == (48, 64, 3)
         assert cam.frames_returned + cam.frames_dropped in (29, 30)
         assert cam.failure is not None and "end of stream" in cam.failure
+
+
+@pytest.mark.hardware
+@pytest.mark.skipif(not Path("/dev/video0").exists(), reason="no camera at /dev/video0")
+def test_a_real_camera_delivers_fresh_frames_at_its_rate() -> None:
+    settings = CameraSettings(0, 640, 480, 30.0, None)
+    with LiveCamera(settings) as cam:
+        frames = [cam.read(timeout_s=3.0) for _ in range(45)]
+        assert all(f is not None for f in frames), cam.failure
+        intervals_s = np.diff([f.t_s for f in frames[15:]])  # skip the start-up frames
+        fps = 1.0 / float(np.median(intervals_s))
+        assert cam.failure is None
+        assert 0.5 * 30.0 < fps < 1.5 * 30.0, cam.warnings
