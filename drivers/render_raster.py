@@ -38,7 +38,7 @@ def _clip_half_plane(poly: np.ndarray, signed: np.ndarray) -> np.ndarray:
     nxt_signed = np.roll(signed, -1)
     cross = inside != np.roll(inside, -1)
     with np.errstate(divide="ignore", invalid="ignore"):
-        t = signed / (signed - nxt_signed)
+        t = np.where(cross, signed / (signed - nxt_signed), 0.0)
     x = poly + t[:, None] * (nxt_poly - poly)
     stacked = np.stack([poly, x], axis=1)  # per edge: start vertex, crossing point
     keep = np.stack([inside, cross], axis=1)

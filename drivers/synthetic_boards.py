@@ -154,7 +154,7 @@ def calibration_poses(
     w, h = camera.image_size
     x0, _, x1, _ = board.extent_m()
     distance = camera.fx * (x1 - x0) / (fill * w)
-    grid = [(u, v) for v in (0.27, 0.5, 0.73) for u in (0.22, 0.5, 0.78)]
+    grid = [(u, v) for v in (0.3, 0.5, 0.7) for u in (0.3, 0.5, 0.7)]
     poses = []
     for i in range(n_views):
         gu, gv = grid[i % len(grid)]

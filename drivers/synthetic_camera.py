@@ -56,6 +56,7 @@ _TEXEL_M = 0.004  # floor texture resolution [m]
 _TEXTURE_SIZE = 1024  # texels per side of the (wrapping) floor texture tile
 _COARSE_STEP_PX = 16  # floor coordinates are solved exactly on this grid, then interpolated
 _MOTION_SUBFRAMES = 7
+_BOARD_SUPERSAMPLE = 8
 
 
 @dataclass(frozen=True)
@@ -215,6 +216,8 @@ class SyntheticScene:
             self.path_xy_m = path
             self.path_xy_m.setflags(write=False)
         self.raster = Rasteriser(camera)
+        # boards are rendered rarely and their corners are what calibration measures: finer
+        self._board_raster = Rasteriser(camera, supersample=_BOARD_SUPERSAMPLE)
         w, h = camera.image_size
         self._rng = np.random.default_rng(seed)
         self._albedo = self._render_floor(floor_texture)
@@ -375,7 +378,7 @@ class SyntheticScene:
         """A calibration board at ``pose`` over the empty floor, and its exact corners."""
         img = self._background.copy()
         polys = [(pose.to_floor(p), c) for p, c in board_polygons(board)]
-        self._draw_objects(img, [polys])
+        self._draw_objects(img, [polys], self._board_raster)
         obj = board.object_points()
         px = self.camera.project(pose.to_floor(obj))
         w, h = self.camera.image_size
@@ -388,14 +391,15 @@ class SyntheticScene:
         )
         return self._degrade(img, t_s), BoardTruth(px, obj, inside, pose)
 
-    def _draw_objects(self, img: np.ndarray, polygon_sets: list[list]) -> None:
+    def _draw_objects(
+        self, img: np.ndarray, polygon_sets: list[list], raster: Rasteriser | None = None
+    ) -> None:
         """Paint one object (or its motion-blur copies, averaged) over the albedo."""
+        raster = raster or raster
         outlines = []
         for polys in polygon_sets:
-            outlines.append(
-                [(o, c) for p, c in polys if (o := self.raster.outline_px(p)) is not None]
-            )
-        roi = self.raster.bounds(o for group in outlines for o, _ in group)
+            outlines.append([(o, c) for p, c in polys if (o := raster.outline_px(p)) is not None])
+        roi = raster.bounds(o for group in outlines for o, _ in group)
         if roi is None:
             return
         h, w = img.shape[:2]
@@ -403,14 +407,14 @@ class SyntheticScene:
         x1, y1 = min(w, roi[2] + 1), min(h, roi[3] + 1)
         if x1 <= x0 or y1 <= y0:
             return
-        ss = self.raster.supersample
+        ss = raster.supersample
         albedo = self._albedo[y0:y1, x0:x1]
         fine0 = np.repeat(np.repeat(albedo, ss, axis=0), ss, axis=1)
         acc = None
         for group in outlines:
             fine = fine0.copy()
             for o, colour in group:
-                pts = self.raster.fine_outline(o, (x0, y0))
+                pts = raster.fine_outline(o, (x0, y0))
                 cv2.fillPoly(fine, [pts], colour, cv2.LINE_8, 8)
             small = cv2.resize(fine, (x1 - x0, y1 - y0), interpolation=cv2.INTER_AREA)
             if len(outlines) == 1:
