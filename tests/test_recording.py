@@ -274,8 +274,10 @@ def _rows_on_disk(folder: Path) -> int:
         return -1
 
 
-@pytest.mark.parametrize(("fmt", "kill_after"), [("png", 3), ("png", 25), ("jpg", 12)])
-def test_a_recording_killed_with_sigkill_reads_back_to_the_kill(tmp_path, fmt, kill_after):
+@pytest.mark.parametrize(
+    ("fmt", "kill_after", "delay_s"), [("png", 3, 0.0), ("png", 25, 0.007), ("jpg", 12, 0.013)]
+)
+def test_a_recording_killed_with_sigkill_reads_back_to_the_kill(tmp_path, fmt, kill_after, delay_s):
     folder = tmp_path / "rec"
     child = subprocess.Popen([sys.executable, "-c", CHILD, str(folder), fmt])
     try:
@@ -284,6 +286,7 @@ def test_a_recording_killed_with_sigkill_reads_back_to_the_kill(tmp_path, fmt, k
             assert child.poll() is None, "the recording process died by itself"
             assert time.monotonic() < deadline, "the recording process wrote too slowly"
             time.sleep(0.005)
+        time.sleep(delay_s)  # land the kill at different points of the writer's cycle
     finally:
         os.kill(child.pid, signal.SIGKILL)
         child.wait(timeout=10)
