@@ -1,0 +1,340 @@
+"""`wmrtrack calibrate`: camera intrinsics, floor extrinsics, and capturing views for them.
+
+  wmrtrack calibrate intrinsics --board chessboard --cols 9 --rows 6 --square 0.025 \\
+      --out intrinsics.yaml IMAGES...
+  wmrtrack calibrate floor --intrinsics intrinsics.yaml --board charuco --squares-x 8 \\
+      --squares-y 6 --square 0.15 --marker 0.11 --dict DICT_4X4_50 --out camera.yaml IMAGE
+  wmrtrack calibrate capture --camera 0|video.mp4|synthetic --out DIR --board ...
+
+Exit code 2 for bad input (unreadable images, mixed sizes, board not found, too few usable
+views, a file that is not a calibration); nothing is written then.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import math
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from wmrtrack.app.errors import UserError
+from wmrtrack.calibration.boards import (
+    BoardDetection,
+    BoardError,
+    BoardSpec,
+    CharucoSpec,
+    ChessboardSpec,
+    detect_board,
+)
+from wmrtrack.calibration.calib_file import Calibration, load_calibration, save_calibration
+from wmrtrack.calibration.errors import CalibrationError
+from wmrtrack.calibration.floor import floor_extrinsics
+from wmrtrack.calibration.intrinsics import calibrate_intrinsics, coverage_of
+
+MIN_COVERAGE = 7  # of the 3x3 image regions, below which the intrinsics are flagged
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "calibrate",
+        help="camera intrinsics, floor extrinsics, view capture",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.set_defaults(func=run)
+    sub = p.add_subparsers(dest="step", metavar="STEP", required=True)
+
+    pi = sub.add_parser("intrinsics", help="K and distortion from board images")
+    _board_args(pi)
+    pi.add_argument("--out", type=Path, required=True, help="calibration file to write")
+    pi.add_argument("--rational", action="store_true", help="8-coefficient rational model")
+    pi.add_argument("--min-views", type=int, default=8, help="usable views needed (default 8)")
+    pi.add_argument("images", type=Path, nargs="+", metavar="IMAGES")
+    pi.set_defaults(step_func=run_intrinsics)
+
+    pf = sub.add_parser("floor", help="floor extrinsics from a board lying on the floor")
+    _board_args(pf)
+    pf.add_argument("--intrinsics", type=Path, required=True, help="intrinsics file")
+    pf.add_argument("--out", type=Path, required=True, help="calibration file to write")
+    src = pf.add_mutually_exclusive_group(required=True)
+    src.add_argument("image", type=Path, nargs="?", help="image of the floor board")
+    src.add_argument("--camera", help="grab the frame live from this camera index or device")
+    pf.set_defaults(step_func=run_floor)
+
+    pc = sub.add_parser("capture", help="save frames showing the board in new poses")
+    _board_args(pc)
+    pc.add_argument(
+        "--camera", required=True, help="device index, video file, or 'synthetic' (renderer)"
+    )
+    pc.add_argument("--out", type=Path, required=True, help="directory for the views")
+    pc.add_argument("--views", type=int, default=15, help="views to collect (default 15)")
+    pc.add_argument("--max-frames", type=int, default=3000, help="give up after this many frames")
+    pc.set_defaults(step_func=run_capture)
+
+
+def _board_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--board", choices=("chessboard", "charuco"), required=True)
+    p.add_argument("--cols", type=int, help="chessboard inner corners per row")
+    p.add_argument("--rows", type=int, help="chessboard inner corners per column")
+    p.add_argument("--squares-x", type=int, help="ChArUco squares along x")
+    p.add_argument("--squares-y", type=int, help="ChArUco squares along y")
+    p.add_argument("--square", type=float, required=True, help="square side [m]")
+    p.add_argument("--marker", type=float, help="ChArUco marker side [m]")
+    p.add_argument("--dict", default="DICT_5X5_100", help="ChArUco dictionary")
+
+
+def board_from_args(args: argparse.Namespace) -> BoardSpec:
+    try:
+        if args.board == "chessboard":
+            if args.cols is None or args.rows is None:
+                raise UserError("--board chessboard needs --cols and --rows (inner corners)")
+            return ChessboardSpec(args.cols, args.rows, args.square)
+        if args.squares_x is None or args.squares_y is None or args.marker is None:
+            raise UserError("--board charuco needs --squares-x, --squares-y and --marker")
+        return CharucoSpec(args.squares_x, args.squares_y, args.square, args.marker, args.dict)
+    except BoardError as exc:
+        raise UserError(f"board: {exc}") from exc
+
+
+def _read_images(paths: list[Path]) -> tuple[list[np.ndarray], tuple[int, int]]:
+    """All images, refusing unreadable ones and mixed sizes before any work is done."""
+    images, sizes = [], {}
+    for path in paths:
+        img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE) if path.is_file() else None
+        if img is None:
+            raise UserError(f"{path}: not a readable image")
+        images.append(img)
+        sizes.setdefault((img.shape[1], img.shape[0]), []).append(path)
+    if len(sizes) > 1:
+        listing = "; ".join(
+            f"{w}x{h}: {len(p)} image(s), e.g. {p[0]}" for (w, h), p in sizes.items()
+        )
+        raise UserError(f"images of mixed sizes ({listing})")
+    return images, next(iter(sizes))
+
+
+def _now() -> str:
+    return datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")
+
+
+def run_intrinsics(args: argparse.Namespace) -> int:
+    board = board_from_args(args)
+    images, size = _read_images(args.images)
+    detections: list[BoardDetection | None] = [detect_board(img, board) for img in images]
+    missing = [str(p) for p, d in zip(args.images, detections, strict=True) if d is None]
+    if missing:
+        print(f"board not found in {len(missing)} image(s): {', '.join(missing)}")
+    try:
+        result = calibrate_intrinsics(
+            detections, size, rational=args.rational, min_views=args.min_views
+        )
+    except CalibrationError as exc:
+        raise UserError(f"{exc} (board: {board.name})") from exc
+    for i, err in result.per_view_rms_px.items():
+        print(f"  {args.images[i]}: {err:.3f} px")
+    for i in result.rejected_views:
+        print(f"  {args.images[i]}: rejected as an outlier")
+    k = result.camera_matrix
+    print(
+        f"RMS {result.rms_px:.3f} px over {len(result.per_view_rms_px)} views; "
+        f"fx {k[0, 0]:.1f} fy {k[1, 1]:.1f} cx {k[0, 2]:.1f} cy {k[1, 2]:.1f} px"
+    )
+    missing_regions = result.coverage.missing
+    if 9 - len(missing_regions) < MIN_COVERAGE:
+        print(
+            "warning: the views cover the image poorly; no board corners in the "
+            f"{', '.join(missing_regions)} region(s): add views there",
+            file=sys.stderr,
+        )
+    save_calibration(
+        args.out,
+        Calibration(
+            camera_matrix=k,
+            dist_coeffs=result.dist_coeffs,
+            image_size=size,
+            rms_px=result.rms_px,
+            board=board.name,
+            n_views=len(result.per_view_rms_px),
+            calibration_time=_now(),
+        ),
+    )
+    print(f"wrote {args.out}")
+    return 0
+
+
+def _grab_live(device: str) -> np.ndarray:
+    from wmrtrack.drivers.camera import CameraError, CameraSettings, LiveCamera
+
+    try:
+        with LiveCamera(CameraSettings(device=device)) as cam:
+            for _ in range(10):  # let auto exposure settle
+                frame = cam.read(timeout_s=3.0)
+    except CameraError as exc:
+        raise UserError(str(exc), exit_code=4) from exc
+    if frame is None:
+        raise UserError(f"camera {device}: no frame", exit_code=4)
+    return cv2.cvtColor(frame.image, cv2.COLOR_BGR2GRAY)
+
+
+def run_floor(args: argparse.Namespace) -> int:
+    board = board_from_args(args)
+    try:
+        intr = load_calibration(args.intrinsics)
+    except CalibrationError as exc:
+        raise UserError(str(exc)) from exc
+    if args.camera is not None:
+        image = _grab_live(args.camera)
+        name = f"camera {args.camera}"
+    else:
+        (image,), _ = _read_images([args.image])
+        name = str(args.image)
+    size = (image.shape[1], image.shape[0])
+    if size != intr.image_size:
+        raise UserError(
+            f"{name} is {size[0]}x{size[1]} but {args.intrinsics} was calibrated at "
+            f"{intr.image_size[0]}x{intr.image_size[1]} (image_width/image_height)"
+        )
+    detection = detect_board(image, board)
+    if detection is None:
+        raise UserError(f"{name}: board not found ({board.name})")
+    try:
+        result = floor_extrinsics(intr.intrinsics_model(), detection)
+    except CalibrationError as exc:
+        raise UserError(f"{name}: {exc}") from exc
+    cam = result.camera
+    print(
+        f"floor board: {len(detection.ids)} corners, reprojection RMS {result.rms_px:.3f} px; "
+        f"camera {result.camera_height_m:.3f} m above the floor"
+    )
+    save_calibration(
+        args.out,
+        Calibration(
+            camera_matrix=intr.camera_matrix,
+            dist_coeffs=intr.dist_coeffs,
+            image_size=intr.image_size,
+            rvec=cam.rvec,
+            tvec=cam.tvec,
+            rms_px=intr.rms_px,
+            floor_rms_px=result.rms_px,
+            board=f"{intr.board}; floor: {board.name}",
+            n_views=intr.n_views,
+            calibration_time=_now(),
+        ),
+    )
+    print(f"wrote {args.out}")
+    return 0
+
+
+def synthetic_capture_camera():
+    """The camera `capture --camera synthetic` renders through (2.2 m up, tilted 17°)."""
+    from wmrtrack.calibration.camera import CameraModel
+
+    return CameraModel.looking_at(
+        (0.0, -1.0, 2.2), tilt_rad=0.3, dist_coeffs=(-0.2, 0.05, 0.0, 0.0, 0.0)
+    )
+
+
+class _SyntheticBoardSource:
+    """The renderer moving a board through calibration poses, as a frame source."""
+
+    def __init__(self, board: BoardSpec, n_poses: int) -> None:
+        from wmrtrack.drivers.synthetic_boards import calibration_poses
+        from wmrtrack.drivers.synthetic_camera import SyntheticScene
+
+        cam = synthetic_capture_camera()
+        self._scene = SyntheticScene(cam, None, seed=0)
+        self._board = board
+        self._poses = calibration_poses(cam, board, n_poses, seed=0, fill=0.45)
+        self._i = 0
+
+    def read(self):
+        if self._i >= len(self._poses):
+            return None
+        image, _ = self._scene.render_board(self._board, self._poses[self._i])
+        self._i += 1
+        return image
+
+    def close(self) -> None:
+        pass
+
+
+def _open_capture_source(camera: str, board: BoardSpec, n_views: int):
+    """A callable returning the next BGR frame or None, and a closer."""
+    if camera == "synthetic":
+        src = _SyntheticBoardSource(board, n_views + 5)
+        return src.read, src.close
+    from wmrtrack.drivers.camera import CameraError, CameraSettings, LiveCamera
+    from wmrtrack.drivers.video_file import VideoFileSource
+
+    try:
+        if Path(camera).is_file():
+            video = VideoFileSource(camera)
+        else:
+            video = LiveCamera(CameraSettings(device=camera))
+    except CameraError as exc:
+        raise UserError(str(exc), exit_code=4 if not Path(camera).suffix else 2) from exc
+
+    def read():
+        frame = video.read()
+        return None if frame is None else frame.image
+
+    return read, video.close
+
+
+def _is_new_pose(det: BoardDetection, saved: list[BoardDetection], diag_px: float) -> bool:
+    """A view is new if the board's centre moved or its apparent shape changed enough."""
+    centre = det.image_points_px.mean(axis=0)
+    spread = det.image_points_px.std(axis=0)
+    for other in saved:
+        moved = np.linalg.norm(centre - other.image_points_px.mean(axis=0)) / diag_px
+        reshaped = np.abs(np.log(spread / np.maximum(other.image_points_px.std(axis=0), 1e-6)))
+        if moved < 0.08 and (reshaped < 0.15).all():
+            return False
+    return True
+
+
+def run_capture(args: argparse.Namespace) -> int:
+    board = board_from_args(args)
+    if args.views < 1:
+        raise UserError("--views must be at least 1")
+    if args.out.exists() and not args.out.is_dir():
+        raise UserError(f"{args.out}: exists and is not a directory")
+    read, close = _open_capture_source(args.camera, board, args.views)
+    saved: list[BoardDetection] = []
+    size = None
+    try:
+        for _ in range(args.max_frames):
+            image = read()
+            if image is None:
+                break
+            size = (image.shape[1], image.shape[0])
+            det = detect_board(image, board)
+            if det is None or not _is_new_pose(det, saved, math.hypot(*size)):
+                continue
+            args.out.mkdir(parents=True, exist_ok=True)
+            path = args.out / f"view_{len(saved):03d}.png"
+            if not cv2.imwrite(str(path), image):
+                raise UserError(f"{path}: could not be written")
+            saved.append(det)
+            cov = coverage_of([d.image_points_px for d in saved], size)
+            print(
+                f"saved {path} ({len(saved)}/{args.views}); coverage {cov.fraction:.0%}"
+                + (f", missing {', '.join(cov.missing)}" if cov.missing else "")
+            )
+            if len(saved) >= args.views:
+                break
+    finally:
+        close()
+    if len(saved) < args.views:
+        print(f"only {len(saved)} of {args.views} views collected", file=sys.stderr)
+        return 3 if not saved else 0
+    return 0
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the chosen step (intrinsics, floor or capture)."""
+    return args.step_func(args)
