@@ -101,6 +101,17 @@ class CameraSettings:
     buffer_size: int = 1
     fourcc: str | None = None
 
+    def __post_init__(self) -> None:
+        positive = {"width": self.width, "height": self.height, "fps": self.fps}
+        positive["exposure_s"] = self.exposure_s
+        for name, value in positive.items():
+            if value is not None and not (math.isfinite(value) and value > 0):
+                raise ValueError(f"camera {name} must be positive, got {value}")
+        if self.buffer_size < 1:
+            raise ValueError(f"camera buffer_size must be at least 1, got {self.buffer_size}")
+        if self.fourcc is not None and len(self.fourcc) != 4:
+            raise ValueError(f"camera fourcc must be 4 characters, got {self.fourcc!r}")
+
 
 def resolve_device(device: int | str) -> tuple[int | str, int]:
     """The VideoCapture source and backend (API preference) for ``device``."""

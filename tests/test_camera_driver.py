@@ -115,6 +115,22 @@ def test_devices_map_to_v4l2_and_other_strings_pass_through(device, source, api)
     assert resolve_device(device) == (source, api)
 
 
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"width": 0},
+        {"height": -480},
+        {"fps": float("nan")},
+        {"exposure_s": 0.0},
+        {"buffer_size": 0},
+        {"fourcc": "MJPEG"},
+    ],
+)
+def test_impossible_settings_are_refused(kwargs) -> None:
+    with pytest.raises(ValueError, match=next(iter(kwargs))):
+        CameraSettings(0, **kwargs)
+
+
 def test_a_camera_that_does_not_open_raises_a_one_line_camera_error(make_camera) -> None:
     fake = FakeCapture(opened=False)
     with pytest.raises(CameraError) as info:
