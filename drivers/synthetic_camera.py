@@ -395,7 +395,7 @@ class SyntheticScene:
         self, img: np.ndarray, polygon_sets: list[list], raster: Rasteriser | None = None
     ) -> None:
         """Paint one object (or its motion-blur copies, averaged) over the albedo."""
-        raster = raster or raster
+        raster = raster or self.raster
         outlines = []
         for polys in polygon_sets:
             outlines.append([(o, c) for p, c in polys if (o := raster.outline_px(p)) is not None])
