@@ -189,6 +189,24 @@ def test_path_starts_at_the_end_nearest_the_robot(setup: str) -> None:
     assert math.hypot(last[0] - start.x_m, last[1] - start.y_m) < 0.005
 
 
+@pytest.mark.parametrize("setup", list(SETUPS))
+@pytest.mark.parametrize("level", ["clean", "mild"])
+def test_path_ends_where_the_tape_ends(setup: str, level: str) -> None:
+    # a survey frame (no robot): both square-cut ends must be found, not a texture blotch
+    # past them nor the half width that thinning eats
+    camera = make_camera(setup)
+    path = view_path(camera)
+    scene = SyntheticScene(camera, path.points_m, degradation=LEVELS[level], seed=5)
+    image, _ = scene.render(None)
+    start = path.at(0.0)
+    line = detect_path(image, camera, start_near_xy_m=(start.x_m, start.y_m))
+    for got, s_m in ((line.points_m[0], 0.0), (line.points_m[-1], path.length_m)):
+        ref = path.at(s_m)
+        err = got - (ref.x_m, ref.y_m)
+        along = float(err @ (math.cos(ref.heading_rad), math.sin(ref.heading_rad)))
+        assert abs(along) <= 1.5e-3 and math.hypot(*err) <= 2e-3, (s_m, along, err)
+
+
 @pytest.mark.parametrize("level", ["medium", "hard"])
 def test_path_degraded_reported(level: str, capsys) -> None:
     path, line, dist = path_errors("2.2m-15deg", level, robot_s_frac=0.45)

@@ -115,6 +115,8 @@ class PathLine:
 
 # ------------------------------------------------------------------------------ segmentation
 _BG_SCALE = 4  # the floor-brightness estimate is computed at 1/4 resolution
+_END_FIT_WIDTHS = 8.0  # tape widths of centreline the end's parabola is fitted to
+_END_TRIM_WIDTHS = 0.75  # the tip's centres lean towards a corner: this much is dropped
 
 
 @dataclass(frozen=True)
@@ -383,22 +385,6 @@ def _centre_profile(
     return centres, width, valid
 
 
-def _end_extension(
-    sampler: _Sampler, end: np.ndarray, direction: np.ndarray, width_m: float, level: float
-) -> float:
-    """How far past ``end`` (along ``direction``) the tape goes [m], by the area rule."""
-    step = min(1e-3, width_m / 20.0)
-    t = np.arange(-width_m, 2.0 * width_m + 1e-12, step)
-    lateral = np.array([-direction[1], direction[0]])
-    across = np.linspace(-0.2 * width_m, 0.2 * width_m, 5)
-    pts = end + t[:, None, None] * direction + across[None, :, None] * lateral
-    prof = sampler(pts)
-    if not np.all(np.isfinite(prof)):
-        return 0.0  # the tape runs out of view or under the robot: no end to measure
-    p = np.clip(prof.mean(axis=1) / max(level, 1e-6), 0.0, 1.0)
-    return float(-width_m + step * (p.sum() - 0.5 * (p[0] + p[-1])))
-
-
 def _smooth(points: np.ndarray, sigma_samples: float) -> np.ndarray:
     if sigma_samples <= 0.0 or len(points) < 5:
         return points
@@ -608,14 +594,8 @@ def detect_path(
     level = _tape_level(sampler, pieces)
     pieces = [_smooth(p, settings.smooth_m / settings.step_m) for p in pieces]
     path, gap_ends = _assemble(pieces, settings)
-    # extend both ends to where the tape physically ends (thinning eats ~half a width)
     for at_start in (True, False):
-        out_dir = _end_tangent(path, at_start)
-        end = path[0] if at_start else path[-1]
-        ext = _end_extension(sampler, end, out_dir, tape.width_m, level)
-        if ext > settings.step_m * 0.05:
-            new = end + ext * out_dir
-            path = np.vstack([new, path]) if at_start else np.vstack([path, new])
+        path = _fit_end(path, at_start, sampler, tape.width_m, level)
     if start_near_xy_m is not None:
         ref = np.asarray(start_near_xy_m, dtype=np.float64)
     else:
@@ -626,6 +606,71 @@ def detect_path(
     length = float(np.sum(np.linalg.norm(np.diff(out, axis=0), axis=1)))
     out.setflags(write=False)
     return PathLine(out, length, _gap_intervals(out, gap_ends), width_m)
+
+
+def _fit_end(
+    path: np.ndarray, at_start: bool, sampler: _Sampler, width_m: float, level: float
+) -> np.ndarray:
+    """Move one end of the centreline to where the tape physically ends.
+
+    Thinning stops about half a width short of a square end and its last pixels fork
+    towards the end's corners, so the centres measured within a width of the tip lean
+    sideways: that stretch is dropped, a parabola is fitted to the next few widths of
+    centreline (a straight tangent from one noisy point swings the end by millimetres, and
+    the tape may still be curving), and the tape's strength is profiled along the parabola
+    past the end. The end is where the strength first falls to half its level coming from
+    inside: a symmetric blur leaves the half-level point of an edge where it is, whereas an
+    area rule also counts darker floor texture just past the end. Where no end can be
+    measured (the tape runs out of view or under the robot) the path is left as it is.
+    """
+    p = path[::-1] if at_start else path  # the end in question last
+    trimmed = _cut_back(p, _END_TRIM_WIDTHS * width_m)
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(trimmed, axis=0), axis=1))])
+    q = trimmed[s >= s[-1] - _END_FIT_WIDTHS * width_m]
+    if len(q) < 4:
+        return path
+    origin = q[-1]
+    ex = (q[-1] - q[0]) / max(float(np.linalg.norm(q[-1] - q[0])), 1e-12)
+    ey = np.array([-ex[1], ex[0]])
+    qa, qb, qc = np.polyfit((q - origin) @ ex, (q - origin) @ ey, 2)
+
+    def curve(x: np.ndarray) -> np.ndarray:
+        return origin + x[:, None] * ex + (qa * x**2 + qb * x + qc)[:, None] * ey
+
+    step = min(1e-3, width_m / 20.0)
+    xs = np.arange(-width_m, 2.0 * width_m + 1e-12, step)
+    tangent = ex + (2.0 * qa * xs + qb)[:, None] * ey
+    tangent /= np.linalg.norm(tangent, axis=1, keepdims=True)
+    normal = tangent @ np.array([[0.0, 1.0], [-1.0, 0.0]])
+    across = np.linspace(-0.2 * width_m, 0.2 * width_m, 5)
+    prof = sampler(curve(xs)[:, None, :] + across[None, :, None] * normal[:, None, :])
+    if not np.all(np.isfinite(prof)):
+        return path
+    strength = prof.mean(axis=1) / max(level, 1e-6)
+    below = np.nonzero(strength < 0.5)[0]
+    if len(below) == 0 or below[0] == 0:
+        return path  # no edge in the window: nothing trustworthy to move the end to
+    k = int(below[0])
+    frac = (strength[k - 1] - 0.5) / max(strength[k - 1] - strength[k], 1e-9)
+    x_end = float(xs[k - 1] + frac * step)
+    x_kept = (trimmed - origin) @ ex
+    if x_end > 0.0:
+        extra = np.append(np.arange(step, x_end, 2e-3), x_end)
+        out = np.vstack([trimmed, curve(extra)])
+    else:
+        out = np.vstack([trimmed[x_kept < x_end], curve(np.array([x_end]))])
+    return out[::-1] if at_start else out
+
+
+def _cut_back(p: np.ndarray, cut_m: float) -> np.ndarray:
+    """The polyline ``p`` shortened by ``cut_m`` of arc length at its last end."""
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))])
+    keep_m = s[-1] - cut_m
+    if keep_m <= 0.0:
+        return p[:1]
+    k = int(np.searchsorted(s, keep_m))  # s[k-1] < keep_m <= s[k]
+    a = (keep_m - s[k - 1]) / max(s[k] - s[k - 1], 1e-12)
+    return np.vstack([p[:k], p[k - 1] + a * (p[k] - p[k - 1])])
 
 
 def _tape_level(sampler: _Sampler, pieces: list[np.ndarray]) -> float:
