@@ -38,6 +38,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--telemetry-hz", type=float, default=200.0, help="telemetry rate [Hz]")
     e.add_argument("--watchdog-ms", type=float, default=100.0, help="torque watchdog [ms]")
     e.add_argument("--torque-limit-nm", type=float, default=5.0, help="torque clamp per wheel")
+    e.add_argument("--scenario", help="start the robot where this scenario starts it")
+    e.add_argument(
+        "--pose-socket",
+        metavar="PATH",
+        help="publish the simulated robot's true pose to this UNIX socket "
+        "(for `wmrtrack run --camera synthetic`)",
+    )
     e.set_defaults(func=run)
 
     c = sub.add_parser("link-check", help="talk to a board: versions, RTT, telemetry rate")
@@ -64,7 +71,21 @@ def _emulate(args: argparse.Namespace) -> int:
         watchdog_s=args.watchdog_ms * 1e-3,
         telemetry_rate_hz=args.telemetry_hz,
     )
-    plant = RobotPlant(PlantConfig(), Pose(0.0, 0.0, 0.0))
+    start = Pose(0.0, 0.0, 0.0)
+    if args.scenario:
+        from wmrtrack.app.scenario import load_scenario
+
+        start = load_scenario(args.scenario).start_pose(PlantConfig().params.point_offset_m)
+    plant = RobotPlant(PlantConfig(), start)
+    on_advance = None
+    if args.pose_socket:
+        from wmrtrack.drivers.pose_channel import PosePublisher
+
+        publisher = PosePublisher(args.pose_socket)
+
+        def on_advance(t_s: float, p: RobotPlant) -> None:
+            publisher.publish(t_s, p.pose, p.twist)
+
     fds = (sys.stdin.fileno(), sys.stdout.fileno()) if args.stdio else None
     server = BoardServer(
         plant,
@@ -73,6 +94,7 @@ def _emulate(args: argparse.Namespace) -> int:
         fds=fds,
         seed=args.seed,
         telemetry_noise_radps=args.noise_radps,
+        on_advance=on_advance,
     )
     stop = threading.Event()
 

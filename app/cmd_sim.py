@@ -12,7 +12,7 @@ import numpy as np
 from wmrtrack.app import report
 from wmrtrack.app.config import load_config
 from wmrtrack.app.errors import UserError
-from wmrtrack.app.runlog import RunLogWriter, read_run_log
+from wmrtrack.app.runlog import RunLogWriter, TeeLog, read_run_log
 from wmrtrack.app.scenario import load_scenario
 from wmrtrack.app.sim import run_sim
 from wmrtrack.app.summary import control_summary
@@ -53,6 +53,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--mass-factor", type=float, help="plant mass / model mass")
     p.add_argument("--inertia-factor", type=float, help="plant inertia / model inertia")
     p.add_argument("--no-plots", action="store_true", help="skip plots/ (faster)")
+    p.add_argument(
+        "--record",
+        type=Path,
+        metavar="DIR",
+        help="record frames, log, config and calibration for `wmrtrack replay`",
+    )
     p.add_argument("--viewer", action="store_true", help="also stream to a spawned rerun viewer")
     p.add_argument("--connect", metavar="URL", help="also stream to a running rerun viewer")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
@@ -78,7 +84,7 @@ def _overrides(args: argparse.Namespace) -> list[str]:
     return o
 
 
-def _vision_setup(cfg, scenario, rec):
+def _vision_setup(cfg, scenario, rec, recorder=None):
     """Camera model, scene, perception; the path detected in the first frame; the hook."""
     from wmrtrack.app import viz
     from wmrtrack.app.perception import Perception
@@ -96,6 +102,11 @@ def _vision_setup(cfg, scenario, rec):
     scene = synthetic_scene(cfg, camera, scenario.path.points_m)
     perception = Perception(camera, cfg)
     start = detect_start(cfg, scenario, camera, scene, perception)
+    latency_s = cfg.rates.latency_frames / cfg.rates.camera_hz
+    if recorder is not None:
+        from wmrtrack.app.session import record_setup
+
+        record_setup(recorder, cfg, camera, start.survey, 0.0, start.near_xy_m)
     v = cfg.viewer
     line = start.line.points_m
     viz.log_image_path(
@@ -104,6 +115,8 @@ def _vision_setup(cfg, scenario, rec):
     viz.log_path(rec, line, "floor/detected_path")
 
     def on_frame(frame, result) -> None:
+        if recorder is not None:
+            recorder.write_frame(frame, frame.t_s + latency_s)
         if frame.index % max(1, v.image_every_n_frames):
             return
         ref = reference_at(start.path, cfg.reference, frame.t_s)
@@ -153,12 +166,20 @@ def run(args: argparse.Namespace) -> int:
         connect_url=args.connect,
         with_camera=args.camera != "none",
     )
-    measure = path = start = stats = None
+    measure = path = start = stats = recorder = None
+    if args.record is not None:
+        if args.camera == "none":
+            raise UserError("--record needs a camera (there are no frames with --camera none)")
+        from wmrtrack.app.session import open_recorder
+
+        recorder = open_recorder(args.record, cfg)
     if args.camera == "synthetic":
-        start, stats, measure = _vision_setup(cfg, scenario, rec)
+        start, stats, measure = _vision_setup(cfg, scenario, rec, recorder)
         path = start.path
     progress = report.Progress("sim", args.quiet)
     log = RunLogWriter(out / "log.csv")
+    if recorder is not None:
+        log = TeeLog(log, RunLogWriter(recorder.log_path))
     wall0 = time.perf_counter()
     try:
         result = run_sim(
@@ -167,6 +188,8 @@ def run(args: argparse.Namespace) -> int:
     finally:
         log.close()
         progress.finish()
+        if recorder is not None:
+            recorder.close()
     wall = time.perf_counter() - wall0
     cols = read_run_log(out / "log.csv")
     summary = {
@@ -184,16 +207,9 @@ def run(args: argparse.Namespace) -> int:
     if stats is not None:
         summary["vision"] = {**stats.summary(), "path_error_mm": start.path_error_mm}
         write_frame_stats(out / "frames.csv", stats)
-    report.write_summary(out, summary)
-    outputs = [out / "summary.json", out / "log.csv"]
-    if not args.no_plots:
-        from wmrtrack.app.plots import write_plots
-
-        write_plots(cols, scenario.path, out / "plots")
-        outputs.append(out / "plots")
-    viz.log_run_columns(rec, cols, scenario.path)
-    viz.close(rec)
-    outputs.append(out / "recording.rrd")
+    outputs = report.write_outputs(
+        out, summary, cols, scenario.path, plots=not args.no_plots, rec=rec
+    )
     if not args.quiet:
         print(report.text_summary(summary))
         print("wrote " + ", ".join(str(p) for p in outputs))

@@ -206,9 +206,14 @@ def parse_override(text: str) -> dict[str, Any]:
     return out
 
 
-def load_config(path: Path | None = None, overrides: list[str] | None = None) -> Config:
-    """The default config, then ``path`` on top of it, then each ``section.key=value``."""
-    data = read_toml(DEFAULT_CONFIG)
+def load_config(
+    path: Path | None = None,
+    overrides: list[str] | None = None,
+    base: dict[str, Any] | None = None,
+) -> Config:
+    """The default config (or ``base``, e.g. a recording's), then ``path`` on top of it,
+    then each ``section.key=value``."""
+    data = read_toml(DEFAULT_CONFIG) if base is None else base
     if path is not None:
         data = _merge(data, read_toml(Path(path)))
     for text in overrides or []:

@@ -94,3 +94,26 @@ class Progress:
     def finish(self) -> None:
         if self._shown and sys.stderr.isatty():
             print(file=sys.stderr)
+
+
+def write_outputs(
+    out: Path, summary: dict[str, Any], cols: dict, path, *, plots: bool = True, rec=None
+) -> list[Path]:
+    """summary.json, plots/ and the run's series in recording.rrd; returns what was written.
+
+    ``rec`` is an already open rerun stream (a live run logs images into it as it goes);
+    without one, ``out/recording.rrd`` is opened here.
+    """
+    from wmrtrack.app import viz
+
+    written = [write_summary(out, summary), Path(out) / "log.csv"]
+    if plots and len(cols["t_s"]):
+        from wmrtrack.app.plots import write_plots
+
+        write_plots(cols, path, Path(out) / "plots")
+        written.append(Path(out) / "plots")
+    stream = rec if rec is not None else viz.open_recording(Path(out) / "recording.rrd")
+    viz.log_run_columns(stream, cols, path)
+    viz.close(stream)
+    written.append(Path(out) / "recording.rrd")
+    return written

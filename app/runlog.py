@@ -64,3 +64,18 @@ def read_run_log(path: Path) -> dict[str, np.ndarray]:
         raw = [r[i] for r in body]
         cols[name] = np.array(raw, dtype=object) if name == "phase" else np.array(raw, dtype=float)
     return cols
+
+
+class TeeLog:
+    """Several run logs written together (the output folder's and a recording's)."""
+
+    def __init__(self, *writers: RunLogWriter) -> None:
+        self._writers = writers
+
+    def __call__(self, rec: TickRecord) -> None:
+        for w in self._writers:
+            w(rec)
+
+    def close(self) -> None:
+        for w in self._writers:
+            w.close()

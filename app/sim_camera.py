@@ -131,6 +131,8 @@ class VisionStart:
     line: PathLine
     path: ReferencePath
     path_error_mm: dict
+    survey: np.ndarray  # the image the path was found in
+    near_xy_m: tuple[float, float]  # where the robot stood: the path starts at this end
 
 
 def detect_start(
@@ -153,10 +155,9 @@ def detect_start(
     if first is None:
         raise UserError("sim: the marker is not visible in the first frame (camera setup?)", 3)
     survey, _ = scene.render(None, 0.0)
+    near = (first.pose.x_m, first.pose.y_m)
     try:
-        line = detect_path(
-            survey, camera, cfg.tape, cfg.path_detection, (first.pose.x_m, first.pose.y_m)
-        )
+        line = detect_path(survey, camera, cfg.tape, cfg.path_detection, near)
     except PathDetectionError as exc:
         raise UserError(f"sim: no usable path in the survey frame: {exc}", 3) from None
     d = scenario.path.distance_to(line.points_m[:, 0], line.points_m[:, 1]) * 1e3
@@ -166,7 +167,7 @@ def detect_start(
         "length_m": round(line.length_m, 4),
         "true_length_m": round(scenario.path.length_m, 4),
     }
-    return VisionStart(line, perception.reference_path(line), err)
+    return VisionStart(line, perception.reference_path(line), err, survey, near)
 
 
 def vision_measure(

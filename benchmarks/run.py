@@ -1,7 +1,7 @@
 """Run every benchmark (benchmarks/bench_*.py) one after another and print their tables.
 
-    python benchmarks/run.py            # all
-    python benchmarks/run.py sim link   # only bench_sim.py and bench_link.py
+python benchmarks/run.py            # all
+python benchmarks/run.py sim link   # only bench_sim.py and bench_link.py
 """
 
 from __future__ import annotations

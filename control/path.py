@@ -14,6 +14,28 @@ from dataclasses import dataclass
 import numpy as np
 
 
+def _smooth_open(values: np.ndarray, sigma: float) -> np.ndarray:
+    """Gaussian smoothing of an open curve's coordinate (uniform samples) without bending
+    its ends.
+
+    Padding by repeating or mirroring the end values flattens the curve there and tilts the
+    estimated heading at both ends. Here each end is continued by the quadratic that fits
+    its last 3σ of samples: a straight end continues straight, an arc as an arc.
+    """
+    from scipy.ndimage import gaussian_filter1d
+
+    n = len(values)
+    n_pad = math.ceil(4.0 * sigma) + 1
+    m = min(n, max(3, math.ceil(3.0 * sigma)))
+    k = np.arange(m, dtype=float)
+    head_fit = np.polyfit(k, values[:m], min(2, m - 1))
+    tail_fit = np.polyfit(k, values[n - m :], min(2, m - 1))
+    head = np.polyval(head_fit, np.arange(-n_pad, 0, dtype=float))
+    tail = np.polyval(tail_fit, np.arange(m, m + n_pad, dtype=float))
+    padded = np.concatenate([head, values, tail])
+    return gaussian_filter1d(padded, sigma, mode="nearest")[n_pad : n_pad + n]
+
+
 class PathError(ValueError):
     """A path that cannot be tracked (too short, repeated points, bad segment)."""
 
@@ -118,8 +140,6 @@ class ReferencePath:
         Heading and curvature are estimated from the points after a Gaussian smoothing of
         width ``smooth_m`` along the arc length (curvature from a raw polyline is noise).
         """
-        from scipy.ndimage import gaussian_filter1d
-
         pts = np.asarray(xy_m, dtype=float).reshape(-1, 2)
         keep = np.concatenate([[True], np.linalg.norm(np.diff(pts, axis=0), axis=1) > 1e-9])
         pts = pts[keep]
@@ -128,8 +148,7 @@ class ReferencePath:
         s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
         ds = s[-1] / (len(s) - 1)
         sigma = max(smooth_m / ds, 1e-6)
-        xs = gaussian_filter1d(pts[:, 0], sigma, mode="nearest")
-        ys = gaussian_filter1d(pts[:, 1], sigma, mode="nearest")
+        xs, ys = _smooth_open(pts[:, 0], sigma), _smooth_open(pts[:, 1], sigma)
         dx, dy = np.gradient(xs, s), np.gradient(ys, s)
         ddx, ddy = np.gradient(dx, s), np.gradient(dy, s)
         heading = np.arctan2(dy, dx)

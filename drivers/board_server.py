@@ -36,10 +36,13 @@ class BoardServer:
         clock: Callable[[], float] = time.monotonic,
         seed: int = 0,
         telemetry_noise_radps: float = 0.0,
+        on_advance: Callable[[float, RobotPlant], None] | None = None,
     ) -> None:
         """``fds`` = (read_fd, write_fd) serves on those instead of a new pty; ``link_path``
-        (pty mode) is a symlink kept pointing at the current pty."""
+        (pty mode) is a symlink kept pointing at the current pty; ``on_advance(t, plant)`` is
+        called after each plant step (the simulation publishes the true pose with it)."""
         self.plant = plant
+        self.on_advance = on_advance
         self.clock = clock
         self.link_path = link_path
         self.board = EmulatedBoard(
@@ -120,6 +123,8 @@ class BoardServer:
             if now > self._last_s:
                 self.plant.advance(now - self._last_s)  # up to now with the old torque
                 self._last_s = now
+                if self.on_advance is not None:
+                    self.on_advance(now, self.plant)
             if rfd is not None and rfd in ready:
                 try:
                     data = os.read(rfd, 4096)

@@ -86,3 +86,19 @@ def test_reference_cruises_then_stops_exactly_at_the_end() -> None:
     on_arc = reference_at(path, prof, 6.0)
     assert on_arc.omega_radps == pytest.approx(0.1 / 0.25)
     assert reference_at(path, prof, 100.0).at_end
+
+
+@pytest.mark.parametrize("shape", ["line", "arc"])
+def test_polyline_path_keeps_the_heading_at_both_ends(shape: str) -> None:
+    """Smoothing must not tilt the ends: the reference starts where the robot is aimed."""
+    if shape == "line":
+        s = np.linspace(0, 0.5, 101)
+        pts = np.column_stack([0.1 + s * math.cos(0.3), 0.2 + s * math.sin(0.3)])
+        start, end = 0.3, 0.3
+    else:
+        th = np.linspace(0, 1.0, 200)
+        pts = np.column_stack([0.3 * np.sin(th), 0.3 * (1 - np.cos(th))])
+        start, end = 0.0, 1.0
+    path = ReferencePath.from_polyline(pts, smooth_m=0.04)
+    assert path.at(0.0).heading_rad == pytest.approx(start, abs=0.01)
+    assert path.at(path.length_m).heading_rad == pytest.approx(end, abs=0.01)

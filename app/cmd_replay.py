@@ -1,0 +1,123 @@
+"""`wmrtrack replay`: a recorded run (or a video) back through perception and control."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from wmrtrack.app import report
+from wmrtrack.app.config import load_config
+from wmrtrack.app.errors import UserError
+from wmrtrack.app.perception import Perception
+from wmrtrack.app.recording import RecordingError, RecordingReader
+from wmrtrack.app.replay import check_against, replay
+from wmrtrack.app.runlog import RunLogWriter, read_run_log
+from wmrtrack.app.session import CALIBRATION_FILE
+from wmrtrack.calibration.calib_file import load_calibration
+from wmrtrack.calibration.errors import CalibrationError
+
+EXIT_DIVERGED = 1
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("replay", help="re-run perception and control over a recording")
+    p.add_argument("source", type=Path, metavar="DIR|VIDEO", help="a recording folder or video")
+    p.add_argument("--calib", type=Path, help="calibration file (default: the recording's own)")
+    p.add_argument("--out", type=Path, help="output folder (default: out/replay-<name>)")
+    p.add_argument("--config", type=Path, help="TOML over the recording's configuration")
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="SECTION.KEY=VALUE",
+        help="override one config value (repeatable)",
+    )
+    p.add_argument(
+        "--check", action="store_true", help="compare with the recorded log; exit 1 if they diverge"
+    )
+    p.add_argument("--no-plots", action="store_true", help="skip plots/")
+    p.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    p.set_defaults(func=run)
+
+
+class _FrameProgress:
+    """A progress line with frames/s, shown on stderr for replays longer than a second."""
+
+    def __init__(self, quiet: bool) -> None:
+        self._bar = report.Progress("replay", quiet)
+        self._t0 = time.perf_counter()
+
+    def __call__(self, done: int, total: int) -> None:
+        fps = done / max(time.perf_counter() - self._t0, 1e-9)
+        self._bar.label = f"replay {done}/{total} frames, {fps:.0f} frames/s"
+        self._bar(done, total)
+
+    def finish(self) -> None:
+        self._bar.finish()
+
+
+def run(args: argparse.Namespace) -> int:
+    src = args.source
+    if src.is_file():
+        raise UserError(
+            f"{src}: replaying a bare video needs its log; record runs with --record "
+            "(a recording folder holds frames, log, config and calibration)"
+        )
+    try:
+        reader = RecordingReader(src)
+    except RecordingError as exc:
+        raise UserError(str(exc)) from None
+    cfg = load_config(args.config, args.overrides, base=reader.config())
+    calib_path = args.calib or src / CALIBRATION_FILE
+    try:
+        camera = load_calibration(calib_path).camera_model()
+    except CalibrationError as exc:
+        raise UserError(str(exc)) from None
+    out = report.prepare_out_dir(args.out or Path("out") / f"replay-{src.resolve().name}")
+    log_path = out / "log.csv"
+    if args.check and not reader.has_log:
+        raise UserError(f"{src}: --check needs the recorded log.csv, and there is none")
+    perception = Perception(camera, cfg)
+    progress = _FrameProgress(args.quiet)
+    log = RunLogWriter(log_path)
+    wall0 = time.perf_counter()
+    try:
+        result = replay(reader, cfg, perception, sink=log, progress=progress)
+    finally:
+        log.close()
+        progress.finish()
+    wall = time.perf_counter() - wall0
+    cols = read_run_log(log_path)
+    from wmrtrack.app.summary import control_summary
+
+    summary = {
+        "mode": "replay",
+        "source": str(src),
+        "frames": result.frames,
+        "recording_complete": reader.complete,
+        "wall_s": round(wall, 4),
+        "frames_per_s": round(result.frames / wall, 2) if wall > 0 else None,
+        **control_summary(cols, result.path, cfg.reference, cfg.robot.point_offset_m),
+        "stop_reason": result.stop_reason,
+    }
+    problems: list[str] = []
+    if args.check:
+        problems = check_against(log_path, reader.log_path)
+        summary["check"] = {"passed": not problems, "divergences": problems}
+    report.write_outputs(out, summary, cols, result.path, plots=not args.no_plots)
+    if not args.quiet:
+        print(
+            f"replayed {result.frames} frames of {src} in {wall:.2f} s "
+            f"({summary['frames_per_s']} frames/s); stop: {result.stop_reason}"
+        )
+        print(f"wrote {out / 'summary.json'}, {log_path}, {out / 'recording.rrd'}")
+    if problems:
+        for p in problems:
+            print(f"replay --check: {p}", file=sys.stderr)
+        return EXIT_DIVERGED
+    if args.check and not args.quiet:
+        print("replay --check: outputs match the recording within tolerance")
+    return 0

@@ -1,0 +1,266 @@
+"""`wmrtrack run`: the live robot — camera (real, video, or synthetic), STM32 over serial.
+
+Arms the board only once the path and the marker have been found; every way out disarms.
+Against `wmrtrack emulate --pty --scenario paper --pose-socket S` with `--camera synthetic
+--pose-socket S` it runs end to end with no hardware.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from wmrtrack.app import report
+from wmrtrack.app.config import Config, load_config
+from wmrtrack.app.errors import UserError
+from wmrtrack.app.live import LiveRunner
+from wmrtrack.app.perception import Perception
+from wmrtrack.app.runlog import RunLogWriter, TeeLog, read_run_log
+from wmrtrack.app.summary import control_summary
+from wmrtrack.vision.path_line import PathDetectionError
+
+FIND_MARKER_TIMEOUT_S = 5.0
+SAFETY_STOPS = {"marker_lost", "telemetry_stale", "camera_stalled", "link_lost"}
+EXIT_SAFETY_STOP = 5
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("run", help="track the path on the real robot (or the emulator)")
+    p.add_argument(
+        "--camera",
+        required=True,
+        metavar="N|FILE|synthetic",
+        help="camera index or device, a video file, or 'synthetic'",
+    )
+    p.add_argument("--port", required=True, help="serial port of the STM32 board")
+    p.add_argument("--calib", type=Path, help="calibration file (required unless synthetic)")
+    p.add_argument("--config", type=Path, help="TOML file over data/default.toml")
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="SECTION.KEY=VALUE",
+        help="override one config value (repeatable)",
+    )
+    p.add_argument(
+        "--survey",
+        type=Path,
+        help="image of the floor without the robot to find the path in "
+        "(default: the first frame, with the robot masked out)",
+    )
+    p.add_argument(
+        "--scenario", default="paper", help="synthetic camera only: the taped path to render"
+    )
+    p.add_argument(
+        "--pose-socket",
+        metavar="PATH",
+        help="synthetic camera only: where `wmrtrack emulate` publishes the pose",
+    )
+    p.add_argument("--record", type=Path, metavar="DIR", help="record the run for replay")
+    p.add_argument("--out", type=Path, default=Path("out/run"), help="output folder")
+    p.add_argument("--seconds", type=float, help="stop after this long")
+    p.add_argument("--viewer", action="store_true", help="stream to a spawned rerun viewer")
+    p.add_argument("--connect", metavar="URL", help="stream to a running rerun viewer")
+    p.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    p.set_defaults(func=run)
+
+
+def _camera_model(args: argparse.Namespace, cfg: Config):
+    from wmrtrack.calibration.calib_file import load_calibration
+    from wmrtrack.calibration.errors import CalibrationError
+
+    if args.calib is None:
+        if args.camera != "synthetic":
+            raise UserError("--calib FILE is required with a real camera")
+        from wmrtrack.app.sim_camera import synthetic_camera_model
+
+        return synthetic_camera_model(cfg)
+    try:
+        return load_calibration(args.calib).camera_model()
+    except CalibrationError as exc:
+        raise UserError(str(exc)) from None
+
+
+def _frame_source(args, cfg, camera, stack: contextlib.ExitStack):
+    """The camera, and (synthetic only) the scene, for a survey without the robot."""
+    if args.camera == "synthetic":
+        from wmrtrack.app.scenario import load_scenario
+        from wmrtrack.app.sim_camera import synthetic_scene
+        from wmrtrack.drivers.pose_channel import PoseSubscriber
+        from wmrtrack.drivers.synthetic_live import PacedSyntheticCamera
+
+        if not args.pose_socket:
+            raise UserError("--camera synthetic needs --pose-socket (see `wmrtrack emulate`)")
+        scene = synthetic_scene(cfg, camera, load_scenario(args.scenario).path.points_m)
+        sub = PoseSubscriber(args.pose_socket)
+        stack.callback(sub.close)
+        return PacedSyntheticCamera(scene, sub.latest, cfg.synthetic.fps), scene
+    from wmrtrack.drivers.camera import CameraError, CameraSettings, LiveCamera
+
+    c = cfg.camera
+    settings = CameraSettings(args.camera, c.width, c.height, c.fps, c.exposure)
+    try:
+        cam = LiveCamera(settings, stall_timeout_s=c.stall_timeout_s)
+    except CameraError as exc:
+        raise UserError(str(exc), exit_code=4) from None
+    stack.callback(cam.close)
+    if tuple(camera.image_size) != (c.width, c.height):
+        raise UserError(
+            f"the calibration is for {camera.image_size[0]}x{camera.image_size[1]} "
+            f"but the camera is set to {c.width}x{c.height}"
+        )
+    return cam, None
+
+
+def _open_link(port: str, stack: contextlib.ExitStack):
+    from wmrtrack.drivers.serial_link import LinkUnavailable, SerialLink
+
+    if not os.path.exists(port):
+        raise UserError(f"no such serial port: {port}", exit_code=4)
+    link = SerialLink(port)
+    try:
+        link.open()
+        stack.callback(link.close)
+        stack.callback(link.stop)  # runs first: zero torque and disarm before closing
+        versions = link.hello()
+    except LinkUnavailable as exc:
+        raise UserError(str(exc), exit_code=4) from None
+    link.clear_fault()  # a fault latched by an earlier session; arming comes later
+    return link, versions
+
+
+def _find_marker(frames, perception: Perception):
+    deadline = time.monotonic() + FIND_MARKER_TIMEOUT_S
+    while time.monotonic() < deadline:
+        frame = frames.read(timeout_s=0.2)
+        if frame is None:
+            continue
+        result = perception.locate(frame)
+        if result.measurement is not None:
+            return frame, result.detection
+    raise UserError(f"no marker seen within {FIND_MARKER_TIMEOUT_S:.0f} s; not arming", 3)
+
+
+def run(args: argparse.Namespace) -> int:
+    from wmrtrack.app import viz
+    from wmrtrack.app.session import open_recorder, record_setup
+
+    if args.seconds is not None and not args.seconds > 0:
+        raise UserError(f"--seconds must be > 0, got {args.seconds}")
+    cfg = load_config(args.config, args.overrides)
+    camera = _camera_model(args, cfg)
+    out = report.prepare_out_dir(args.out)
+    with contextlib.ExitStack() as stack:
+        link, versions = _open_link(args.port, stack)
+        frames, scene = _frame_source(args, cfg, camera, stack)
+        perception = Perception(camera, cfg)
+        first, robot = _find_marker(frames, perception)
+        if args.survey is not None:
+            import cv2
+
+            survey = cv2.imread(str(args.survey), cv2.IMREAD_COLOR)
+            if survey is None:
+                raise UserError(f"cannot read the survey image {args.survey}")
+        elif scene is not None:
+            survey = scene.render(None, first.t_s)[0]
+        else:
+            survey = first.image
+        try:
+            line = perception.find_path(survey, None if args.survey or scene else robot)
+        except (PathDetectionError, ValueError) as exc:
+            raise UserError(f"no usable path: {exc}; not arming", 3) from None
+        path = perception.reference_path(line)
+        rec = viz.open_recording(
+            out / "recording.rrd", spawn=args.viewer, connect_url=args.connect, with_camera=True
+        )
+        viz.log_image_path(
+            rec,
+            camera.project(np.column_stack([line.points_m, np.zeros(len(line.points_m))])),
+            cfg.viewer.image_scale,
+        )
+        viz.log_path(rec, line.points_m, "floor/detected_path")
+        log = RunLogWriter(out / "log.csv")
+        stack.callback(log.close)
+        recorder = None
+        if args.record is not None:
+            recorder = open_recorder(args.record, cfg)
+            stack.callback(recorder.close)
+            record_setup(recorder, cfg, camera, survey, first.t_s, (robot.pose.x_m, robot.pose.y_m))
+            log = TeeLog(log, RunLogWriter(recorder.log_path))
+            stack.callback(log.close)
+        every = max(1, cfg.viewer.image_every_n_frames)
+
+        def on_frame(frame, result, t_cmd: float) -> None:
+            if recorder is not None:
+                recorder.write_frame(frame, t_cmd)
+            if frame.index % every == 0:
+                viz.log_camera_frame(
+                    rec,
+                    frame.t_s,
+                    frame.index,
+                    frame.image,
+                    scale=cfg.viewer.image_scale,
+                    jpeg_quality=cfg.viewer.jpeg_quality,
+                    marker_px=None if result.detection is None else result.detection.corners_px,
+                )
+
+        runner = LiveRunner(cfg, path, frames, link, perception, sink=log, on_frame=on_frame)
+        if not args.quiet:
+            print(
+                f"board v{versions.protocol_version} fw {versions.fw_major}."
+                f"{versions.fw_minor}.{versions.fw_patch}; path {line.length_m:.3f} m; "
+                "arming",
+                file=sys.stderr,
+            )
+        wall0 = time.monotonic()
+        reason = runner.run(args.seconds)
+        wall = time.monotonic() - wall0
+        health = link.health()
+    cols = read_run_log(out / "log.csv")
+    st = runner.stats
+    summary = {
+        "mode": "run",
+        "camera": args.camera,
+        "port": args.port,
+        "wall_s": round(wall, 3),
+        **control_summary(cols, path, cfg.reference, cfg.robot.point_offset_m),
+        "timing": {
+            "frames": st.frames,
+            "frames_no_marker": st.frames_no_marker,
+            "frame_overruns": st.frame_overruns,
+            "max_frame_latency_ms": round(st.max_frame_latency_s * 1e3, 3),
+            "telemetry_ticks": st.telemetry_ticks,
+            "inner_overruns": st.inner_overruns,
+            "frames_dropped_by_camera": getattr(frames, "dropped", None),
+        },
+        "link": {
+            "rtt_p50_ms": _ms(health.rtt_p50_s),
+            "rtt_p99_ms": _ms(health.rtt_p99_s),
+            "telemetry_rate_hz": round(health.telemetry_rate_hz, 2),
+            "bad_frames": health.bad_frames,
+            "reconnects": health.reconnects,
+        },
+        "stop_reason": reason,
+    }
+    if recorder is not None:
+        summary["recording"] = {"folder": str(args.record), **recorder.stats().__dict__}
+    report.write_outputs(out, summary, cols, path, rec=rec)
+    if not args.quiet:
+        print(report.text_summary(summary))
+        print(f"wrote {out}; open the recording with:  rerun {out / 'recording.rrd'}")
+    if reason in SAFETY_STOPS:
+        print(f"wmrtrack run: safety stop: {reason}", file=sys.stderr)
+        return EXIT_SAFETY_STOP
+    return 0
+
+
+def _ms(v: float | None) -> float | None:
+    return None if v is None else round(v * 1e3, 3)
+

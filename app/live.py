@@ -1,0 +1,152 @@
+"""The loop on wall time: `wmrtrack run` with a camera (or the synthetic one) and a serial
+motor link. Frames are processed on the calling thread (outer law), wheel-speed samples on
+an inner thread (torque law); one lock orders them around the shared TrackingLoop.
+
+Every way out — path end, a safety stop, Ctrl-C, SIGTERM, an exception — ends in
+``TrackingLoop.stop`` (zero torque, disarm) before ``run`` returns or raises.
+"""
+
+from __future__ import annotations
+
+import signal
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from types import FrameType
+
+from wmrtrack.app.config import Config
+from wmrtrack.app.loop import TickRecord, TrackingLoop
+from wmrtrack.app.perception import FrameResult, Perception
+from wmrtrack.control.path import ReferencePath
+from wmrtrack.drivers.interfaces import Frame, MotorLink
+
+INNER_POLL_S = 0.0005  # [s] how often the inner thread looks for a new wheel-speed sample
+
+
+class Terminated(BaseException):
+    """SIGTERM arrived: unwind like Ctrl-C does."""
+
+
+@dataclass
+class LiveStats:
+    frames: int = 0
+    frames_no_marker: int = 0
+    frame_overruns: int = 0  # frames whose processing took longer than a frame period
+    telemetry_ticks: int = 0
+    inner_overruns: int = 0  # inner ticks later than two telemetry periods after the last
+    max_frame_latency_s: float = 0.0  # capture → outer command
+
+
+class LiveRunner:
+    """Runs one tracking session; see the module docstring."""
+
+    def __init__(
+        self,
+        cfg: Config,
+        path: ReferencePath,
+        frames,
+        link: MotorLink,
+        perception: Perception,
+        sink: Callable[[TickRecord], None] | None = None,
+        on_frame: Callable[[Frame, FrameResult, float], None] | None = None,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.cfg = cfg
+        self.frames = frames
+        self.link = link
+        self.perception = perception
+        self.clock = clock
+        self.on_frame = on_frame
+        self.stats = LiveStats()
+        self._lock = threading.Lock()
+        self._done = threading.Event()
+        self.loop = TrackingLoop(cfg, path, link, sink=sink)
+
+    # ------------------------------------------------------------------ main thread
+    def run(self, max_seconds: float | None = None) -> str:
+        """Track until the loop stops (or ``max_seconds``); returns the stop reason."""
+        period = 1.0 / self.cfg.rates.camera_hz
+        old_term = _install_sigterm()
+        inner = threading.Thread(target=self._inner, name="torque-loop", daemon=True)
+        try:
+            with self._lock:
+                self.loop.start(self.clock())
+            t0 = self.clock()
+            inner.start()
+            while self.loop.running:
+                frame = self.frames.read(timeout_s=period)
+                now = self.clock()
+                if max_seconds is not None and now - t0 >= max_seconds:
+                    with self._lock:
+                        self.loop.stop("duration")
+                    break
+                if frame is None:
+                    with self._lock:
+                        self.loop.supervise(now)
+                    continue
+                self._process(frame, period)
+        except KeyboardInterrupt:
+            self._stop("interrupted")
+        except Terminated:
+            self._stop("terminated")
+        except BaseException:
+            self._stop("exception")
+            raise
+        finally:
+            self._done.set()
+            if inner.is_alive():
+                inner.join(timeout=1.0)
+            self._stop("ended")  # no-op if already stopped; always zero torque and disarm
+            if threading.current_thread() is threading.main_thread():
+                signal.signal(signal.SIGTERM, old_term)
+        return self.loop.stop_reason or "ended"
+
+    def _process(self, frame: Frame, period: float) -> None:
+        result = self.perception.locate(frame)
+        with self._lock:
+            t_cmd = self.clock()
+            self.loop.on_frame(result.measurement, t_cmd)
+        s = self.stats
+        s.frames += 1
+        s.frames_no_marker += result.detection is None
+        latency = t_cmd - frame.t_s
+        s.max_frame_latency_s = max(s.max_frame_latency_s, latency)
+        s.frame_overruns += latency > period
+        if self.on_frame is not None:
+            self.on_frame(frame, result, t_cmd)
+
+    def _stop(self, reason: str) -> None:
+        with self._lock:
+            self.loop.stop(reason)
+
+    # ------------------------------------------------------------------ inner thread
+    def _inner(self) -> None:
+        tel_period = 1.0 / self.cfg.rates.telemetry_hz
+        last_rx: float | None = None
+        last_tick = self.clock()
+        while not self._done.is_set():
+            tel = self.link.telemetry()
+            now = self.clock()
+            with self._lock:
+                if not self.loop.running:
+                    return
+                if tel is not None and tel.received_t_s != last_rx:
+                    last_rx = tel.received_t_s
+                    self.loop.on_telemetry(tel, now)
+                    self.stats.telemetry_ticks += 1
+                    self.stats.inner_overruns += now - last_tick > 2.0 * tel_period
+                    last_tick = now
+                else:
+                    self.loop.supervise(now)
+            time.sleep(INNER_POLL_S)
+
+
+def _raise_terminated(signum: int, frame: FrameType | None) -> None:
+    raise Terminated()
+
+
+def _install_sigterm():
+    if threading.current_thread() is not threading.main_thread():
+        return signal.getsignal(signal.SIGTERM)  # signals can only be handled on the main thread
+    return signal.signal(signal.SIGTERM, _raise_terminated)

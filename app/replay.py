@@ -1,0 +1,177 @@
+"""Offline replay of a recording through the real perception and control code.
+
+Open loop: the recorded frames go through vision and the outer law at the times they were
+processed, the recorded wheel speeds through the inner law at the times they arrived; the
+torques go nowhere. Nothing reads a clock, so the same recording gives a byte-identical log
+every time. ``check_against`` compares the result with the recorded log (openpilot's
+"process replay"): a change in perception or control shows up as a divergence.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from wmrtrack.app.config import Config
+from wmrtrack.app.errors import UserError
+from wmrtrack.app.loop import TickRecord, TrackingLoop
+from wmrtrack.app.perception import Perception
+from wmrtrack.app.recording import RecordingReader
+from wmrtrack.app.runlog import read_run_log
+from wmrtrack.control.path import ReferencePath
+from wmrtrack.drivers.interfaces import Frame, Telemetry
+from wmrtrack.vision.path_line import PathDetectionError, PathLine
+
+SURVEY_IMAGE = "survey.png"
+RUN_FILE = "run"  # run.json: start time and where the robot stood when the path was found
+
+
+class ReplayLink:
+    """A MotorLink whose torques go nowhere: replay is open loop."""
+
+    def __init__(self) -> None:
+        self.armed = False
+        self.sent = 0
+
+    def arm(self) -> None:
+        self.armed = True
+
+    def send_torque(self, tau_r_nm: float, tau_l_nm: float) -> bool:
+        self.sent += 1
+        return self.armed
+
+    def telemetry(self) -> Telemetry | None:
+        return None
+
+    def stop(self) -> None:
+        self.armed = False
+
+
+@dataclass(frozen=True)
+class ReplayResult:
+    records: list[TickRecord]
+    stop_reason: str
+    frames: int
+    path: ReferencePath
+    line: PathLine
+
+
+def _telemetry_events(log: dict[str, np.ndarray]) -> Iterator[tuple[float, int, Telemetry | None]]:
+    for t, wr, wl in zip(log["t_s"], log["wheel_r_radps"], log["wheel_l_radps"], strict=True):
+        tel = None
+        if math.isfinite(wr) and math.isfinite(wl):
+            tel = Telemetry(float(t), float(t), float(wr), float(wl), armed=True)
+        yield float(t), 1, tel
+
+
+def _frame_events(reader: RecordingReader) -> Iterator[tuple[float, int, Frame]]:
+    times = reader.frame_times()
+    for frame, t_proc in zip(reader.frames(), times.t_processed_s, strict=False):
+        yield float(t_proc), 0, frame
+
+
+def survey_path(reader: RecordingReader, perception: Perception, near_xy_m) -> PathLine:
+    """The path from the recording's survey image (or, without one, its first frame)."""
+    image = cv2.imread(str(reader.folder / SURVEY_IMAGE), cv2.IMREAD_COLOR)
+    if image is None:
+        first = reader.frames().read()
+        if first is None:
+            raise UserError(f"{reader.folder}: the recording holds no frames")
+        image = first.image
+    from wmrtrack.vision.path_line import detect_path
+
+    try:
+        return detect_path(
+            image, perception.camera, perception.cfg.tape, perception.cfg.path_detection, near_xy_m
+        )
+    except PathDetectionError as exc:
+        raise UserError(f"{reader.folder}: no usable path in the survey image: {exc}", 3) from None
+
+
+def replay(
+    reader: RecordingReader,
+    cfg: Config,
+    perception: Perception,
+    sink: Callable[[TickRecord], None] | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> ReplayResult:
+    """Re-run perception and control over a recording (see the module docstring)."""
+    run = reader.read_json(RUN_FILE) or {}
+    near = run.get("start_near_xy_m")
+    line = survey_path(reader, perception, tuple(near) if near else None)
+    path = perception.reference_path(line)
+    records: list[TickRecord] = []
+
+    def keep(rec: TickRecord) -> None:
+        records.append(rec)
+        if sink is not None:
+            sink(rec)
+
+    loop = TrackingLoop(cfg, path, ReplayLink(), sink=keep)
+    log = read_run_log(reader.log_path) if reader.has_log else None
+    frames = _frame_events(reader)
+    first = next(frames, None)
+    if first is None:
+        raise UserError(f"{reader.folder}: the recording holds no frames")
+    t_start = float(run.get("t_start_s", first[0]))
+    events = [iter([first]), frames]
+    if log is not None and len(log["t_s"]):
+        events.append(_telemetry_events(log))
+    loop.start(t_start)
+    n_frames, total = 0, len(reader)
+    # frames before telemetry at equal times: the order the simulator delivers them in
+    for t, kind, item in heapq.merge(*events, key=lambda e: (e[0], e[1])):
+        if not loop.running:
+            break
+        if kind == 0:
+            n_frames += 1
+            loop.on_frame(perception.locate(item).measurement, t)
+            if progress is not None:
+                progress(n_frames, total)
+        else:
+            loop.on_telemetry(item, t)
+    if loop.running:
+        loop.stop("end_of_recording")
+    return ReplayResult(records, loop.stop_reason or "end_of_recording", n_frames, path, line)
+
+
+# tolerances of --check: per column, the largest absolute difference allowed
+CHECK_TOLERANCE = {
+    "e1_m": 1e-4,  # 0.1 mm
+    "e2_m": 1e-4,
+    "e3_rad": math.radians(0.05),
+    "v_p_mps": 1e-3,  # 1 mm/s
+    "omega_p_radps": 0.01,
+    "tau_r_nm": 0.01,
+    "tau_l_nm": 0.01,
+}
+
+
+def check_against(new_log: Path, recorded_log: Path) -> list[str]:
+    """Divergences between a replayed and a recorded log (empty: they agree)."""
+    new, old = read_run_log(new_log), read_run_log(recorded_log)
+    n = min(len(new["t_s"]), len(old["t_s"]))
+    problems = []
+    if n == 0:
+        return ["no ticks to compare"]
+    if not np.allclose(new["t_s"][:n], old["t_s"][:n], rtol=0, atol=1e-9):
+        problems.append("tick times differ: the replay did not follow the recorded telemetry")
+    for col, tol in CHECK_TOLERANCE.items():
+        a, b = new[col][:n], old[col][:n]
+        both = np.isfinite(a) & np.isfinite(b)
+        if np.any(np.isfinite(a) != np.isfinite(b)):
+            problems.append(f"{col}: defined in one log and not the other")
+        diff = np.abs(a[both] - b[both])
+        if len(diff) and diff.max() > tol:
+            i = int(np.argmax(np.where(both, np.abs(a - b), -1)))
+            problems.append(
+                f"{col}: max |difference| {diff.max():.6g} > {tol:.3g} "
+                f"(worst at t = {new['t_s'][i]:.3f} s)"
+            )
+    return problems

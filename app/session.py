@@ -1,0 +1,50 @@
+"""What every recorded run stores besides frames and log: the effective config, the
+calibration, the survey image the path was found in, and when and where it started."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from wmrtrack.app.config import Config, config_as_dict
+from wmrtrack.app.errors import UserError
+from wmrtrack.app.recording import RecordingError, RecordingWriter
+from wmrtrack.app.replay import RUN_FILE, SURVEY_IMAGE
+from wmrtrack.calibration.calib_file import Calibration, save_calibration
+from wmrtrack.calibration.camera import CameraModel
+
+CALIBRATION_FILE = "calibration.yaml"
+
+
+def open_recorder(folder: Path, cfg: Config) -> RecordingWriter:
+    try:
+        rec = RecordingWriter(folder, cfg.record.image_format, jpeg_quality=cfg.record.jpeg_quality)
+    except RecordingError as exc:
+        raise UserError(str(exc)) from None
+    rec.write_json("config", config_as_dict(cfg))
+    return rec
+
+
+def record_setup(
+    rec: RecordingWriter,
+    cfg: Config,
+    camera: CameraModel,
+    survey: np.ndarray,
+    t_start_s: float,
+    near_xy_m: tuple[float, float],
+) -> None:
+    save_calibration(
+        rec.folder / CALIBRATION_FILE,
+        Calibration(
+            camera.camera_matrix,
+            camera.dist_coeffs,
+            camera.image_size,
+            camera.rvec,
+            camera.tvec,
+            board="(the camera model the run used)",
+        ),
+    )
+    cv2.imwrite(str(rec.folder / SURVEY_IMAGE), survey)
+    rec.write_json(RUN_FILE, {"t_start_s": t_start_s, "start_near_xy_m": list(near_xy_m)})

@@ -1,0 +1,70 @@
+"""The simulated robot's true pose, published from the emulator process to a synthetic
+camera in another process (`wmrtrack emulate --pose-socket` → `wmrtrack run --camera
+synthetic`). A UNIX datagram socket: no connection to keep, a lost datagram costs nothing,
+and the reader always takes the newest.
+
+This is simulation plumbing only: a real robot has no such channel, its pose comes from the
+camera.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import socket
+import struct
+
+from wmrtrack.control.types import Pose, Twist
+
+_FORMAT = struct.Struct("<6d")  # t_s, x_m, y_m, heading_rad, v_mps, omega_radps
+
+
+class PosePublisher:
+    """Sends (t, pose, twist) datagrams to ``path`` when someone listens there."""
+
+    def __init__(self, path: str) -> None:
+        self.path = path
+        self._sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+        self._sock.setblocking(False)
+        self.sent = 0
+
+    def publish(self, t_s: float, pose: Pose, twist: Twist) -> None:
+        data = _FORMAT.pack(
+            t_s, pose.x_m, pose.y_m, pose.heading_rad, twist.v_mps, twist.omega_radps
+        )
+        try:
+            self._sock.sendto(data, self.path)
+            self.sent += 1
+        except (FileNotFoundError, ConnectionRefusedError, BlockingIOError, OSError):
+            pass  # nobody listening (yet), or the listener is behind: drop
+
+    def close(self) -> None:
+        self._sock.close()
+
+
+class PoseSubscriber:
+    """Binds ``path`` and hands out the newest pose received."""
+
+    def __init__(self, path: str) -> None:
+        self.path = path
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(path)
+        self._sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+        self._sock.bind(path)
+        self._sock.setblocking(False)
+        self._latest: tuple[float, Pose, Twist] | None = None
+
+    def latest(self) -> tuple[float, Pose, Twist] | None:
+        while True:
+            try:
+                data = self._sock.recv(_FORMAT.size)
+            except BlockingIOError:
+                return self._latest
+            if len(data) == _FORMAT.size:
+                t, x, y, h, v, w = _FORMAT.unpack(data)
+                self._latest = (t, Pose(x, y, h), Twist(v, w))
+
+    def close(self) -> None:
+        self._sock.close()
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(self.path)
