@@ -200,6 +200,7 @@ class SyntheticScene:
         robot_body: bool = True,
         floor_texture: bool = True,
         body: BodySpec | None = None,
+        supersample: int = 4,
     ) -> None:
         self.camera = camera
         self.marker = marker or MarkerSpec()
@@ -215,8 +216,9 @@ class SyntheticScene:
                 raise ValueError(f"path_xy_m must be (N>=2, 2), got shape {path.shape}")
             self.path_xy_m = path
             self.path_xy_m.setflags(write=False)
-        self.raster = Rasteriser(camera)
-        # boards are rendered rarely and their corners are what calibration measures: finer
+        self.raster = Rasteriser(camera, supersample=supersample)
+        # boards and the tape are rendered once per image or scene, and their edges are what
+        # calibration and path detection measure: finer
         self._board_raster = Rasteriser(camera, supersample=_BOARD_SUPERSAMPLE)
         w, h = camera.image_size
         self._rng = np.random.default_rng(seed)
@@ -282,23 +284,26 @@ class SyntheticScene:
         """Area coverage of the tape, from one quad per short piece of centreline."""
         path = _resample_polyline(self.path_xy_m, 0.01)
         d = np.diff(path, axis=0)
-        seg_n = np.column_stack([-d[:, 1], d[:, 0]]) / np.linalg.norm(d, axis=1, keepdims=True)
+        seg_len = np.linalg.norm(d, axis=1, keepdims=True)
+        seg_n = np.column_stack([-d[:, 1], d[:, 0]]) / seg_len
+        # overlap neighbouring quads by 1 mm so the fill's inset leaves no seam between them
+        seg_t = d / seg_len * 0.001
         half = self.tape.width_m / 2.0
         quads = []
         for i in range(len(d)):
-            a, b, n = path[i], path[i + 1], seg_n[i] * half
+            a, b, n = path[i] - seg_t[i], path[i + 1] + seg_t[i], seg_n[i] * half
             quads.append(np.array([[*(a - n), 0], [*(b - n), 0], [*(b + n), 0], [*(a + n), 0]]))
         # round joins: a disc at every interior vertex closes the gaps at bends
         ang = np.linspace(0.0, 2 * math.pi, 24, endpoint=False)
         disc = np.column_stack([np.cos(ang), np.sin(ang)]) * half
-        turn = np.abs(np.cross(d[:-1], d[1:])) / (
+        turn = np.abs(d[:-1, 0] * d[1:, 1] - d[:-1, 1] * d[1:, 0]) / (
             np.linalg.norm(d[:-1], axis=1) * np.linalg.norm(d[1:], axis=1)
         )
         for i in np.nonzero(turn > 1e-3)[0]:
             p = path[i + 1] + disc
             quads.append(np.column_stack([p, np.zeros(len(p))]))
-        outlines = [o for q in quads if (o := self.raster.outline_px(q)) is not None]
-        return self.raster.coverage(outlines, shape)
+        outlines = [o for q in quads if (o := self._board_raster.outline_px(q)) is not None]
+        return self._board_raster.coverage(outlines, shape)
 
     def _brightness_map(self, shape: tuple[int, int]) -> np.ndarray | None:
         g = self.degradation
