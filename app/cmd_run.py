@@ -89,7 +89,8 @@ def _camera_model(args: argparse.Namespace, cfg: Config):
 
 
 def _frame_source(args, cfg, camera, stack: contextlib.ExitStack):
-    """The camera, and (synthetic only) the scene, for a survey without the robot."""
+    """The camera; synthetic only: the scene (for a survey without the robot) and the
+    emulator's true pose (to score the run, never to steer it)."""
     if args.camera == "synthetic":
         from wmrtrack.app.scenario import load_scenario
         from wmrtrack.app.sim_camera import synthetic_scene
@@ -101,7 +102,7 @@ def _frame_source(args, cfg, camera, stack: contextlib.ExitStack):
         scene = synthetic_scene(cfg, camera, load_scenario(args.scenario).path.points_m)
         sub = PoseSubscriber(args.pose_socket)
         stack.callback(sub.close)
-        return PacedSyntheticCamera(scene, sub.latest, cfg.synthetic.fps), scene
+        return PacedSyntheticCamera(scene, sub.latest, cfg.synthetic.fps), scene, sub
     from wmrtrack.drivers.camera import CameraError, CameraSettings, LiveCamera
 
     c = cfg.camera
@@ -159,7 +160,7 @@ def run(args: argparse.Namespace) -> int:
     out = report.prepare_out_dir(args.out)
     with contextlib.ExitStack() as stack:
         link, versions = _open_link(args.port, stack)
-        frames, scene = _frame_source(args, cfg, camera, stack)
+        frames, scene, truth = _frame_source(args, cfg, camera, stack)
         perception = Perception(camera, cfg)
         first, robot = _find_marker(frames, perception)
         if args.survey is not None:
@@ -211,7 +212,10 @@ def run(args: argparse.Namespace) -> int:
                     marker_px=None if result.detection is None else result.detection.corners_px,
                 )
 
-        runner = LiveRunner(cfg, path, frames, link, perception, sink=log, on_frame=on_frame)
+        true_pose = None if truth is None else (lambda: (truth.latest() or (0, None))[1])
+        runner = LiveRunner(
+            cfg, path, frames, link, perception, sink=log, on_frame=on_frame, truth=true_pose
+        )
         if not args.quiet:
             print(
                 f"board v{versions.protocol_version} fw {versions.fw_major}."
@@ -225,12 +229,18 @@ def run(args: argparse.Namespace) -> int:
         health = link.health()
     cols = read_run_log(out / "log.csv")
     st = runner.stats
+    true_path = None
+    if scene is not None:
+        from wmrtrack.app.scenario import load_scenario
+
+        true_path = load_scenario(args.scenario).path
     summary = {
         "mode": "run",
         "camera": args.camera,
+        "scenario": args.scenario if scene is not None else None,
         "port": args.port,
         "wall_s": round(wall, 3),
-        **control_summary(cols, path, cfg.reference, cfg.robot.point_offset_m),
+        **control_summary(cols, true_path or path, cfg.reference, cfg.robot.point_offset_m),
         "timing": {
             "frames": st.frames,
             "frames_no_marker": st.frames_no_marker,
@@ -263,4 +273,3 @@ def run(args: argparse.Namespace) -> int:
 
 def _ms(v: float | None) -> float | None:
     return None if v is None else round(v * 1e3, 3)
-

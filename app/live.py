@@ -19,6 +19,7 @@ from wmrtrack.app.config import Config
 from wmrtrack.app.loop import TickRecord, TrackingLoop
 from wmrtrack.app.perception import FrameResult, Perception
 from wmrtrack.control.path import ReferencePath
+from wmrtrack.control.types import Pose
 from wmrtrack.drivers.interfaces import Frame, MotorLink
 
 INNER_POLL_S = 0.0005  # [s] how often the inner thread looks for a new wheel-speed sample
@@ -51,6 +52,7 @@ class LiveRunner:
         sink: Callable[[TickRecord], None] | None = None,
         on_frame: Callable[[Frame, FrameResult, float], None] | None = None,
         clock: Callable[[], float] = time.monotonic,
+        truth: Callable[[], Pose | None] | None = None,
     ) -> None:
         self.cfg = cfg
         self.frames = frames
@@ -61,7 +63,7 @@ class LiveRunner:
         self.stats = LiveStats()
         self._lock = threading.Lock()
         self._done = threading.Event()
-        self.loop = TrackingLoop(cfg, path, link, sink=sink)
+        self.loop = TrackingLoop(cfg, path, link, sink=sink, truth=truth)
 
     # ------------------------------------------------------------------ main thread
     def run(self, max_seconds: float | None = None) -> str:

@@ -51,11 +51,14 @@ def text_summary(summary: dict[str, Any]) -> str:
     def f(v: Any, unit: str = "", nd: int = 2) -> str:
         return "—" if v is None else f"{v:.{nd}f}{unit}"
 
+    where = summary.get("scenario") or summary.get("source") or summary.get("port")
     lines = [
-        f"mode {summary.get('mode')}  scenario {summary.get('scenario')}  "
-        f"camera {summary.get('camera')}  stop: {summary.get('stop_reason')}",
+        f"mode {summary.get('mode')}  ({where})  camera {summary.get('camera', '—')}  "
+        f"stop: {summary.get('stop_reason')}",
         f"simulated {f(summary.get('sim_time_s'), ' s', 1)} in {f(summary.get('wall_s'), ' s')}"
-        f"  ({f(summary.get('realtime_factor'), '× real time', 1)})",
+        f"  ({f(summary.get('realtime_factor'), '× real time', 1)})"
+        if summary.get("mode") == "sim"
+        else f"ran {f(summary.get('wall_s'), ' s')}",
         f"settled after {f(summary.get('settle_s'), ' s')}   cross-track RMS "
         f"{f(summary.get('cross_track_rms_mm'), ' mm', 3)} (max "
         f"{f(summary.get('cross_track_max_mm'), ' mm', 3)})",

@@ -85,6 +85,7 @@ class ReferencePath:
         # cached segment directions for closest-point queries
         self._seg = np.diff(self._xy, axis=0)
         self._seg_len2 = np.einsum("ij,ij->i", self._seg, self._seg)
+        self._from_segments = False
 
     # --- construction -------------------------------------------------------------------
     @classmethod
@@ -131,7 +132,9 @@ class ReferencePath:
             x, y, th, s0 = float(xs[-1]), float(ys[-1]), float(ths[-1]), s0 + length
         # the curvature of a sample is that of the segment it ends; the start takes the first
         kappas = np.concatenate([[first_kappa], *k_all])
-        return cls(np.concatenate(s_all), np.vstack(xy_all), np.concatenate(th_all), kappas)
+        path = cls(np.concatenate(s_all), np.vstack(xy_all), np.concatenate(th_all), kappas)
+        path._from_segments = True
+        return path
 
     @classmethod
     def from_polyline(cls, xy_m: np.ndarray, smooth_m: float = 0.02) -> ReferencePath:
@@ -190,6 +193,12 @@ class ReferencePath:
         return out
 
     def curvature_changes_m(self, tol_1pm: float = 1e-6) -> np.ndarray:
-        """Arc lengths where the curvature jumps (segment joints), ascending."""
+        """Arc lengths where the curvature jumps (joints of lines and arcs), ascending.
+
+        Empty for a measured path: its smoothed curvature changes everywhere and jumps
+        nowhere.
+        """
+        if not self._from_segments:
+            return np.empty(0)
         jumps = np.nonzero(np.abs(np.diff(self._kappa)) > tol_1pm)[0]
         return self._s[jumps]
