@@ -217,6 +217,7 @@ class SyntheticScene:
             self.path_xy_m = path
             self.path_xy_m.setflags(write=False)
         self.raster = Rasteriser(camera, supersample=supersample)
+        self._noise_field: np.ndarray | None = None
         # boards and the tape are rendered once per image or scene, and their edges are what
         # calibration and path detection measure: finer
         self._board_raster = Rasteriser(camera, supersample=_BOARD_SUPERSAMPLE)
@@ -431,17 +432,29 @@ class SyntheticScene:
         img[y0:y1, x0:x1] = self._apply_light(acc, self._light, x0, y0)
 
     # ------------------------------------------------------------- degradations
+    def _noise_for(self, t_s: float) -> np.ndarray:
+        """Sensor noise for the frame at ``t_s``: a seeded window into a precomputed field.
+
+        Drawing 2.7 M Gaussian samples costs ~10 ms a frame; a window at a random offset into
+        a field twice the image's size is as random to a detector, for the cost of a view.
+        The window depends only on (seed, t_s), so a frame is the same however it is reached.
+        """
+        h, w = self.camera.height, self.camera.width
+        if self._noise_field is None:
+            rng = np.random.default_rng(self.seed + 7919)
+            field = rng.normal(0.0, self.degradation.noise_sigma, (2 * h, 2 * w, 3))
+            self._noise_field = np.round(field).astype(np.int16)
+        frame_rng = np.random.default_rng([self.seed, round(t_s * 1e6) & 0xFFFFFFFF])
+        y0 = int(frame_rng.integers(0, h))
+        x0 = int(frame_rng.integers(0, w))
+        return self._noise_field[y0 : y0 + h, x0 : x0 + w]
+
     def _degrade(self, img: np.ndarray, t_s: float) -> np.ndarray:
         g = self.degradation
         if g.blur_px > 0:
             img = cv2.GaussianBlur(img, (0, 0), g.blur_px)
         if g.noise_sigma > 0:
-            # seeded per frame from the time, so a frame is the same however it is reached
-            frame_seed = (self.seed * 1_000_003 + round(t_s * 1e6)) & 0x7FFFFFFF
-            cv2.setRNGSeed(frame_seed)
-            noise = np.empty(img.shape, np.int16)
-            cv2.randn(noise, 0.0, g.noise_sigma)
-            img = cv2.add(img, noise, dtype=cv2.CV_8U)
+            img = cv2.add(img, self._noise_for(t_s), dtype=cv2.CV_8U)
         if g.jpeg_quality is not None:
             _ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, int(g.jpeg_quality)])
             img = cv2.imdecode(buf, cv2.IMREAD_COLOR)
