@@ -28,6 +28,7 @@ from wmrtrack.vision.path_line import PathDetectionError
 FIND_MARKER_TIMEOUT_S = 5.0
 SAFETY_STOPS = {"marker_lost", "telemetry_stale", "camera_stalled", "link_lost"}
 EXIT_SAFETY_STOP = 5
+SIGNAL_EXIT = {"interrupted": 130, "terminated": 143}  # 128 + SIGINT / SIGTERM, as shells do
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -268,7 +269,7 @@ def run(args: argparse.Namespace) -> int:
     if reason in SAFETY_STOPS:
         print(f"wmrtrack run: safety stop: {reason}", file=sys.stderr)
         return EXIT_SAFETY_STOP
-    return 0
+    return SIGNAL_EXIT.get(reason, 0)
 
 
 def _ms(v: float | None) -> float | None:

@@ -1,0 +1,243 @@
+"""Safety behaviour on wall time against the emulated board over a real pty.
+
+The host side is the real `LiveRunner` + `SerialLink`; the board is `BoardServer` (the
+emulated firmware driving the simulated robot) on a pseudo-terminal. Vision is stubbed by a
+camera that reports the robot's true pose, so these tests exercise timing and the link, not
+image processing (that has its own suites).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from wmrtrack.app.config import load_config
+from wmrtrack.app.live import LiveRunner
+from wmrtrack.app.loop import PoseMeasurement
+from wmrtrack.app.perception import FrameResult
+from wmrtrack.app.scenario import load_scenario
+from wmrtrack.control.path import Line, ReferencePath
+from wmrtrack.control.types import Torques
+from wmrtrack.drivers.board_server import BoardServer
+from wmrtrack.drivers.emulated_board import BoardState
+from wmrtrack.drivers.interfaces import Frame
+from wmrtrack.drivers.plant import PlantConfig, RobotPlant
+from wmrtrack.drivers.serial_link import SerialLink
+
+SCENARIO = load_scenario("paper")
+CFG = load_config()
+
+
+class PoseCamera:
+    """Frames at 30 Hz carrying the robot's true pose; can hide the robot or stall."""
+
+    def __init__(self, plant: RobotPlant, fps: float = 30.0) -> None:
+        self.plant, self.period = plant, 1.0 / fps
+        self.hidden = threading.Event()
+        self.stalled = threading.Event()
+        self._next = time.monotonic()
+        self._index = 0
+
+    def read(self, timeout_s: float | None = None) -> Frame | None:
+        if self.stalled.is_set():
+            time.sleep(timeout_s or self.period)
+            return None
+        wait = self._next - time.monotonic()
+        if wait > 0:
+            time.sleep(wait)
+        self._next = max(self._next + self.period, time.monotonic() - self.period)
+        self._index += 1
+        pose = None if self.hidden.is_set() else self.plant.pose
+        return Frame(np.zeros((1, 1), np.uint8), time.monotonic(), self._index, truth=pose)
+
+    def close(self) -> None:
+        pass
+
+
+class TruthPerception:
+    """Stands in for vision: the frame's true pose is the measurement."""
+
+    def __init__(self, fail_after: int | None = None) -> None:
+        self.fail_after = fail_after
+        self.calls = 0
+
+    def locate(self, frame: Frame) -> FrameResult:
+        self.calls += 1
+        if self.fail_after is not None and self.calls > self.fail_after:
+            raise RuntimeError("perception crashed")
+        if frame.truth is None:
+            return FrameResult(None, None)
+        return FrameResult(None, PoseMeasurement(frame.truth, frame.t_s))
+
+
+@pytest.fixture
+def rig():
+    plant = RobotPlant(PlantConfig(), SCENARIO.start_pose(CFG.robot.point_offset_m))
+    server = BoardServer(plant).start()
+    link = SerialLink(server.path).open()
+    link.hello()
+    yield server, link, plant
+    link.close()
+    server.stop()
+
+
+def _wait_disarmed(server: BoardServer, timeout_s: float = 0.5) -> None:
+    deadline = time.monotonic() + timeout_s
+    while server.board.state is BoardState.ARMED and time.monotonic() < deadline:
+        time.sleep(0.005)
+
+
+def _assert_safe(server: BoardServer, plant: RobotPlant) -> None:
+    _wait_disarmed(server)
+    assert server.board.state is not BoardState.ARMED
+    assert plant.torque == Torques(0.0, 0.0)
+
+
+def _run_in_thread(runner: LiveRunner, **kw) -> tuple[threading.Thread, dict]:
+    out: dict = {}
+
+    def target() -> None:
+        try:
+            out["reason"] = runner.run(**kw)
+        except BaseException as exc:
+            out["error"] = exc
+
+    th = threading.Thread(target=target, daemon=True)
+    th.start()
+    return th, out
+
+
+def test_tracks_then_stops_when_the_marker_is_lost(rig) -> None:
+    server, link, plant = rig
+    cam = PoseCamera(plant)
+    runner = LiveRunner(CFG, SCENARIO.path, cam, link, TruthPerception())
+    th, out = _run_in_thread(runner, max_seconds=10.0)
+    time.sleep(1.5)
+    assert server.board.state is BoardState.ARMED and plant.state.v_mps > 0.05
+    hidden_at = time.monotonic()
+    cam.hidden.set()
+    th.join(timeout=3.0)
+    assert out.get("reason") == "marker_lost"
+    stopped_after = time.monotonic() - hidden_at
+    assert stopped_after < CFG.safety.marker_timeout_s + 0.3
+    _assert_safe(server, plant)
+    # showing the marker again does not re-arm: only a new run does
+    cam.hidden.clear()
+    time.sleep(0.3)
+    assert server.board.state is not BoardState.ARMED
+
+
+def test_camera_stall_stops(rig) -> None:
+    server, link, plant = rig
+    cam = PoseCamera(plant)
+    runner = LiveRunner(CFG, SCENARIO.path, cam, link, TruthPerception())
+    th, out = _run_in_thread(runner, max_seconds=10.0)
+    time.sleep(1.0)
+    cam.stalled.set()
+    th.join(timeout=3.0)
+    assert out.get("reason") == "camera_stalled"
+    _assert_safe(server, plant)
+
+
+def test_stale_telemetry_stops(rig) -> None:
+    server, link, plant = rig
+    runner = LiveRunner(CFG, SCENARIO.path, PoseCamera(plant), link, TruthPerception())
+    th, out = _run_in_thread(runner, max_seconds=10.0)
+    time.sleep(1.0)
+    server.tx_muted = True  # the board's replies stop reaching the host
+    th.join(timeout=3.0)
+    assert out.get("reason") == "telemetry_stale"
+    server.tx_muted = False
+    _assert_safe(server, plant)
+
+
+def test_exception_disarms(rig) -> None:
+    server, link, plant = rig
+    runner = LiveRunner(CFG, SCENARIO.path, PoseCamera(plant), link, TruthPerception(20))
+    th, out = _run_in_thread(runner, max_seconds=10.0)
+    th.join(timeout=5.0)
+    assert isinstance(out.get("error"), RuntimeError)
+    assert runner.loop.stop_reason == "exception"
+    _assert_safe(server, plant)
+
+
+def test_path_end_settles_then_disarms(rig) -> None:
+    server, link, plant = rig
+    start = plant.pose
+    short = ReferencePath.from_segments((start.x_m + 0.09, start.y_m + 0.005), 0.0, [Line(0.15)])
+    runner = LiveRunner(CFG, short, PoseCamera(plant), link, TruthPerception())
+    th, out = _run_in_thread(runner, max_seconds=10.0)
+    th.join(timeout=8.0)
+    assert out.get("reason") == "path_end"
+    assert abs(plant.state.v_mps) < 0.02
+    _assert_safe(server, plant)
+
+
+def _wmrtrack(*args: str, **kw) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-m", "wmrtrack.app.cli", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        **kw,
+    )
+
+
+@pytest.mark.parametrize(
+    ("sig", "code", "reason"),
+    [
+        (signal.SIGINT, 130, "interrupted"),
+        (signal.SIGTERM, 143, "terminated"),
+    ],
+)
+def test_ctrl_c_and_sigterm_disarm_before_exit(
+    tmp_path: Path, sig: int, code: int, reason: str
+) -> None:
+    """`wmrtrack run` in its own process, signalled mid-run, against a board in this one."""
+    plant = RobotPlant(PlantConfig(), SCENARIO.start_pose(CFG.robot.point_offset_m))
+    sock = str(tmp_path / "pose.sock")
+    from wmrtrack.drivers.pose_channel import PosePublisher
+
+    pub = PosePublisher(sock)
+    server = BoardServer(plant, on_advance=lambda t, p: pub.publish(t, p.pose, p.twist)).start()
+    try:
+        proc = _wmrtrack(
+            "run",
+            "--camera",
+            "synthetic",
+            "--port",
+            server.path,
+            "--pose-socket",
+            sock,
+            "--out",
+            str(tmp_path / "out"),
+            "--quiet",
+            "--set",
+            "synthetic.motion_blur=false",
+        )
+        deadline = time.monotonic() + 20.0
+        while server.board.state is not BoardState.ARMED and time.monotonic() < deadline:
+            assert proc.poll() is None, proc.communicate()[1]
+            time.sleep(0.02)
+        assert server.board.state is BoardState.ARMED
+        time.sleep(0.5)
+        proc.send_signal(sig)
+        _, err = proc.communicate(timeout=10)
+        assert proc.returncode == code, err
+        _assert_safe(server, plant)
+        summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+        assert summary["stop_reason"] == reason
+    finally:
+        server.stop()
+        pub.close()
+        if os.path.exists(sock):
+            os.unlink(sock)
