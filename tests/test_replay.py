@@ -1,0 +1,152 @@
+"""Replay: byte-identical logs, --check as a regression test, and recordings cut short by
+SIGKILL still replay."""
+
+from __future__ import annotations
+
+import filecmp
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from wmrtrack.app.cli import main
+from wmrtrack.app.recording import RecordingReader
+from wmrtrack.app.runlog import read_run_log
+
+
+def _cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "wmrtrack.app.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory) -> Path:
+    base = tmp_path_factory.mktemp("rec")
+    rec = base / "run"
+    code = main(
+        [
+            "sim",
+            "--seconds",
+            "2",
+            "--out",
+            str(base / "sim"),
+            "--record",
+            str(rec),
+            "--quiet",
+            "--no-plots",
+        ]
+    )
+    assert code == 0
+    return rec
+
+
+def test_recording_holds_what_replay_needs(recording: Path) -> None:
+    names = {p.name for p in recording.iterdir()}
+    assert {
+        "frames",
+        "frames.csv",
+        "log.csv",
+        "config.json",
+        "calibration.yaml",
+        "survey.png",
+        "run.json",
+        "versions.json",
+        "recording.json",
+    } <= names
+    reader = RecordingReader(recording)
+    assert reader.complete and len(reader) == 61  # 2 s at 30 fps, both ends included
+
+
+def test_replay_twice_gives_byte_identical_logs(recording: Path, tmp_path: Path) -> None:
+    for name in ("a", "b"):
+        assert (
+            main(["replay", str(recording), "--out", str(tmp_path / name), "--quiet", "--no-plots"])
+            == 0
+        )
+    assert filecmp.cmp(tmp_path / "a" / "log.csv", tmp_path / "b" / "log.csv", shallow=False)
+    assert len(read_run_log(tmp_path / "a" / "log.csv")["t_s"]) > 300
+
+
+def test_check_passes_unchanged_and_catches_a_changed_gain(recording: Path, tmp_path: Path) -> None:
+    same = _cli("replay", str(recording), "--out", str(tmp_path / "same"), "--check", "--no-plots")
+    assert same.returncode == 0, same.stderr
+    assert "match the recording" in same.stdout
+    changed = _cli(
+        "replay",
+        str(recording),
+        "--out",
+        str(tmp_path / "k2"),
+        "--check",
+        "--no-plots",
+        "--quiet",
+        "--set",
+        "gains.k2=500",
+    )
+    assert changed.returncode == 1
+    assert "omega_p_radps" in changed.stderr
+    summary = json.loads((tmp_path / "k2" / "summary.json").read_text())
+    assert summary["check"]["passed"] is False
+
+
+def test_a_recording_killed_mid_run_replays_up_to_the_kill(tmp_path: Path) -> None:
+    rec = tmp_path / "killed"
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "wmrtrack.app.cli",
+            "sim",
+            "--seconds",
+            "20",
+            "--record",
+            str(rec),
+            "--out",
+            str(tmp_path / "sim"),
+            "--quiet",
+            "--no-plots",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:
+        csv = rec / "frames.csv"
+        if csv.exists() and csv.read_text().count("\n") > 15:
+            break
+        assert proc.poll() is None, "the recording run ended before it could be killed"
+        time.sleep(0.05)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait(timeout=10)
+    reader = RecordingReader(rec)
+    assert not reader.complete
+    n = len(reader)
+    assert n >= 15
+    out = tmp_path / "replayed"
+    assert main(["replay", str(rec), "--out", str(out), "--quiet", "--no-plots"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["frames"] == n and summary["recording_complete"] is False
+    recorded = read_run_log(rec / "log.csv")
+    assert len(recorded["t_s"]) > 0
+    assert recorded["t_s"][-1] >= reader.frame_times().t_capture_s[-1] - 0.1
+
+
+@pytest.mark.parametrize(
+    ("target", "message"),
+    [
+        ("missing", "no such folder"),
+        ("empty", "not a recording"),
+    ],
+)
+def test_bad_replay_input(tmp_path: Path, target: str, message: str) -> None:
+    (tmp_path / "empty").mkdir()
+    proc = _cli("replay", str(tmp_path / target), "--out", str(tmp_path / "o"))
+    assert proc.returncode == 2 and message in proc.stderr and "Traceback" not in proc.stderr
