@@ -12,7 +12,7 @@ from wmrtrack.app.config import load_config
 from wmrtrack.app.errors import UserError
 from wmrtrack.app.perception import Perception
 from wmrtrack.app.recording import RecordingError, RecordingReader
-from wmrtrack.app.replay import check_against, replay
+from wmrtrack.app.replay import CHECK_TOLERANCE, LOSSY_TOLERANCE_SCALE, check_against, replay
 from wmrtrack.app.runlog import RunLogWriter, read_run_log
 from wmrtrack.app.session import CALIBRATION_FILE
 from wmrtrack.calibration.calib_file import load_calibration
@@ -105,8 +105,14 @@ def run(args: argparse.Namespace) -> int:
     }
     problems: list[str] = []
     if args.check:
-        problems = check_against(log_path, reader.log_path)
-        summary["check"] = {"passed": not problems, "divergences": problems}
+        lossy = reader.marker.get("image_format", "png") != "png"
+        scale = LOSSY_TOLERANCE_SCALE if lossy else 1.0
+        problems = check_against(log_path, reader.log_path, scale)
+        summary["check"] = {
+            "passed": not problems,
+            "divergences": problems,
+            "tolerance": {k: v * scale for k, v in CHECK_TOLERANCE.items()},
+        }
     report.write_outputs(out, summary, cols, result.path, plots=not args.no_plots)
     if not args.quiet:
         print(

@@ -9,6 +9,7 @@ Every way out — path end, a safety stop, Ctrl-C, SIGTERM, an exception — end
 from __future__ import annotations
 
 import signal
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -23,6 +24,10 @@ from wmrtrack.control.types import Pose
 from wmrtrack.drivers.interfaces import Frame, MotorLink
 
 INNER_POLL_S = 0.0005  # [s] how often the inner thread looks for a new wheel-speed sample
+# Python hands the GIL to a waiting thread only every switch interval (default 5 ms). With
+# frame processing holding it in Python code, the serial reader and the torque thread would
+# wait that long per hand-off, a 200 Hz loop's whole period; 0.5 ms keeps them on time.
+GIL_SWITCH_INTERVAL_S = 0.0005
 
 
 class Terminated(BaseException):
@@ -70,6 +75,8 @@ class LiveRunner:
         """Track until the loop stops (or ``max_seconds``); returns the stop reason."""
         period = 1.0 / self.cfg.rates.camera_hz
         old_term = _install_sigterm()
+        old_switch = sys.getswitchinterval()
+        sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
         inner = threading.Thread(target=self._inner, name="torque-loop", daemon=True)
         try:
             with self._lock:
@@ -102,6 +109,7 @@ class LiveRunner:
             self._stop("ended")  # no-op if already stopped; always zero torque and disarm
             if threading.current_thread() is threading.main_thread():
                 signal.signal(signal.SIGTERM, old_term)
+            sys.setswitchinterval(old_switch)
         return self.loop.stop_reason or "ended"
 
     def _process(self, frame: Frame, period: float) -> None:

@@ -78,7 +78,11 @@ def _frame_events(reader: RecordingReader) -> Iterator[tuple[float, int, Frame]]
 
 def survey_path(reader: RecordingReader, perception: Perception, near_xy_m) -> PathLine:
     """The path from the recording's survey image (or, without one, its first frame)."""
-    image = cv2.imread(str(reader.folder / SURVEY_IMAGE), cv2.IMREAD_COLOR)
+    image = None
+    for name in (SURVEY_IMAGE, SURVEY_IMAGE.replace(".png", ".jpg")):
+        if (reader.folder / name).is_file():
+            image = cv2.imread(str(reader.folder / name), cv2.IMREAD_COLOR)
+            break
     if image is None:
         first = reader.frames().read()
         if first is None:
@@ -153,8 +157,14 @@ CHECK_TOLERANCE = {
 }
 
 
-def check_against(new_log: Path, recorded_log: Path) -> list[str]:
-    """Divergences between a replayed and a recorded log (empty: they agree)."""
+LOSSY_TOLERANCE_SCALE = 3.0  # jpg frames are not the pixels the run saw: vision differs a little
+
+
+def check_against(new_log: Path, recorded_log: Path, scale: float = 1.0) -> list[str]:
+    """Divergences between a replayed and a recorded log (empty: they agree).
+
+    ``scale`` multiplies every tolerance (LOSSY_TOLERANCE_SCALE for jpg recordings).
+    """
     new, old = read_run_log(new_log), read_run_log(recorded_log)
     n = min(len(new["t_s"]), len(old["t_s"]))
     problems = []
@@ -162,7 +172,8 @@ def check_against(new_log: Path, recorded_log: Path) -> list[str]:
         return ["no ticks to compare"]
     if not np.allclose(new["t_s"][:n], old["t_s"][:n], rtol=0, atol=1e-9):
         problems.append("tick times differ: the replay did not follow the recorded telemetry")
-    for col, tol in CHECK_TOLERANCE.items():
+    for col, tol0 in CHECK_TOLERANCE.items():
+        tol = tol0 * scale
         a, b = new[col][:n], old[col][:n]
         both = np.isfinite(a) & np.isfinite(b)
         if np.any(np.isfinite(a) != np.isfinite(b)):

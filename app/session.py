@@ -46,5 +46,7 @@ def record_setup(
             board="(the camera model the run used)",
         ),
     )
-    cv2.imwrite(str(rec.folder / SURVEY_IMAGE), survey)
+    # the survey in the recording's own image format: lossless png, or a small jpg
+    name = SURVEY_IMAGE if rec.image_format == "png" else SURVEY_IMAGE.replace(".png", ".jpg")
+    cv2.imwrite(str(rec.folder / name), survey, [cv2.IMWRITE_JPEG_QUALITY, cfg.record.jpeg_quality])
     rec.write_json(RUN_FILE, {"t_start_s": t_start_s, "start_near_xy_m": list(near_xy_m)})
