@@ -193,7 +193,9 @@ def test_path_starts_at_the_end_nearest_the_robot(setup: str) -> None:
 @pytest.mark.parametrize("level", ["clean", "mild"])
 def test_path_ends_where_the_tape_ends(setup: str, level: str) -> None:
     # a survey frame (no robot): both square-cut ends must be found, not a texture blotch
-    # past them nor the half width that thinning eats
+    # past them nor the half width that thinning eats. The bound is 2 mm along the path:
+    # the renderer's tape quads overlap by 1 mm, the end ones too, so its tape is ~1 mm
+    # longer than the path at each end (the detector sees 0.3–0.5 mm past a flush end)
     camera = make_camera(setup)
     path = view_path(camera)
     scene = SyntheticScene(camera, path.points_m, degradation=LEVELS[level], seed=5)
@@ -204,7 +206,8 @@ def test_path_ends_where_the_tape_ends(setup: str, level: str) -> None:
         ref = path.at(s_m)
         err = got - (ref.x_m, ref.y_m)
         along = float(err @ (math.cos(ref.heading_rad), math.sin(ref.heading_rad)))
-        assert abs(along) <= 1.5e-3 and math.hypot(*err) <= 2e-3, (s_m, along, err)
+        across = float(err @ (-math.sin(ref.heading_rad), math.cos(ref.heading_rad)))
+        assert abs(along) <= 2e-3 and abs(across) <= 2e-3, (s_m, along, across)
 
 
 @pytest.mark.parametrize("level", ["medium", "hard"])

@@ -276,6 +276,12 @@ class MarkerDetector:
         params.cornerRefinementWinSize = 3
         # small markers: accept ones whose perimeter is ~40 px in a 1280-wide frame
         params.minMarkerPerimeterRate = 0.02
+        # the white quiet zone round the marker is a candidate square too, and on a marker
+        # 25 px wide its corners lie within the default 0.125·perimeter of the marker's: the
+        # filter of too-close candidates then kept the quiet zone and dropped the marker
+        params.minMarkerDistanceRate = 0.03
+        # ~4 px per cell: sample bits away from the cell boundaries a blur smears across
+        params.perspectiveRemoveIgnoredMarginPerCell = 0.25
         self._detector = cv2.aruco.ArucoDetector(dictionary, params)
 
     def _find(self, gray: np.ndarray, offset: tuple[int, int]) -> list[np.ndarray]:
