@@ -4,27 +4,18 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 from typing import Any
 
 import tomli_w
 
-from wmrtrack.app.config import config_as_dict, load_config
+from wmrtrack.app.config import add_config_arguments, config_as_dict, load_config
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("config", help="show the effective configuration")
     verbs = p.add_subparsers(dest="verb", metavar="VERB", required=True)
     show = verbs.add_parser("show", help="print the configuration as TOML (loadable with --config)")
-    show.add_argument("--config", type=Path, help="TOML file over data/default.toml")
-    show.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="SECTION.KEY=VALUE",
-        help="override one value (repeatable)",
-    )
+    add_config_arguments(show)
     show.set_defaults(func=run)
 
 

@@ -8,7 +8,7 @@ import time
 from pathlib import Path
 
 from wmrtrack.app import report
-from wmrtrack.app.config import load_config
+from wmrtrack.app.config import add_config_arguments, load_config
 from wmrtrack.app.errors import UserError
 from wmrtrack.app.perception import Perception
 from wmrtrack.app.recording import RecordingError, RecordingReader
@@ -26,15 +26,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("source", type=Path, metavar="DIR|VIDEO", help="a recording folder or video")
     p.add_argument("--calib", type=Path, help="calibration file (default: the recording's own)")
     p.add_argument("--out", type=Path, help="output folder (default: out/replay-<name>)")
-    p.add_argument("--config", type=Path, help="TOML over the recording's configuration")
-    p.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="SECTION.KEY=VALUE",
-        help="override one config value (repeatable)",
-    )
+    add_config_arguments(p, "the recording's configuration")
     p.add_argument(
         "--check", action="store_true", help="compare with the recorded log; exit 1 if they diverge"
     )

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from wmrtrack.app import report
-from wmrtrack.app.config import Config, load_config
+from wmrtrack.app.config import Config, add_config_arguments, load_config
 from wmrtrack.app.errors import UserError
 from wmrtrack.app.live import LiveRunner
 from wmrtrack.app.perception import Perception
@@ -41,15 +41,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--port", required=True, help="serial port of the STM32 board")
     p.add_argument("--calib", type=Path, help="calibration file (required unless synthetic)")
-    p.add_argument("--config", type=Path, help="TOML file over data/default.toml")
-    p.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="SECTION.KEY=VALUE",
-        help="override one config value (repeatable)",
-    )
+    add_config_arguments(p)
     p.add_argument(
         "--survey",
         type=Path,

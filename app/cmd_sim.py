@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from wmrtrack.app import report
-from wmrtrack.app.config import load_config
+from wmrtrack.app.config import add_config_arguments, load_config
 from wmrtrack.app.errors import UserError
 from wmrtrack.app.runlog import RunLogWriter, TeeLog, read_run_log
 from wmrtrack.app.scenario import load_scenario
@@ -31,15 +31,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "none: the controller reads the true pose (plus --pose-noise)",
     )
     p.add_argument("--out", type=Path, default=Path("out/sim"), help="output folder")
-    p.add_argument("--config", type=Path, help="TOML file over data/default.toml")
-    p.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="SECTION.KEY=VALUE",
-        help="override one config value (repeatable)",
-    )
+    add_config_arguments(p)
     p.add_argument("--seconds", type=float, help="simulated duration (default: the scenario's)")
     p.add_argument("--seed", type=int, help="random seed (default: config sim.seed)")
     p.add_argument(

@@ -221,5 +221,18 @@ def load_config(
     return _build(Config, data, "")
 
 
+def add_config_arguments(parser, over: str = "data/default.toml") -> None:
+    """``--config FILE`` and repeatable ``--set section.key=value``, as every command has."""
+    parser.add_argument("--config", type=Path, help=f"TOML file over {over}")
+    parser.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="SECTION.KEY=VALUE",
+        help="override one config value (repeatable)",
+    )
+
+
 def config_as_dict(cfg: Config) -> dict[str, Any]:
     return dataclasses.asdict(cfg)
