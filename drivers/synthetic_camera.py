@@ -289,10 +289,15 @@ class SyntheticScene:
         seg_n = np.column_stack([-d[:, 1], d[:, 0]]) / seg_len
         # overlap neighbouring quads by 1 mm so the fill's inset leaves no seam between them
         seg_t = d / seg_len * 0.001
+        # ...but not past the path's ends, where the tape must stop exactly
+        ext_start = seg_t.copy()
+        ext_end = seg_t.copy()
+        ext_start[0] = 0.0
+        ext_end[-1] = 0.0
         half = self.tape.width_m / 2.0
         quads = []
         for i in range(len(d)):
-            a, b, n = path[i] - seg_t[i], path[i + 1] + seg_t[i], seg_n[i] * half
+            a, b, n = path[i] - ext_start[i], path[i + 1] + ext_end[i], seg_n[i] * half
             quads.append(np.array([[*(a - n), 0], [*(b - n), 0], [*(b + n), 0], [*(a + n), 0]]))
         # round joins: a disc at every interior vertex closes the gaps at bends
         ang = np.linspace(0.0, 2 * math.pi, 24, endpoint=False)
