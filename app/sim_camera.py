@@ -19,7 +19,6 @@ from wmrtrack.control.path import ReferencePath
 from wmrtrack.drivers.interfaces import Frame
 from wmrtrack.drivers.plant import RobotPlant
 from wmrtrack.drivers.synthetic_camera import Degradation, SyntheticScene
-from wmrtrack.drivers.synthetic_camera import MarkerSpec as RenderMarker
 from wmrtrack.drivers.synthetic_camera import TapeSpec as RenderTape
 from wmrtrack.vision.path_line import PathDetectionError, PathLine, detect_path
 
@@ -41,7 +40,7 @@ def synthetic_scene(cfg: Config, camera: CameraModel, path_xy_m: np.ndarray) -> 
     return SyntheticScene(
         camera,
         path_xy_m,
-        marker=RenderMarker(m.dictionary, m.marker_id, m.size_m, m.height_m, m.offset_m, m.yaw_rad),
+        marker=m,
         tape=RenderTape(width_m=cfg.tape.width_m),
         degradation=Degradation(
             noise_sigma=s.noise_sigma,

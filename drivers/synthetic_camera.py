@@ -51,24 +51,13 @@ from wmrtrack.control.types import Pose, Twist
 from wmrtrack.drivers.interfaces import Frame
 from wmrtrack.drivers.render_raster import Rasteriser
 from wmrtrack.drivers.synthetic_boards import BoardPose, board_polygons, marker_polygons
+from wmrtrack.vision.marker import MarkerSpec  # one definition of the marker, drawn and found
 
 _TEXEL_M = 0.004  # floor texture resolution [m]
 _TEXTURE_SIZE = 1024  # texels per side of the (wrapping) floor texture tile
 _COARSE_STEP_PX = 16  # floor coordinates are solved exactly on this grid, then interpolated
 _MOTION_SUBFRAMES = 7
 _BOARD_SUPERSAMPLE = 8
-
-
-@dataclass(frozen=True)
-class MarkerSpec:
-    """The robot's ArUco marker (see the module docstring for its orientation)."""
-
-    dictionary: str = "DICT_4X4_50"
-    marker_id: int = 0
-    size_m: float = 0.08
-    height_m: float = 0.15
-    offset_m: tuple[float, float] = (0.0, 0.0)
-    yaw_rad: float = 0.0
 
 
 @dataclass(frozen=True)
