@@ -9,7 +9,7 @@ import numpy as np
 
 from wmrtrack.control.laws import tracking_errors
 from wmrtrack.control.path import ReferencePath
-from wmrtrack.control.reference import SpeedProfile, arc_length_at
+from wmrtrack.control.reference import SpeedProfile
 from wmrtrack.control.types import Pose, ReferenceState
 
 SETTLE_E1_M = 2e-3
@@ -65,22 +65,19 @@ def _scaled(v: float | None, k: float) -> float | None:
     return None if v is None else round(v * k, 6)
 
 
-def time_of_arc_length(s_m: float, path: ReferencePath, profile: SpeedProfile) -> float:
-    """When the reference point reaches arc length s (bisection on the closed form)."""
-    lo, hi = 0.0, path.length_m / profile.speed_mps + profile.speed_mps / profile.decel_mps2 + 1
-    for _ in range(60):
-        mid = 0.5 * (lo + hi)
-        if arc_length_at(mid, path.length_m, profile)[0] < s_m:
-            lo = mid
-        else:
-            hi = mid
-    return hi
+def time_reaching(cols: dict[str, np.ndarray], s_m: float) -> float:
+    """When the logged reference point first reached arc length ``s_m`` (the log's clock:
+    simulated, wall or replayed; the end of the log if it never did)."""
+    reached = np.nonzero(cols["s_m"] >= s_m - 1e-9)[0]
+    return float(cols["t_s"][reached[0]] if len(reached) else cols["t_s"][-1])
 
 
 def control_summary(
     cols: dict[str, np.ndarray], path: ReferencePath, profile: SpeedProfile, d_m: float
 ) -> dict[str, Any]:
     """The control figures of summary.json (scored on the true pose where the log has it)."""
+    # times from the first tick: the log's clock may be simulated, wall or replayed
+    cols = {**cols, "t_s": cols["t_s"] - cols["t_s"][0]}
     t = cols["t_s"]
     has_truth = bool(np.any(np.isfinite(cols["true_x_m"])))
     if has_truth:
@@ -91,7 +88,8 @@ def control_summary(
         e1, e2, e3 = cols["e1_m"], cols["e2_m"], cols["e3_rad"]
         px, py = cols["xp_m"], cols["yp_m"]
     changes = path.curvature_changes_m()
-    t_change = time_of_arc_length(float(changes[0]), path, profile) if len(changes) else t[-1]
+    t_joint = time_reaching(cols, float(changes[0])) if len(changes) else t[-1]
+    t_change = t_joint
     # The reference the controller followed may turn earlier than the true path (a measured
     # path's curvature step is smoothed): settling is judged until either starts to turn.
     turning = np.nonzero(np.abs(cols["omega_r_radps"]) > TURN_START_RADPS)[0]
@@ -103,10 +101,10 @@ def control_summary(
     # steady heading error on the first arc: from 2 s after entering it to leaving it (or braking)
     e3_arc = None
     if len(changes):
-        t_arc0 = t_change + ARC_WARMUP_S
-        t_arc1 = time_of_arc_length(float(changes[1]), path, profile) if len(changes) > 1 else t[-1]
+        t_arc0 = t_joint + ARC_WARMUP_S
+        t_arc1 = time_reaching(cols, float(changes[1])) if len(changes) > 1 else t[-1]
         brake = path.length_m - profile.speed_mps**2 / (2 * profile.decel_mps2)
-        t_arc1 = min(t_arc1, time_of_arc_length(brake, path, profile))
+        t_arc1 = min(t_arc1, time_reaching(cols, brake))
         sel = (t >= t_arc0) & (t <= t_arc1)
         if np.any(sel):
             e3_arc = float(np.degrees(np.mean(e3[sel])))

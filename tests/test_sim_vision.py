@@ -1,0 +1,50 @@
+"""`wmrtrack sim` with its default synthetic camera: the paper scenario through rendered
+frames, vision, the protocol and the emulated board, held to the issue's bounds."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from wmrtrack.app.cli import main
+
+
+@pytest.fixture(scope="module")
+def out(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("sim")
+    assert main(["sim", "--out", str(out), "--quiet", "--no-plots"]) == 0
+    return out
+
+
+@pytest.fixture(scope="module")
+def summary(out: Path) -> dict:
+    return json.loads((out / "summary.json").read_text())
+
+
+def test_default_sim_uses_the_synthetic_camera(summary: dict) -> None:
+    assert summary["camera"] == "synthetic" and summary["stop_reason"] == "path_end"
+
+
+def test_follows_the_paper_path_through_vision(summary: dict) -> None:
+    assert summary["scored_on"] == "true pose"
+    assert summary["settle_s"] is not None and summary["settle_s"] <= 6.0
+    assert summary["cross_track_rms_mm"] <= 2.0
+
+
+def test_vision_figures_against_the_renderers_truth(summary: dict) -> None:
+    v = summary["vision"]
+    assert v["frames"] > 350 and v["frames_no_marker"] == 0 and v["frames_rejected"] == 0
+    assert v["marker_position_error_mm"]["mean"] <= 0.5
+    assert v["marker_position_error_mm"]["max"] <= 2.0
+    assert v["marker_heading_error_deg"]["max"] <= 1.0
+    assert v["path_error_mm"]["mean"] <= 1.0
+    assert abs(v["path_error_mm"]["length_m"] / v["path_error_mm"]["true_length_m"] - 1) < 0.01
+    assert summary["latency"]["pose_age_max_ms"] <= 1000.0 / 30 + 1.0
+
+
+def test_writes_one_score_row_per_frame(out: Path, summary: dict) -> None:
+    rows = (out / "frames.csv").read_text().strip().splitlines()
+    assert rows[0].startswith("index,t_s,marker_visible")
+    assert len(rows) - 1 == summary["vision"]["frames"]
