@@ -1,0 +1,233 @@
+"""Vision speed and accuracy on synthetic 1280×720 frames, one core.
+
+Run: python benchmarks/bench_vision.py [--repeats N] [--poses N]
+
+Speed (targets of issue 4: marker ≤ 4 ms, path ≤ 10 ms per frame): the median time of
+the marker search over the whole frame, the marker search in the tracking window the loop
+uses (roi_around the previous detection), and the path line with the robot masked out; each
+also as a ratio to a baseline of known cost timed in the same run on the same frame, a 5×5
+Gaussian blur of the BGR image (as benchmarks/bench_renderer.py), so a loaded or slower
+machine can be told from a slower detector.
+
+Accuracy: per degradation level (clean, mild, medium, hard) over three camera setups
+(1.5 m looking down, 2.2 m tilted 15°, 3 m tilted 30°, real distortion), marker poses over
+the whole view (a third within 30 px of the border): detections / frames with the marker
+fully visible, position and heading error; the path centreline with the robot on the tape:
+distance to the truth where the tape is seen, and the length error.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import statistics
+import time
+
+import cv2
+import numpy as np
+
+from wmrtrack.calibration.camera import CameraModel
+from wmrtrack.control.path import Arc, Line, ReferencePath
+from wmrtrack.control.types import Pose, wrap_angle
+from wmrtrack.drivers.synthetic_camera import Degradation, SyntheticScene
+from wmrtrack.drivers.synthetic_camera import MarkerSpec as SceneMarker
+from wmrtrack.vision.marker import MarkerDetector, roi_around
+from wmrtrack.vision.path_line import detect_path, robot_exclusion_px
+
+MARKER_TARGET_MS = 4.0
+PATH_TARGET_MS = 10.0
+ROBOT_RADIUS_M = 0.17
+LEVELS = {
+    "clean": Degradation(),
+    "mild": Degradation(noise_sigma=2.0, blur_px=0.6),
+    "medium": Degradation(noise_sigma=4.0, blur_px=1.0, gradient=0.3, jpeg_quality=90),
+    "hard": Degradation(noise_sigma=8.0, blur_px=1.4, gradient=0.5, gain=0.7, jpeg_quality=75),
+}
+# (height m, tilt deg, distortion, focal px) — as tests/test_vision_synthetic.py
+SETUPS = {
+    "1.5m-down": (1.5, 0.0, (-0.28, 0.09, 0.0005, -0.0005, -0.01), 800.0),
+    "2.2m-15deg": (2.2, 15.0, (-0.30, 0.10, 0.001, -0.001, 0.0), 1000.0),
+    "3m-30deg": (3.0, 30.0, (-0.25, 0.08, 0.0, 0.0, 0.0), 1300.0),
+}
+
+
+def make_camera(setup: str) -> CameraModel:
+    height, tilt_deg, dist, focal = SETUPS[setup]
+    tilt = math.radians(tilt_deg)
+    eye = (0.0, -height * math.tan(tilt), height)
+    return CameraModel.looking_at(eye, tilt_rad=tilt, dist_coeffs=dist, focal_px=focal)
+
+
+def view_path(camera: CameraModel) -> ReferencePath:
+    """An S-shaped path in the central ~70 % of the view."""
+    w, h = camera.image_size
+    box = camera.intersect_plane(
+        np.array([[0.2 * w, 0.8 * h], [0.8 * w, 0.8 * h], [0.2 * w, 0.2 * h], [0.8 * w, 0.2 * h]])
+    )
+    span_x = min(box[1, 0] - box[0, 0], box[3, 0] - box[2, 0])
+    span_y = min(box[2, 1] - box[0, 1], box[3, 1] - box[1, 1])
+    k = min(span_x / 1.0, span_y / 0.8)
+    x0, y0 = float(box[:, 0].mean()) - 0.5 * k, float(box[:, 1].mean()) - 0.4 * k
+    segments = [Line(0.25 * k), Arc(0.3 * k, math.pi / 2), Arc(0.25 * k, -math.pi / 2)]
+    return ReferencePath.from_segments((x0, y0), 0.0, [*segments, Line(0.2 * k)])
+
+
+def poses_over_view(camera: CameraModel, n: int, seed: int) -> list[Pose]:
+    rng = np.random.default_rng(seed)
+    w, h = camera.image_size
+    out = []
+    while len(out) < n:
+        if len(out) % 3 == 0:  # near a border
+            side = rng.integers(4)
+            u = rng.uniform(30, w - 30) if side < 2 else (45.0 if side == 2 else w - 45.0)
+            v = rng.uniform(30, h - 30) if side >= 2 else (45.0 if side == 0 else h - 45.0)
+        else:
+            u, v = rng.uniform(60, w - 60), rng.uniform(60, h - 60)
+        p = camera.intersect_plane(np.array([[u, v]]), 0.15)[0]
+        out.append(Pose(float(p[0]), float(p[1]), float(rng.uniform(-math.pi, math.pi))))
+    return out
+
+
+def median_ms(fn, repeats: int) -> float:
+    fn()  # warm caches
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times) * 1e3
+
+
+def time_setup(setup: str, repeats: int) -> list[tuple[str, float, float]]:
+    """(what, median ms, target ms) on one mild frame of ``setup``, baseline first."""
+    camera = make_camera(setup)
+    path = view_path(camera)
+    scene = SyntheticScene(camera, path.points_m, degradation=LEVELS["mild"], seed=3)
+    ref = path.at(0.45 * path.length_m)
+    image, _ = scene.render(Pose(ref.x_m, ref.y_m, ref.heading_rad))
+    detector = MarkerDetector(camera)
+    det = detector.detect(image, t_s=0.0)
+    if det is None:
+        return []
+    roi = roi_around(det, camera.image_size)
+    exclude = [robot_exclusion_px(camera, det.centre_m, ROBOT_RADIUS_M, 0.15)]
+    start = (det.pose.x_m, det.pose.y_m)
+    return [
+        (
+            "baseline GaussianBlur",
+            median_ms(lambda: cv2.GaussianBlur(image, (5, 5), 0), repeats),
+            0,
+        ),
+        (
+            "marker, whole frame",
+            median_ms(lambda: detector.detect(image, 0.0), repeats),
+            MARKER_TARGET_MS,
+        ),
+        (
+            "marker, tracking ROI",
+            median_ms(lambda: detector.detect(image, 0.0, roi=roi), repeats),
+            MARKER_TARGET_MS,
+        ),
+        (
+            "path, robot masked",
+            median_ms(
+                lambda: detect_path(image, camera, start_near_xy_m=start, exclude_px=exclude),
+                repeats,
+            ),
+            PATH_TARGET_MS,
+        ),
+    ]
+
+
+def speed_table(repeats: int) -> None:
+    print(f"speed, one core, median of {repeats} (ratio: time / 5x5 GaussianBlur of the frame)")
+    print(f"{'setup':<12}{'what':<22}{'ms':>8}{'ratio':>8}{'target':>8}  ok")
+    for setup in SETUPS:
+        rows = time_setup(setup, repeats)
+        if not rows:
+            print(f"{setup:<12}marker not found: no timing")
+            continue
+        base = rows[0][1]
+        for k, (name, ms, target) in enumerate(rows):
+            label = setup if k == 0 else ""
+            if k == 0:
+                print(f"{label:<12}{name:<22}{ms:8.2f}{1.0:8.2f}")
+                continue
+            ok = "yes" if ms <= target else "NO"
+            print(f"{label:<12}{name:<22}{ms:8.2f}{ms / base:8.2f}{target:8.1f}  {ok}")
+
+
+def marker_accuracy(level: str, n_poses: int) -> str:
+    pos, head, missed, visible = [], [], 0, 0
+    for setup in SETUPS:
+        camera = make_camera(setup)
+        scene = SyntheticScene(camera, None, marker=SceneMarker(), degradation=LEVELS[level])
+        detector = MarkerDetector(camera)
+        for i, pose in enumerate(poses_over_view(camera, n_poses, seed=0)):
+            image, truth = scene.render(pose, t_s=i / 30.0)
+            if not truth.marker_visible:
+                continue
+            visible += 1
+            det = detector.detect(image, t_s=i / 30.0)
+            if det is None:
+                missed += 1
+                continue
+            pos.append(math.hypot(det.pose.x_m - pose.x_m, det.pose.y_m - pose.y_m))
+            head.append(abs(wrap_angle(det.pose.heading_rad - pose.heading_rad)))
+    p, h = 1e3 * np.array(pos), np.degrees(head)
+    return (
+        f"{visible - missed:>4}/{visible:<4}{p.mean():9.3f}{p.max():8.3f}"
+        f"{h.mean():10.3f}{h.max():8.3f}"
+    )
+
+
+def path_accuracy(level: str) -> str:
+    seen_all, lengths, failed = [], [], 0
+    for setup in SETUPS:
+        camera = make_camera(setup)
+        path = view_path(camera)
+        scene = SyntheticScene(camera, path.points_m, degradation=LEVELS[level], seed=3)
+        ref = path.at(0.45 * path.length_m)
+        image, _ = scene.render(Pose(ref.x_m, ref.y_m, ref.heading_rad))
+        det = MarkerDetector(camera).detect(image, t_s=0.0)
+        if det is None:
+            failed += 1
+            continue
+        exclude = [robot_exclusion_px(camera, det.centre_m, ROBOT_RADIUS_M, 0.15)]
+        line = detect_path(
+            image, camera, start_near_xy_m=(det.pose.x_m, det.pose.y_m), exclude_px=exclude
+        )
+        dist = path.distance_to(line.points_m[:, 0], line.points_m[:, 1])
+        s = np.arange(len(dist)) * 0.005
+        bridged = np.zeros(len(dist), dtype=bool)
+        for a, b in line.gaps_m:
+            bridged |= (s >= a) & (s <= b)
+        seen_all.append(dist[~bridged])
+        lengths.append(100.0 * (line.length_m / path.length_m - 1.0))
+    if not seen_all:
+        return "   no path measured"
+    seen = 1e3 * np.concatenate(seen_all)
+    worst_len = max(lengths, key=abs)
+    note = f"  ({failed} setup(s) without a marker)" if failed else ""
+    return f"{seen.mean():9.2f}{seen.max():8.2f}{worst_len:+10.2f}{note}"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=30)
+    parser.add_argument("--poses", type=int, default=12, help="marker poses per setup")
+    args = parser.parse_args()
+    cv2.setNumThreads(1)
+    speed_table(args.repeats)
+    print(f"\nmarker accuracy, {len(SETUPS)} setups x {args.poses} poses (errors mm / deg)")
+    print(f"{'level':<8}{'found':>9}{'pos mean':>9}{'max':>8}{'head mean':>10}{'max':>8}")
+    for level in LEVELS:
+        print(f"{level:<8}{marker_accuracy(level, args.poses)}")
+    print("\npath with the robot on the tape: distance where seen [mm], worst length error [%]")
+    print(f"{'level':<8}{'mean':>9}{'max':>8}{'length':>10}")
+    for level in LEVELS:
+        print(f"{level:<8}{path_accuracy(level)}")
+
+
+if __name__ == "__main__":
+    main()
