@@ -282,10 +282,26 @@ class MarkerDetector:
         params.minMarkerDistanceRate = 0.03
         # ~4 px per cell: sample bits away from the cell boundaries a blur smears across
         params.perspectiveRemoveIgnoredMarginPerCell = 0.25
-        self._detector = cv2.aruco.ArucoDetector(dictionary, params)
+        self._thorough = cv2.aruco.ArucoDetector(dictionary, params)
+        # first one adaptive-threshold pass of 7 px instead of three (3, 13, 23): a window
+        # near a cell's size (4–10 px here) finds the border's edges in nearly every frame
+        # (the bits are read by Otsu on the warped marker, not from this threshold) at a
+        # third of the cost; the three-window search runs only when that finds nothing
+        params.adaptiveThreshWinSizeMin = 7
+        params.adaptiveThreshWinSizeMax = 7
+        self._fast = cv2.aruco.ArucoDetector(dictionary, params)
 
     def _find(self, gray: np.ndarray, offset: tuple[int, int]) -> list[np.ndarray]:
-        corners, ids, _ = self._detector.detectMarkers(gray)
+        for detector in (self._fast, self._thorough):
+            found = self._find_with(detector, gray, offset)
+            if found:
+                return found
+        return []
+
+    def _find_with(
+        self, detector: cv2.aruco.ArucoDetector, gray: np.ndarray, offset: tuple[int, int]
+    ) -> list[np.ndarray]:
+        corners, ids, _ = detector.detectMarkers(gray)
         if ids is None:
             return []
         found = []
