@@ -382,6 +382,34 @@ class LinkHost:
         return True
 
 
+class HostLinkMixin:
+    """MotorLink by delegation to ``self.host`` (a LinkHost): what the serial link and the
+    simulator's link share; each supplies its own transport and clock."""
+
+    host: LinkHost
+
+    def arm(self) -> None:
+        self.host.arm()
+
+    def disarm(self) -> None:
+        self.host.disarm()
+
+    def clear_fault(self) -> None:
+        self.host.clear_fault()
+
+    def send_torque(self, tau_r_nm: float, tau_l_nm: float) -> bool:
+        return self.host.send_torque(tau_r_nm, tau_l_nm)
+
+    def telemetry(self) -> Telemetry | None:
+        return self.host.telemetry()
+
+    def stop(self) -> None:
+        self.host.stop()
+
+    def health(self) -> LinkHealth:
+        return self.host.health()
+
+
 def _nack_name(reason: int) -> str:
     try:
         return NackReason(reason).name

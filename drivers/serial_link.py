@@ -16,8 +16,7 @@ from collections.abc import Callable
 
 import serial
 
-from wmrtrack.drivers.interfaces import Telemetry
-from wmrtrack.drivers.link_host import HostConfig, LinkHealth, LinkHost
+from wmrtrack.drivers.link_host import HostConfig, HostLinkMixin, LinkHost
 from wmrtrack.drivers.protocol import HelloAck
 
 
@@ -25,7 +24,7 @@ class LinkUnavailable(ConnectionError):
     """The serial port could not be opened, or the board did not answer."""
 
 
-class SerialLink:
+class SerialLink(HostLinkMixin):
     """MotorLink on a serial port. Use as a context manager, or open() / close()."""
 
     def __init__(
@@ -82,28 +81,7 @@ class SerialLink:
         """The device node behind ``port`` (by-id symlinks resolved)."""
         return os.path.realpath(self.port)
 
-    # ------------------------------------------------------------------ MotorLink
-
-    def arm(self) -> None:
-        self.host.arm()
-
-    def disarm(self) -> None:
-        self.host.disarm()
-
-    def clear_fault(self) -> None:
-        self.host.clear_fault()
-
-    def send_torque(self, tau_r_nm: float, tau_l_nm: float) -> bool:
-        return self.host.send_torque(tau_r_nm, tau_l_nm)
-
-    def telemetry(self) -> Telemetry | None:
-        return self.host.telemetry()
-
-    def stop(self) -> None:
-        self.host.stop()
-
-    def health(self) -> LinkHealth:
-        return self.host.health()
+    # ---------------------------------------- MotorLink (the rest from HostLinkMixin)
 
     def hello(self, timeout_s: float = 1.0) -> HelloAck:
         """Say HELLO and wait for the versions; raises LinkUnavailable on silence."""

@@ -12,14 +12,13 @@ from dataclasses import replace
 
 from wmrtrack.drivers.byte_pipe import BytePipe
 from wmrtrack.drivers.emulated_board import BoardConfig, EmulatedBoard
-from wmrtrack.drivers.interfaces import Telemetry
-from wmrtrack.drivers.link_host import HostConfig, LinkHealth, LinkHost
+from wmrtrack.drivers.link_host import HostConfig, HostLinkMixin, LinkHost
 from wmrtrack.drivers.plant import RobotPlant
 
 _MIN_STEP_S = 1e-9  # [s] shorter plant steps are rounding noise, not physics
 
 
-class ProtocolSimLink:
+class ProtocolSimLink(HostLinkMixin):
     """MotorLink on simulated time. Call ``advance(dt_s)`` between reads and sends.
 
     Bytes cross the pipe without delay: the host's writes reach the board at the start of
@@ -79,22 +78,4 @@ class ProtocolSimLink:
             if replies:
                 self.host.feed(replies)
 
-    # ------------------------------------------------------------------ MotorLink
-
-    def arm(self) -> None:
-        self.host.arm()
-
-    def clear_fault(self) -> None:
-        self.host.clear_fault()
-
-    def send_torque(self, tau_r_nm: float, tau_l_nm: float) -> bool:
-        return self.host.send_torque(tau_r_nm, tau_l_nm)
-
-    def telemetry(self) -> Telemetry | None:
-        return self.host.telemetry()
-
-    def stop(self) -> None:
-        self.host.stop()
-
-    def health(self) -> LinkHealth:
-        return self.host.health()
+    # MotorLink: arm, clear_fault, send_torque, telemetry, stop, health from HostLinkMixin
