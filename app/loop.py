@@ -7,13 +7,12 @@ motor link → log. Time is always passed in (simulated, wall or logged).
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from enum import Enum
 
 from wmrtrack.app.config import Config
-from wmrtrack.control.laws import tracking_errors, tracking_point, twist_from_wheel_speeds
+from wmrtrack.control.laws import tracking_point, twist_from_wheel_speeds
 from wmrtrack.control.path import ReferencePath
 from wmrtrack.control.reference import reference_at
 from wmrtrack.control.tracker import STOP_COMMAND, OuterCommand, inner_step, outer_step
@@ -223,13 +222,3 @@ class TrackingLoop:
                 true_heading_rad=truth.heading_rad if truth is not None else NAN,
             )
         )
-
-
-def true_errors(truth: Pose, ref: ReferenceState, d_m: float) -> tuple[float, float, float]:
-    """Errors of eq. 19 computed from the true pose (for scoring a simulation)."""
-    e = tracking_errors(truth, ref, d_m)
-    return e.e1_m, e.e2_m, e.e3_rad
-
-
-def is_finite_pose(p: Pose) -> bool:
-    return all(math.isfinite(v) for v in (p.x_m, p.y_m, p.heading_rad))

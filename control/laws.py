@@ -188,12 +188,3 @@ def twist_from_wheel_speeds(w: WheelSpeeds, p: RobotParams) -> Twist:
     return Twist(
         0.5 * r * (w.right_radps + w.left_radps), 0.5 * r / b * (w.right_radps - w.left_radps)
     )
-
-
-def kinematics_rate(pose: Pose, twist: Twist) -> tuple[float, float, float]:
-    """Unicycle kinematics of the axle midpoint, eq. 6: (ẋ, ẏ, φ̇)."""
-    return (
-        twist.v_mps * math.cos(pose.heading_rad),
-        twist.v_mps * math.sin(pose.heading_rad),
-        twist.omega_radps,
-    )

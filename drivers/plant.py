@@ -75,6 +75,9 @@ class RobotPlant:
         return wheel_speeds_from_twist(self.twist, self.config.params)
 
     def _deriv(self, th: float, v: float, w: float) -> tuple[float, float, float, float, float]:
+        """State derivative: unicycle kinematics of eq. 6 (ẋ = v cos φ, ẏ = v sin φ, φ̇ = ω)
+        and the dynamics of eq. 9 (:func:`forward_dynamics`). Plain floats: this runs four
+        times per simulated millisecond."""
         c = self.config
         dv, dw = forward_dynamics(
             self._tau.right_nm,

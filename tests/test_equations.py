@@ -23,7 +23,13 @@ from wmrtrack.control.laws import (
     twist_from_wheel_speeds,
     wheel_speeds_from_twist,
 )
-from wmrtrack.control.model import ReducedDynamics, RobotParams
+from wmrtrack.control.model import (
+    ReducedDynamics,
+    RobotParams,
+    coriolis_matrix,
+    inertia_matrix,
+    input_matrix,
+)
 from wmrtrack.control.types import Gains, Pose, ReferenceState, Twist, WheelSpeeds, wrap_angle
 
 P = RobotParams()
@@ -105,6 +111,13 @@ def _matrices_by_hand(p: RobotParams, w: float) -> tuple[np.ndarray, np.ndarray,
     v_bar = np.array([[0.0, -10.0 * 0.08 * w], [10.0 * 0.08 * w, 0.0]])
     b_bar = np.array([[1 / r, 1 / r], [b / r, -b / r]])
     return m_bar, v_bar, b_bar
+
+
+def test_model_matrices_of_eq9_match_the_physics() -> None:
+    m_bar, v_bar, b_bar = _matrices_by_hand(P, 0.7)
+    assert inertia_matrix(P) == pytest.approx(m_bar)
+    assert coriolis_matrix(P, 0.7) == pytest.approx(v_bar)
+    assert input_matrix(P) == pytest.approx(b_bar)
 
 
 @given(st.floats(-2, 2), st.floats(-5, 5), st.floats(-0.5, 0.5), st.floats(-3, 3))
