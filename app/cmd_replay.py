@@ -12,9 +12,16 @@ from wmrtrack.app.config import add_config_arguments, load_config
 from wmrtrack.app.errors import UserError
 from wmrtrack.app.perception import Perception
 from wmrtrack.app.recording import RecordingError, RecordingReader
-from wmrtrack.app.replay import CHECK_TOLERANCE, LOSSY_TOLERANCE_SCALE, check_against, replay
+from wmrtrack.app.replay import (
+    CHECK_TOLERANCE,
+    LOSSY_TOLERANCE_SCALE,
+    check_against,
+    replay,
+    replay_video,
+)
 from wmrtrack.app.runlog import RunLogWriter, read_run_log
 from wmrtrack.app.session import CALIBRATION_FILE
+from wmrtrack.app.summary import control_summary
 from wmrtrack.calibration.calib_file import load_calibration
 from wmrtrack.calibration.errors import CalibrationError
 
@@ -33,6 +40,49 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-plots", action="store_true", help="skip plots/")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
     p.set_defaults(func=run)
+
+
+def _replay_video(args: argparse.Namespace) -> int:
+    """A bare video: no log, no recorded config; --calib is required."""
+    from wmrtrack.drivers.camera import CameraError
+    from wmrtrack.drivers.video_file import VideoFileSource
+
+    if args.check:
+        raise UserError("--check needs a recording folder (a bare video has no log to compare)")
+    if args.calib is None:
+        raise UserError("replaying a bare video needs --calib FILE")
+    cfg = load_config(args.config, args.overrides)
+    try:
+        camera = load_calibration(args.calib).camera_model()
+        frames = VideoFileSource(args.source, fps=cfg.rates.camera_hz)
+    except (CalibrationError, CameraError) as exc:
+        raise UserError(str(exc)) from None
+    out = report.prepare_out_dir(args.out or Path("out") / f"replay-{args.source.stem}")
+    log = RunLogWriter(out / "log.csv")
+    wall0 = time.perf_counter()
+    try:
+        result = replay_video(frames, cfg, Perception(camera, cfg), sink=log)
+    finally:
+        log.close()
+        frames.close()
+    wall = time.perf_counter() - wall0
+    cols = read_run_log(out / "log.csv")
+    summary = {
+        "mode": "replay",
+        "source": str(args.source),
+        "frames": result.frames,
+        "telemetry": "none in a bare video: the robot is assumed to follow v_p, ω_p exactly",
+        "wall_s": round(wall, 4),
+        **control_summary(cols, result.path, cfg.reference, cfg.robot.point_offset_m),
+        "stop_reason": result.stop_reason,
+    }
+    report.write_outputs(out, summary, cols, result.path, plots=not args.no_plots)
+    if not args.quiet:
+        print(
+            f"replayed {result.frames} frames of {args.source} in {wall:.2f} s; "
+            f"stop: {result.stop_reason}; wrote {out}"
+        )
+    return 0
 
 
 class _FrameProgress:
@@ -54,10 +104,7 @@ class _FrameProgress:
 def run(args: argparse.Namespace) -> int:
     src = args.source
     if src.is_file():
-        raise UserError(
-            f"{src}: replaying a bare video needs its log; record runs with --record "
-            "(a recording folder holds frames, log, config and calibration)"
-        )
+        return _replay_video(args)
     try:
         reader = RecordingReader(src)
     except RecordingError as exc:
@@ -83,8 +130,6 @@ def run(args: argparse.Namespace) -> int:
         progress.finish()
     wall = time.perf_counter() - wall0
     cols = read_run_log(log_path)
-    from wmrtrack.app.summary import control_summary
-
     summary = {
         "mode": "replay",
         "source": str(src),

@@ -121,6 +121,11 @@ class TrackingLoop:
     def running(self) -> bool:
         return self.phase in (Phase.TRACKING, Phase.ENDING)
 
+    @property
+    def command(self) -> Twist:
+        """The latest outer-loop command (v_p, ω_p); zero when stopped."""
+        return self._outer.command
+
     def reference(self, t_s: float) -> ReferenceState:
         return reference_at(self.path, self.cfg.reference, t_s - self._t0)
 

@@ -145,6 +145,62 @@ def replay(
     return ReplayResult(records, loop.stop_reason or "end_of_recording", n_frames, path, line)
 
 
+def replay_video(
+    frames,
+    cfg: Config,
+    perception: Perception,
+    sink: Callable[[TickRecord], None] | None = None,
+) -> ReplayResult:
+    """Replay a bare video (no log): open loop with no wheel speeds at all.
+
+    The inner law still needs a measured twist, so the robot is assumed to do exactly what
+    it was told: between frames, telemetry ticks at the configured rate report the wheel
+    speeds of the latest (v_p, ω_p) (eq. 18). The torques are then those of a perfectly
+    tracking robot; the errors and commands are what vision and eq. 23 make of the video.
+    The path comes from the first frame, with the robot masked out of the tape search.
+    """
+    from wmrtrack.control.laws import wheel_speeds_from_twist
+
+    first = frames.read()
+    if first is None:
+        raise UserError("the video holds no frames")
+    robot = perception.locate(first).detection
+    if robot is None:
+        raise UserError(
+            "no marker in the video's first frame: cannot tell where the path starts", 3
+        )
+    try:
+        line = perception.find_path(first.image, robot)
+    except PathDetectionError as exc:
+        raise UserError(f"no usable path in the video's first frame: {exc}", 3) from None
+    path = perception.reference_path(line)
+    perception.reset()
+    records: list[TickRecord] = []
+
+    def keep(rec: TickRecord) -> None:
+        records.append(rec)
+        if sink is not None:
+            sink(rec)
+
+    loop = TrackingLoop(cfg, path, ReplayLink(), sink=keep)
+    tel_dt = 1.0 / cfg.rates.telemetry_hz
+    loop.start(first.t_s)
+    frame, n, t_tel = first, 0, first.t_s
+    while frame is not None and loop.running:
+        n += 1
+        loop.on_frame(perception.locate(frame).measurement, frame.t_s)
+        nxt = frames.read()
+        t_end = nxt.t_s if nxt is not None else frame.t_s + 1.0 / cfg.rates.camera_hz
+        while t_tel < t_end and loop.running:
+            w = wheel_speeds_from_twist(loop.command, cfg.robot)
+            loop.on_telemetry(Telemetry(t_tel, t_tel, w.right_radps, w.left_radps, True), t_tel)
+            t_tel += tel_dt
+        frame = nxt
+    if loop.running:
+        loop.stop("end_of_recording")
+    return ReplayResult(records, loop.stop_reason or "end_of_recording", n, path, line)
+
+
 # tolerances of --check: per column, the largest absolute difference allowed
 CHECK_TOLERANCE = {
     "e1_m": 1e-4,  # 0.1 mm

@@ -150,3 +150,39 @@ def test_bad_replay_input(tmp_path: Path, target: str, message: str) -> None:
     (tmp_path / "empty").mkdir()
     proc = _cli("replay", str(tmp_path / target), "--out", str(tmp_path / "o"))
     assert proc.returncode == 2 and message in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_bare_video_replays_open_loop(recording: Path, tmp_path: Path) -> None:
+    """A video without a log: vision and eq. 23 run on every frame, the robot is assumed
+    to follow its command (there is no telemetry)."""
+    import cv2
+
+    reader = RecordingReader(recording)
+    video = tmp_path / "run.avi"
+    writer = None
+    for frame in reader.frames():
+        if writer is None:
+            h, w = frame.image.shape[:2]
+            writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 30.0, (w, h))
+        writer.write(frame.image)
+    writer.release()
+    out = tmp_path / "out"
+    code = main(
+        [
+            "replay",
+            str(video),
+            "--calib",
+            str(recording / "calibration.yaml"),
+            "--out",
+            str(out),
+            "--quiet",
+            "--no-plots",
+        ]
+    )
+    assert code == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["frames"] == len(reader)
+    cols = read_run_log(out / "log.csv")
+    assert len(cols["t_s"]) >= 6 * (len(reader) - 1)  # 200 Hz ticks between 30 Hz frames
+    assert abs(cols["e2_m"][-1]) < 0.01  # vision found the robot near the path throughout
+    assert _cli("replay", str(video), "--out", str(tmp_path / "x")).returncode == 2  # no --calib
