@@ -27,7 +27,7 @@ _INSET_FINE_PX = 0.45  # measured: makes fillPoly's coverage unbiased (edge offs
 Colour = tuple[int, int, int]
 
 
-def _clip_half_plane(poly: np.ndarray, signed: np.ndarray) -> np.ndarray:
+def clip_half_plane(poly: np.ndarray, signed: np.ndarray) -> np.ndarray:
     """Sutherland-Hodgman against ``signed >= 0``, vectorised over the vertices."""
     inside = signed >= 0.0
     if inside.all():
@@ -112,17 +112,17 @@ class Rasteriser:
         """Distorted-pixel outline (K, 2) of a planar polygon (M, 3), or None if invisible."""
         cam = self.camera
         pts = np.asarray(points_floor_m, dtype=np.float64) @ cam.rotation.T + cam.tvec
-        pts = _clip_half_plane(pts, pts[:, 2] - self.near_m)
+        pts = clip_half_plane(pts, pts[:, 2] - self.near_m)
         if len(pts) < 3:
             return None
         xy = pts[:, :2] / pts[:, 2:3]
         lo, hi = self._lo, self._hi
         if (xy < lo).any() or (xy > hi).any():
             for axis in (0, 1):
-                xy = _clip_half_plane(xy, xy[:, axis] - lo[axis])
+                xy = clip_half_plane(xy, xy[:, axis] - lo[axis])
                 if len(xy) < 3:
                     return None
-                xy = _clip_half_plane(xy, hi[axis] - xy[:, axis])
+                xy = clip_half_plane(xy, hi[axis] - xy[:, axis])
                 if len(xy) < 3:
                     return None
         xy = self._subdivide(xy)

@@ -49,7 +49,7 @@ from wmrtrack.calibration.boards import BoardSpec, marker_bits
 from wmrtrack.calibration.camera import CameraModel
 from wmrtrack.control.types import Pose, Twist
 from wmrtrack.drivers.interfaces import Frame
-from wmrtrack.drivers.render_raster import Rasteriser
+from wmrtrack.drivers.render_raster import Rasteriser, clip_half_plane
 from wmrtrack.drivers.synthetic_boards import BoardPose, board_polygons, marker_polygons
 from wmrtrack.vision.marker import MarkerSpec  # one definition of the marker, drawn and found
 
@@ -271,33 +271,52 @@ class SyntheticScene:
         return np.clip(img + 0.5, 0, 255).astype(np.uint8)
 
     def _tape_coverage(self, shape: tuple[int, int]) -> np.ndarray:
-        """Area coverage of the tape, from one quad per short piece of centreline."""
+        """Area coverage of the tape, from one quad per short piece of centreline.
+
+        The tape ends square, exactly at the centreline's ends: a round join near an end
+        would stick out past it by up to half the tape's width, and the seam overlap there
+        would lengthen it, so both stop short of the ends and the pieces near an end are
+        clipped to the half-plane behind it.
+        """
         path = _resample_polyline(self.path_xy_m, 0.01)
         d = np.diff(path, axis=0)
-        seg_len = np.linalg.norm(d, axis=1, keepdims=True)
-        seg_n = np.column_stack([-d[:, 1], d[:, 0]]) / seg_len
-        # overlap neighbouring quads by 1 mm so the fill's inset leaves no seam between them
-        seg_t = d / seg_len * 0.001
-        # ...but not past the path's ends, where the tape must stop exactly
-        ext_start = seg_t.copy()
-        ext_end = seg_t.copy()
-        ext_start[0] = 0.0
-        ext_end[-1] = 0.0
+        seg_len = np.linalg.norm(d, axis=1)
+        tangent = d / seg_len[:, None]
+        seg_n = np.column_stack([-tangent[:, 1], tangent[:, 0]])
+        s = np.concatenate([[0.0], np.cumsum(seg_len)])
+        length = s[-1]
         half = self.tape.width_m / 2.0
-        quads = []
+        # overlap neighbouring quads by up to 1 mm so the fill's inset leaves no seam between
+        # them, but never past the path's ends
+        ext_back = np.minimum(0.001, s[:-1])
+        ext_fwd = np.minimum(0.001, length - s[1:])
+        a = path[:-1] - tangent * ext_back[:, None]
+        b = path[1:] + tangent * ext_fwd[:, None]
+        pieces: list[tuple[np.ndarray, float]] = []  # (floor polygon (K, 2), arc position)
         for i in range(len(d)):
-            a, b, n = path[i] - ext_start[i], path[i + 1] + ext_end[i], seg_n[i] * half
-            quads.append(np.array([[*(a - n), 0], [*(b - n), 0], [*(b + n), 0], [*(a + n), 0]]))
-        # round joins: a disc at every interior vertex closes the gaps at bends
+            n = seg_n[i] * half
+            quad = np.array([a[i] - n, b[i] - n, b[i] + n, a[i] + n])
+            pieces.append((quad, 0.5 * (s[i] + s[i + 1])))
+        # round joins close the gaps at bends: a disc at every interior vertex that turns,
+        # except within half a width of an end, where it would round the square end off
         ang = np.linspace(0.0, 2 * math.pi, 24, endpoint=False)
         disc = np.column_stack([np.cos(ang), np.sin(ang)]) * half
-        turn = np.abs(d[:-1, 0] * d[1:, 1] - d[:-1, 1] * d[1:, 0]) / (
-            np.linalg.norm(d[:-1], axis=1) * np.linalg.norm(d[1:], axis=1)
-        )
-        for i in np.nonzero(turn > 1e-3)[0]:
-            p = path[i + 1] + disc
-            quads.append(np.column_stack([p, np.zeros(len(p))]))
-        outlines = [o for q in quads if (o := self._board_raster.outline_px(q)) is not None]
+        turn = np.abs(tangent[:-1, 0] * tangent[1:, 1] - tangent[:-1, 1] * tangent[1:, 0])
+        s_mid = s[1:-1]
+        joins = (turn > 1e-3) & (s_mid > half) & (s_mid < length - half)
+        for i in np.nonzero(joins)[0]:
+            pieces.append((path[i + 1] + disc, s_mid[i]))
+        # a quad near an end can still poke past it where the path bends: clip to the
+        # half-planes behind the start and the end
+        polys = []
+        for poly, s_at in pieces:
+            if s_at < 2 * half:
+                poly = clip_half_plane(poly, (poly - path[0]) @ tangent[0])
+            if s_at > length - 2 * half:
+                poly = clip_half_plane(poly, (path[-1] - poly) @ tangent[-1])
+            if len(poly) >= 3:
+                polys.append(np.column_stack([poly, np.zeros(len(poly))]))
+        outlines = [o for q in polys if (o := self._board_raster.outline_px(q)) is not None]
         return self._board_raster.coverage(outlines, shape)
 
     def _brightness_map(self, shape: tuple[int, int]) -> np.ndarray | None:

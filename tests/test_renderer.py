@@ -102,6 +102,63 @@ def test_straight_tape_edges_lie_where_the_model_says(lens, y_m):
     assert np.max(np.abs(errors)) < 0.1, f"edge error up to {np.max(np.abs(errors)):.3f} px"
 
 
+def _tape_coverage_measured(cam: CameraModel, path: np.ndarray, width: float) -> np.ndarray:
+    tape = TapeSpec(width_m=width, colour_bgr=(40, 40, 40))
+    with_tape, _ = SyntheticScene(cam, path, tape=tape, floor_texture=False).render(None)
+    floor, _ = SyntheticScene(cam, None, floor_texture=False).render(None)
+    f = floor[..., 1].astype(np.float64)
+    return np.clip((f - with_tape[..., 1]) / (f - f * 40.0 / 186.0), 0.0, 1.0)
+
+
+def _arc_tape_coverage_exact(cam, window, centre, radius, a0, a1, width, n_sub=8):
+    """Coverage of the square-ended tape along an arc, by sampling each pixel n_sub² times."""
+    x0, y0, x1, y1 = window
+    sub = (np.arange(n_sub) + 0.5) / n_sub - 0.5
+    us = (np.arange(x0, x1)[:, None] + sub).ravel()
+    vs = (np.arange(y0, y1)[:, None] + sub).ravel()
+    uu, vv = np.meshgrid(us, vs)
+    floor = cam.intersect_plane(np.column_stack([uu.ravel(), vv.ravel()]), 0.0)
+    rel = floor[:, :2] - centre
+    r = np.hypot(rel[:, 0], rel[:, 1])
+    ang = np.mod(np.arctan2(rel[:, 1], rel[:, 0]) - a0, 2 * math.pi)  # from the start, CCW
+    inside = (np.abs(r - radius) <= width / 2) & (ang <= a1 - a0)
+    inside = inside.reshape(len(vs), len(us))
+    blocks = inside.reshape(y1 - y0, n_sub, x1 - x0, n_sub)
+    return blocks.mean(axis=(1, 3))
+
+
+@pytest.mark.parametrize("lens", ["none", "strong"])
+@pytest.mark.parametrize("spacing_m", [0.001, 0.02])
+@pytest.mark.parametrize("clockwise", [False, True])
+def test_tape_ends_square_where_the_path_ends(lens, spacing_m, clockwise):
+    # a path that is one arc, so both ends are where the tape turns: the tape must stop square
+    # at the centreline's ends (no round join, no seam overlap past them), measured by area
+    cam = _camera(lens, tilt_deg=10.0)
+    width, radius = 0.019, 0.3
+    centre = np.array([0.0, -0.5])
+    a0, a1 = -0.4 * math.pi, 0.9 * math.pi
+    n = math.ceil(radius * (a1 - a0) / spacing_m) + 1
+    ang = np.linspace(a0, a1, n)
+    path = centre + radius * np.column_stack([np.cos(ang), np.sin(ang)])
+    if clockwise:
+        path = path[::-1]
+    cov = _tape_coverage_measured(cam, path, width)
+    for end in (path[0], path[-1]):
+        u, v = cam.project(np.array([[*end, 0.0]]))[0]
+        window = (round(u) - 25, round(v) - 25, round(u) + 26, round(v) + 26)
+        exact = _arc_tape_coverage_exact(cam, window, centre, radius, a0, a1, width)
+        x0, y0, x1, y1 = window
+        got = cov[y0:y1, x0:x1]
+        beyond = exact == 0.0
+        # the old round join at the vertex 1 mm before an end put ~20 px² of tape past it;
+        # what is left is anti-aliasing along the end line
+        assert got[beyond].sum() < 0.3, f"tape past the end: {got[beyond].sum():.2f} px²"
+        # the side edges sit ~0.02 px out on a densely sampled path (1.3 px² over ~50 px of
+        # edge in the window, measured); a rounded or lengthened end adds far more
+        assert abs(got.sum() - exact.sum()) < 2.0, (got.sum(), exact.sum())
+        assert np.abs(got - exact).max() < 0.2
+
+
 # ------------------------------------------------------------------ marker
 def _marker_scene(lens: str, supersample: int = 4) -> SyntheticScene:
     return SyntheticScene(

@@ -47,8 +47,8 @@ def make_camera(setup: str) -> CameraModel:
     )
 
 
-def view_path(camera: CameraModel) -> ReferencePath:
-    """An S-shaped path scaled to lie inside the central ~70 % of the view."""
+def _view_box(camera: CameraModel) -> tuple[float, float, float]:
+    """Origin (x0, y0) [m] and scale k [m] of a 1 × 0.8 k box in the central ~70 % of the view."""
     w, h = camera.image_size
     box = camera.intersect_plane(
         np.array([[0.2 * w, 0.8 * h], [0.8 * w, 0.8 * h], [0.2 * w, 0.2 * h], [0.8 * w, 0.2 * h]])
@@ -56,11 +56,26 @@ def view_path(camera: CameraModel) -> ReferencePath:
     span_x = min(box[1, 0] - box[0, 0], box[3, 0] - box[2, 0])
     span_y = min(box[2, 1] - box[0, 1], box[3, 1] - box[1, 1])
     k = min(span_x / 1.0, span_y / 0.8)
-    x0, y0 = float(box[:, 0].mean()) - 0.5 * k, float(box[:, 1].mean()) - 0.4 * k
+    return float(box[:, 0].mean()) - 0.5 * k, float(box[:, 1].mean()) - 0.4 * k, k
+
+
+def view_path(camera: CameraModel) -> ReferencePath:
+    """An S-shaped path scaled to lie inside the central ~70 % of the view."""
+    x0, y0, k = _view_box(camera)
     return ReferencePath.from_segments(
         (x0, y0),
         0.0,
         [Line(0.25 * k), Arc(0.3 * k, math.pi / 2), Arc(0.25 * k, -math.pi / 2), Line(0.2 * k)],
+    )
+
+
+def arc_ends_path(camera: CameraModel) -> ReferencePath:
+    """An S-shaped path that starts and ends on arcs, where a rounded tape end would show."""
+    x0, y0, k = _view_box(camera)
+    return ReferencePath.from_segments(
+        (x0 + 0.1 * k, y0),
+        0.0,
+        [Arc(0.3 * k, math.pi / 2), Line(0.15 * k), Arc(0.25 * k, -math.pi / 2)],
     )
 
 
@@ -191,13 +206,13 @@ def test_path_starts_at_the_end_nearest_the_robot(setup: str) -> None:
 
 @pytest.mark.parametrize("setup", list(SETUPS))
 @pytest.mark.parametrize("level", ["clean", "mild"])
-def test_path_ends_where_the_tape_ends(setup: str, level: str) -> None:
+@pytest.mark.parametrize("shape", ["lines-at-ends", "arcs-at-ends"])
+def test_path_ends_where_the_tape_ends(setup: str, level: str, shape: str) -> None:
     # a survey frame (no robot): both square-cut ends must be found, not a texture blotch
-    # past them nor the half width that thinning eats. The bound is 2 mm along the path:
-    # the renderer's tape quads overlap by 1 mm, the end ones too, so its tape is ~1 mm
-    # longer than the path at each end (the detector sees 0.3–0.5 mm past a flush end)
+    # past them nor the half width that thinning eats. Measured: ≤ 0.5 mm along the path,
+    # ≤ 1.7 mm across it (the end's last few mm of centreline are extrapolated)
     camera = make_camera(setup)
-    path = view_path(camera)
+    path = view_path(camera) if shape == "lines-at-ends" else arc_ends_path(camera)
     scene = SyntheticScene(camera, path.points_m, degradation=LEVELS[level], seed=5)
     image, _ = scene.render(None)
     start = path.at(0.0)
@@ -207,7 +222,7 @@ def test_path_ends_where_the_tape_ends(setup: str, level: str) -> None:
         err = got - (ref.x_m, ref.y_m)
         along = float(err @ (math.cos(ref.heading_rad), math.sin(ref.heading_rad)))
         across = float(err @ (-math.sin(ref.heading_rad), math.cos(ref.heading_rad)))
-        assert abs(along) <= 2e-3 and abs(across) <= 2e-3, (s_m, along, across)
+        assert abs(along) <= 1e-3 and abs(across) <= 2e-3, (s_m, along, across)
 
 
 @pytest.mark.parametrize("level", ["medium", "hard"])
