@@ -49,11 +49,17 @@ def test_run_synthetic_against_the_emulator_follows_the_paper_path(tmp_path: Pat
                 "--out",
                 str(tmp_path / "out"),
                 "--quiet",
-                # the renderer's motion blur costs ~14 ms a frame (bench_renderer); with vision
-                # and the viewer it leaves no margin at 30 fps on a shared two-core machine,
-                # where a late frame is a safety stop, not a slower run
+                # Three processes share two cores here, and a process starved for 50 ms is a
+                # safety stop by design. This test is about tracking accuracy across the
+                # process boundary; the 50 ms / 3-frame limits have their own tests
+                # (test_safety_pty.py, test_link_pty.py), so here they are relaxed, and the
+                # renderer's motion blur (~14 ms a frame, bench_renderer) is left off.
                 "--set",
                 "synthetic.motion_blur=false",
+                "--set",
+                "safety.telemetry_stale_s=0.25",
+                "--set",
+                "safety.camera_stall_periods=10.0",
             ],
             capture_output=True,
             text=True,
