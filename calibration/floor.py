@@ -12,8 +12,12 @@ import cv2
 import numpy as np
 
 from wmrtrack.calibration.boards import BOARD_TO_FLOOR_ON_FLOOR, BoardDetection
-from wmrtrack.calibration.camera import CameraModel
+from wmrtrack.calibration.camera import CameraModel, CameraModelError
 from wmrtrack.calibration.errors import CalibrationError
+
+# corners whose spread across their main direction is below this fraction of the spread
+# along it lie on one line (a row of a mostly hidden board): their pose turns about that line
+_MIN_SPREAD_RATIO = 0.02
 
 
 @dataclass(frozen=True)
@@ -27,11 +31,18 @@ def floor_extrinsics(intrinsics: CameraModel, detection: BoardDetection) -> Floo
     """The floor → camera pose from a floor board's corners, and its reprojection RMS."""
     if len(detection.ids) < 4:
         raise CalibrationError(f"floor board: {len(detection.ids)} corners found, need 4")
-    k, dist = intrinsics.camera_matrix, intrinsics.dist_coeffs
     obj, img = detection.object_points_m, detection.image_points_px
+    n = len(detection.ids)
+    spread = np.linalg.svd(obj[:, :2] - obj[:, :2].mean(axis=0), compute_uv=False)
+    if spread[1] < _MIN_SPREAD_RATIO * spread[0]:
+        raise CalibrationError(
+            f"floor board: the {n} corners found lie on one line, which leaves the board's "
+            "pose undetermined; show more of the board"
+        )
+    k, dist = intrinsics.camera_matrix, intrinsics.dist_coeffs
     ok, rvec, tvec = cv2.solvePnP(obj, img, k, dist, flags=cv2.SOLVEPNP_IPPE)
-    if not ok:
-        raise CalibrationError("floor board: no pose fits its corners")
+    if not ok or not (np.isfinite(rvec).all() and np.isfinite(tvec).all()):
+        raise CalibrationError(f"floor board: no pose fits its {n} corners")
     rvec, tvec = cv2.solvePnPRefineLM(
         obj,
         img,
@@ -41,12 +52,17 @@ def floor_extrinsics(intrinsics: CameraModel, detection: BoardDetection) -> Floo
         tvec,
         (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 100, 1e-12),
     )
+    if not (np.isfinite(rvec).all() and np.isfinite(tvec).all()):
+        raise CalibrationError(f"floor board: the pose of its {n} corners does not converge")
     proj, _ = cv2.projectPoints(obj, rvec, tvec, k, dist)
     err = proj.reshape(-1, 2) - img
     rms = float(np.sqrt(np.mean(np.sum(err * err, axis=1))))
     # X_board = D X_floor with D its own inverse
     r_floor = cv2.Rodrigues(rvec)[0] @ BOARD_TO_FLOOR_ON_FLOOR
-    cam = intrinsics.with_extrinsics(cv2.Rodrigues(r_floor)[0].reshape(3), tvec.reshape(3))
+    try:
+        cam = intrinsics.with_extrinsics(cv2.Rodrigues(r_floor)[0].reshape(3), tvec.reshape(3))
+    except CameraModelError as exc:  # a degenerate pose the checks above did not catch
+        raise CalibrationError(f"floor board: unusable pose ({exc})") from exc
     height = float(cam.camera_centre_m[2])
     if height <= 0:
         raise CalibrationError(

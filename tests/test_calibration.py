@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from wmrtrack.calibration.boards import CharucoSpec, ChessboardSpec, detect_board
+from wmrtrack.calibration.boards import BoardDetection, CharucoSpec, ChessboardSpec, detect_board
 from wmrtrack.calibration.camera import CameraModel
 from wmrtrack.calibration.errors import CalibrationError
 from wmrtrack.calibration.floor import floor_extrinsics
@@ -103,6 +103,27 @@ def test_floor_extrinsics_with_exact_intrinsics(setup):
     )
     assert np.linalg.norm(floor.camera.camera_centre_m - moved.camera_centre_m) < 3e-3
     assert floor.rms_px < 0.2
+
+
+@pytest.mark.parametrize("n_rows", [1, 2])
+def test_floor_extrinsics_needs_corners_spanning_an_area(n_rows):
+    # one row of corners leaves the board free to turn about it: refused as a calibration
+    # error; a second row (the thinnest strip a board shows) fixes the pose
+    cam = _camera("2.2m-15deg-moderate")
+    hit = cam.intersect_plane(np.array([[cam.cx, cam.cy]]))[0]
+    obj = FLOOR_BOARD.object_points()[: 7 * n_rows]
+    origin = np.array([hit[0] - 0.5, hit[1] + 0.2, 0.0])
+    pose = BoardPose.on_floor(origin[0], origin[1])  # the board's floor frame is shifted
+    px = cam.project(pose.to_floor(obj))
+    detection = BoardDetection(px, obj, np.arange(len(obj)))
+    intrinsics = cam.with_extrinsics(np.zeros(3), np.zeros(3))
+    if n_rows == 1:
+        with pytest.raises(CalibrationError, match="on one line"):
+            floor_extrinsics(intrinsics, detection)
+    else:
+        floor = floor_extrinsics(intrinsics, detection)
+        got = floor.camera.camera_centre_m
+        assert np.linalg.norm(got - (cam.camera_centre_m - origin)) < 1e-6
 
 
 def test_too_few_views_is_refused():

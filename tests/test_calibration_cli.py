@@ -218,6 +218,41 @@ def test_floor_without_the_board(intrinsics, tmp_path, capsys):
     )
 
 
+@pytest.mark.parametrize("row", [0, 2, 4])
+def test_floor_with_one_row_of_corners_is_refused(intrinsics, tmp_path, capsys, row):
+    # only two rows of squares show, so ChArUco finds just the corners between them: a line,
+    # about which the board's pose is undetermined (this used to crash in the camera model)
+    cam = synthetic_capture_camera()
+    scene = SyntheticScene(cam, None, seed=5)
+    hit = cam.intersect_plane(np.array([[cam.cx, 0.6 * cam.height]]))[0]
+    pose = BoardPose.on_floor(hit[0] - 0.6, hit[1] + 0.45)
+    board_image, _ = scene.render_board(FLOOR_BOARD, pose)
+    empty, _ = scene.render(None)
+    s = FLOOR_BOARD.square_m
+    strip = np.array([[0, row * s, 0], [8 * s, row * s, 0], [8 * s, (row + 2) * s, 0]])
+    strip = np.vstack([strip, [0, (row + 2) * s, 0]])
+    mask = np.zeros(empty.shape[:2], np.uint8)
+    cv2.fillPoly(mask, [np.round(cam.project(pose.to_floor(strip))).astype(np.int32)], 255)
+    image = tmp_path / "strip.png"
+    cv2.imwrite(str(image), np.where(mask[..., None] > 0, board_image, empty))
+    out = tmp_path / "camera.yaml"
+    _assert_refused(
+        [
+            "calibrate",
+            "floor",
+            "--intrinsics",
+            str(intrinsics),
+            *FLOOR,
+            "--out",
+            str(out),
+            str(image),
+        ],
+        out,
+        capsys,
+        "7 corners found lie on one line",
+    )
+
+
 def test_chessboard_without_its_size_is_a_usage_error(tmp_path, capsys):
     out = tmp_path / "out.yaml"
     _assert_refused(
