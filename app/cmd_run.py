@@ -26,7 +26,7 @@ from wmrtrack.app.summary import control_summary
 from wmrtrack.vision.path_line import PathDetectionError
 
 FIND_MARKER_TIMEOUT_S = 5.0
-SAFETY_STOPS = {"marker_lost", "telemetry_stale", "camera_stalled", "link_lost"}
+SAFETY_STOPS = {"marker_lost", "telemetry_stale", "camera_stalled", "board_disarmed"}
 EXIT_SAFETY_STOP = 5
 SIGNAL_EXIT = {"interrupted": 130, "terminated": 143}  # 128 + SIGINT / SIGTERM, as shells do
 
@@ -113,12 +113,14 @@ def _frame_source(args, cfg, camera, stack: contextlib.ExitStack):
     return cam, None
 
 
-def _open_link(port: str, stack: contextlib.ExitStack):
+def _open_link(port: str, cfg: Config, stack: contextlib.ExitStack):
+    from wmrtrack.drivers.link_host import HostConfig
     from wmrtrack.drivers.serial_link import LinkUnavailable, SerialLink
 
     if not os.path.exists(port):
         raise UserError(f"no such serial port: {port}", exit_code=4)
-    link = SerialLink(port)
+    # the driver's own gate (no torque on stale telemetry) uses the loop's limit
+    link = SerialLink(port, config=HostConfig(stale_after_s=cfg.safety.telemetry_stale_s))
     try:
         link.open()
         stack.callback(link.close)
@@ -152,7 +154,7 @@ def run(args: argparse.Namespace) -> int:
     camera = _camera_model(args, cfg)
     out = report.prepare_out_dir(args.out)
     with contextlib.ExitStack() as stack:
-        link, versions = _open_link(args.port, stack)
+        link, versions = _open_link(args.port, cfg, stack)
         frames, scene, truth = _frame_source(args, cfg, camera, stack)
         perception = Perception(camera, cfg)
         first, robot = _find_marker(frames, perception)

@@ -98,6 +98,8 @@ class TrackingLoop:
         self._last_frame_t: float | None = None
         self._last_tel_t: float | None = None
         self._end_t: float | None = None
+        self._seen_armed = False
+        self._board_armed = True
 
     # --- lifecycle -----------------------------------------------------------------------
     def start(self, t_s: float) -> None:
@@ -147,6 +149,8 @@ class TrackingLoop:
         """A wheel-speed sample (or its absence) at t_s: run eq. 25/12 and send the torque."""
         if tel is not None:
             self._last_tel_t = tel.received_t_s
+            self._seen_armed |= tel.armed
+            self._board_armed = tel.armed
             self._twist = twist_from_wheel_speeds(
                 WheelSpeeds(tel.right_radps, tel.left_radps), self.cfg.robot
             )
@@ -176,6 +180,10 @@ class TrackingLoop:
             self.stop("camera_stalled")
         elif self._last_tel_t is not None and t_s - self._last_tel_t > s.telemetry_stale_s:
             self.stop("telemetry_stale")
+        elif self._seen_armed and not self._board_armed:
+            # the board disarmed itself (watchdog, fault, reset): it will not re-arm on its
+            # own, and tracking on as if it had would log commands no motor obeys
+            self.stop("board_disarmed")
         elif self.phase is Phase.TRACKING and self.reference(t_s).at_end:
             self.phase = Phase.ENDING
             self._end_t = t_s

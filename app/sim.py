@@ -16,6 +16,7 @@ from wmrtrack.control.path import ReferencePath
 from wmrtrack.control.types import Pose
 from wmrtrack.drivers.direct_sim_link import DirectSimLink
 from wmrtrack.drivers.emulated_board import BoardConfig
+from wmrtrack.drivers.link_host import HostConfig
 from wmrtrack.drivers.plant import PlantConfig, RobotPlant
 from wmrtrack.drivers.sim_link import ProtocolSimLink
 
@@ -56,6 +57,7 @@ def default_link(cfg: Config, plant: RobotPlant) -> SimLink:
         telemetry_rate_hz=cfg.rates.telemetry_hz,
         seed=s.seed,
         telemetry_noise_radps=s.telemetry_noise_radps,
+        host=HostConfig(stale_after_s=cfg.safety.telemetry_stale_s),
     )
 
 

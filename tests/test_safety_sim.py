@@ -116,6 +116,30 @@ def test_exception_or_ctrl_c_zeroes_torque_and_disarms(exc: BaseException) -> No
     assert rec.link.plant.torque == Torques(0.0, 0.0)
 
 
+class _DropTorqueAfter(_StaleAfter):
+    """Torque frames stop reaching the board at t_drop (a cut TX wire): its watchdog trips."""
+
+    def telemetry(self):
+        return self._link.telemetry()
+
+    def send_torque(self, tau_r_nm: float, tau_l_nm: float) -> bool:
+        if self._link.t_s >= self._t_freeze:
+            return True  # "sent", never arrives
+        return self._link.send_torque(tau_r_nm, tau_l_nm)
+
+
+def test_board_watchdog_disarm_stops_the_loop() -> None:
+    cfg = load_config()
+    rec = _Recorder(cfg, wrap=lambda link: _DropTorqueAfter(link, 2.0))
+    res = run_sim(cfg, SCENARIO, link_factory=rec, duration_s=4.0)
+    assert res.stop_reason == "board_disarmed"
+    t_stop = next(r.t_s for r in res.records if r.phase == "stopped")
+    # the last torque arrived one 5 ms tick before 2.0 s; the board's 100 ms watchdog trips,
+    # then one telemetry period later the host hears about it
+    assert 2.0 - 0.005 + 0.1 - 1e-6 <= t_stop <= 2.0 + 0.1 + 0.011
+    _assert_stopped_safely(res, rec.link)
+
+
 def test_camera_stall_stops_the_loop() -> None:
     """Frames stop coming while telemetry goes on: stop after 3 frame periods."""
     cfg = load_config()
