@@ -47,6 +47,11 @@ FLAG_UNREFINED = "edge_refinement_failed"
 FLAG_DUPLICATE_ID = "duplicate_id"
 
 
+_MAX_COARSE_CANDIDATES = 4  # unread half-resolution squares looked at before a full search
+_MEASURE_MARGIN_PX = 16  # grey margin round the marker for the refinement [px]
+_COARSE_THRESHOLD_OFFSET = 14.0  # [grey levels] of the half-resolution candidate search
+
+
 @dataclass(frozen=True)
 class MarkerSpec:
     """Which marker to look for and how it sits on the robot.
@@ -290,6 +295,16 @@ class MarkerDetector:
         params.adaptiveThreshWinSizeMin = 7
         params.adaptiveThreshWinSizeMax = 7
         self._fast = cv2.aruco.ArucoDetector(dictionary, params)
+        # a whole-frame search first looks at half resolution, where contours are a quarter
+        # as many (most of detectMarkers' time on a textured, noisy floor): what it finds,
+        # read or not (2 px cells are often unreadable), is then searched for at full
+        # resolution in a small window. Its corners are only a hint, so no refinement.
+        params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_NONE
+        # the floor's grain and sensor noise make thousands of faint contours at the default
+        # threshold offset of 7 grey levels; the marker's border is ~100 levels darker than
+        # its quiet zone, so demanding more costs it nothing and the contours go
+        params.adaptiveThreshConstant = _COARSE_THRESHOLD_OFFSET
+        self._coarse = cv2.aruco.ArucoDetector(dictionary, params)
 
     def _find(self, gray: np.ndarray, offset: tuple[int, int]) -> list[np.ndarray]:
         for detector in (self._fast, self._thorough):
@@ -309,6 +324,42 @@ class MarkerDetector:
             if int(i) == self.spec.marker_id:
                 found.append(c.reshape(4, 2).astype(np.float64) + np.asarray(offset, float))
         return found
+
+    def _find_in_frame(self, gray: np.ndarray) -> list[np.ndarray]:
+        """The marker anywhere in the whole (grey) frame: half resolution first."""
+        h, w = gray.shape[:2]
+        small = cv2.resize(gray, (w // 2, h // 2), interpolation=cv2.INTER_AREA)
+        scale = np.array([w / (w // 2), h / (h // 2)])
+        corners, ids, rejected = self._coarse.detectMarkers(small)
+        ids = np.empty(0, int) if ids is None else ids.ravel()
+        ours = [c for c, i in zip(corners, ids, strict=True) if int(i) == self.spec.marker_id]
+        # unread candidates, biggest first: a marker at 2 px per cell often is one of them
+        others = sorted(rejected, key=lambda c: -cv2.contourArea(c))[:_MAX_COARSE_CANDIDATES]
+        found: list[np.ndarray] = []
+        for c in ours:
+            found += self._find_near(gray, (c.reshape(4, 2).astype(np.float64) + 0.5) * scale - 0.5)
+        for c in others:
+            hint = (c.reshape(4, 2).astype(np.float64) + 0.5) * scale - 0.5
+            # once ours is found, an unread square matters only as a second marker with our
+            # id (flagged as a duplicate): of a similar size and somewhere else
+            if not found or any(_could_be_another(hint, f) for f in found):
+                found += self._find_near(gray, hint)
+        if found:
+            return _unique(found)
+        return self._find(gray, (0, 0))
+
+    def _find_near(self, gray: np.ndarray, hint_px: np.ndarray) -> list[np.ndarray]:
+        """The marker in a full-resolution window around a coarse candidate's corners."""
+        h, w = gray.shape[:2]
+        side = float(np.mean(np.linalg.norm(hint_px - np.roll(hint_px, -1, axis=0), axis=1)))
+        grow = max(8.0, 0.5 * side)
+        x0 = int(max(0, math.floor(hint_px[:, 0].min() - grow)))
+        y0 = int(max(0, math.floor(hint_px[:, 1].min() - grow)))
+        x1 = int(min(w, math.ceil(hint_px[:, 0].max() + grow)))
+        y1 = int(min(h, math.ceil(hint_px[:, 1].max() + grow)))
+        if x1 - x0 < 16 or y1 - y0 < 16:
+            return []
+        return self._find_with(self._fast, gray[y0:y1, x0:x1], (x0, y0))
 
     def detect(
         self,
@@ -332,8 +383,7 @@ class MarkerDetector:
             (x0, y0, x1, y1) window to search first, e.g. :func:`roi_around`; the full frame
             is searched when the marker is not found there.
         """
-        gray = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
-        h, w = gray.shape[:2]
+        h, w = image.shape[:2]
         if (w, h) != tuple(self.camera.image_size):
             raise ValueError(
                 f"image is {w}x{h} but the camera model is "
@@ -346,10 +396,12 @@ class MarkerDetector:
             x0, y0 = max(0, x0), max(0, y0)
             x1, y1 = min(w, x1), min(h, y1)
             if x1 - x0 >= 16 and y1 - y0 >= 16:
-                found = self._find(gray[y0:y1, x0:x1], (x0, y0))
+                # only the window goes grey: converting the whole frame costs as much as
+                # searching the window
+                found = self._find(_gray(image, (x0, y0, x1, y1)), (x0, y0))
                 used_roi = bool(found)
         if not found:
-            found = self._find(gray, (0, 0))
+            found = self._find_in_frame(_gray(image, (0, 0, w, h)))
         if not found:
             return None
         flags: set[str] = set()
@@ -357,14 +409,14 @@ class MarkerDetector:
             # two markers with our id: take the bigger (nearer) and say so
             flags.add(FLAG_DUPLICATE_ID)
             found.sort(key=lambda c: -cv2.contourArea(c.astype(np.float32)))
-        det = self._measure(gray, found[0], t_s, used_roi, flags)
+        det = self._measure(image, found[0], t_s, used_roi, flags)
         if det is None:
             return None
         return det.with_flags(jump_flags(previous, det, self.jump_limits))
 
     def _measure(
         self,
-        gray: np.ndarray,
+        image: np.ndarray,
         corners_px: np.ndarray,
         t_s: float,
         used_roi: bool,
@@ -372,7 +424,18 @@ class MarkerDetector:
     ) -> MarkerDetection | None:
         cam = self.camera
         h = self.spec.height_m
-        norm = refine_corners_normalised(gray, corners_px, cam, self._cells_per_side)
+        # the refinement samples within a few pixels of the marker's edges (≤ 6 px profiles
+        # plus interpolation): a grey crop with room to spare gives what the frame would
+        ih, iw = image.shape[:2]
+        box = (
+            int(max(0, math.floor(corners_px[:, 0].min()) - _MEASURE_MARGIN_PX)),
+            int(max(0, math.floor(corners_px[:, 1].min()) - _MEASURE_MARGIN_PX)),
+            int(min(iw, math.ceil(corners_px[:, 0].max()) + _MEASURE_MARGIN_PX)),
+            int(min(ih, math.ceil(corners_px[:, 1].max()) + _MEASURE_MARGIN_PX)),
+        )
+        norm = refine_corners_normalised(
+            _gray(image, box), corners_px, cam, self._cells_per_side, origin_px=box[:2]
+        )
         if norm is not None:
             corners_floor = _intersect_normalised(cam, norm, h)
             if not np.all(np.isfinite(corners_floor)):
@@ -405,6 +468,30 @@ class MarkerDetector:
             used_roi=used_roi,
             flags=frozenset(flags),
         )
+
+
+def _gray(image: np.ndarray, box: tuple[int, int, int, int]) -> np.ndarray:
+    """The grey window (x0, y0, x1, y1) of a BGR or grey image."""
+    x0, y0, x1, y1 = box
+    crop = image[y0:y1, x0:x1]
+    return crop if crop.ndim == 2 else cv2.cvtColor(crop, cv2.COLOR_BGR2GRAY)
+
+
+def _could_be_another(hint_px: np.ndarray, found_px: np.ndarray) -> bool:
+    """Whether a candidate square could be a second marker beside one found already."""
+    side = float(np.mean(np.linalg.norm(found_px - np.roll(found_px, -1, axis=0), axis=1)))
+    hint_side = float(np.mean(np.linalg.norm(hint_px - np.roll(hint_px, -1, axis=0), axis=1)))
+    apart = np.linalg.norm(hint_px.mean(axis=0) - found_px.mean(axis=0)) > 1.5 * side
+    return bool(apart and 0.6 * side < hint_side < 1.7 * side)
+
+
+def _unique(found: list[np.ndarray]) -> list[np.ndarray]:
+    """Drop repeats: overlapping windows can find the same marker twice."""
+    out: list[np.ndarray] = []
+    for c in found:
+        if all(np.abs(c.mean(axis=0) - o.mean(axis=0)).max() > 2.0 for o in out):
+            out.append(c)
+    return out
 
 
 def _intersect_normalised(camera: CameraModel, xy: np.ndarray, height_m: float) -> np.ndarray:

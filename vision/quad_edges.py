@@ -20,108 +20,139 @@ from wmrtrack.calibration.camera import CameraModel
 _PROFILE_STEP_PX = 0.25  # [px] sample spacing across an edge
 _EDGE_FRACTIONS = (0.14, 0.86)  # part of each edge used: away from the corners' junctions
 _MIN_POINTS_PER_EDGE = 5
+_UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 40, 1e-14)
 
 
 def _edge_points_px(
-    gray: np.ndarray, corners_px: np.ndarray, half_width_px: float
-) -> list[np.ndarray]:
-    """Sub-pixel points on each of the 4 outer edges, in distorted pixels.
+    gray: np.ndarray, origin_px: tuple[int, int], corners_px: np.ndarray, half_width_px: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Sub-pixel points on each of the 4 outer edges, in distorted (whole-image) pixels.
 
     The marker is dark inside and light outside, so along the outward normal the
-    intensity rises: the edge is where that rise is steepest.
+    intensity rises. Returns the points (4, M, 2) and which of them are usable (4, M).
+    All four edges go through each step together: per-edge Python loops cost more than
+    the arithmetic at these sizes.
     """
     centre = corners_px.mean(axis=0)
-    side_px = float(np.mean(np.linalg.norm(corners_px - np.roll(corners_px, -1, axis=0), axis=1)))
+    nxt = np.roll(corners_px, -1, axis=0)
+    side_px = float(np.mean(np.linalg.norm(corners_px - nxt, axis=1)))
     n_along = max(
         _MIN_POINTS_PER_EDGE + 2, int(side_px * (_EDGE_FRACTIONS[1] - _EDGE_FRACTIONS[0]))
     )
     fractions = np.linspace(_EDGE_FRACTIONS[0], _EDGE_FRACTIONS[1], n_along)
     offsets = np.arange(-half_width_px, half_width_px + 1e-9, _PROFILE_STEP_PX)
-    maps = []
-    normals = []
-    bases = []
-    for i in range(4):
-        a, b = corners_px[i], corners_px[(i + 1) % 4]
-        t = (b - a) / max(np.linalg.norm(b - a), 1e-9)
-        n = np.array([t[1], -t[0]])
-        if np.dot(n, (a + b) / 2.0 - centre) < 0.0:
-            n = -n
-        base = a + fractions[:, None] * (b - a)  # (M, 2)
-        maps.append(base[:, None, :] + offsets[None, :, None] * n)  # (M, K, 2)
-        normals.append(n)
-        bases.append(base)
-    grid = np.concatenate(maps, axis=0)  # (4M, K, 2)
+    t = nxt - corners_px
+    t /= np.maximum(np.linalg.norm(t, axis=1, keepdims=True), 1e-9)
+    normals = np.column_stack([t[:, 1], -t[:, 0]])
+    outward = np.sum(normals * ((corners_px + nxt) / 2.0 - centre), axis=1)
+    normals[outward < 0.0] *= -1.0
+    bases = corners_px[:, None, :] + fractions[None, :, None] * (nxt - corners_px)[:, None, :]
+    grid = bases[:, :, None, :] + offsets[None, None, :, None] * normals[:, None, None, :]
     # sample a float copy of just the marker's neighbourhood: remap on uint8 would round
     # every profile value to an integer grey level
     h, w = gray.shape[:2]
-    x0 = int(np.clip(np.floor(grid[..., 0].min()) - 2, 0, w - 1))
-    y0 = int(np.clip(np.floor(grid[..., 1].min()) - 2, 0, h - 1))
-    x1 = int(np.clip(np.ceil(grid[..., 0].max()) + 3, x0 + 1, w))
-    y1 = int(np.clip(np.ceil(grid[..., 1].max()) + 3, y0 + 1, h))
+    ox, oy = origin_px
+    x0 = int(np.clip(np.floor(grid[..., 0].min()) - 2 - ox, 0, w - 1))
+    y0 = int(np.clip(np.floor(grid[..., 1].min()) - 2 - oy, 0, h - 1))
+    x1 = int(np.clip(np.ceil(grid[..., 0].max()) + 3 - ox, x0 + 1, w))
+    y1 = int(np.clip(np.ceil(grid[..., 1].max()) + 3 - oy, y0 + 1, h))
     patch = gray[y0:y1, x0:x1].astype(np.float32)
-    grid = (grid - np.array([x0, y0])).astype(np.float32)
+    local = (grid - np.array([x0 + ox, y0 + oy])).astype(np.float32)
+    m, k = n_along, len(offsets)
     prof = cv2.remap(
         patch,
-        grid[..., 0],
-        grid[..., 1],
+        local[..., 0].reshape(4 * m, k),
+        local[..., 1].reshape(4 * m, k),
         interpolation=cv2.INTER_LINEAR,
         borderMode=cv2.BORDER_REPLICATE,
     ).astype(np.float64)
+    prof = prof.reshape(4, m, k)
     # Edge position by the area (first-moment) rule: the ideal step with the same
     # integral as the profile. Pixel sampling preserves area, so unlike a gradient peak
     # this has no bias depending on where the edge falls within a pixel (axis-aligned
     # edges put every sample at the same phase, so such a bias would not average out).
-    m = len(fractions)
     n_end = max(2, round(0.5 / _PROFILE_STEP_PX))
-    pos = np.empty(len(prof))
-    good = np.empty(len(prof), dtype=bool)
+    dark = np.median(prof[:, :, :n_end].reshape(4, -1), axis=1)[:, None]
+    light = np.median(prof[:, :, -n_end:].reshape(4, -1), axis=1)[:, None]
+    contrast = light - dark
+    with np.errstate(divide="ignore", invalid="ignore"):
+        frac = np.clip((prof - dark[..., None]) / contrast[..., None], -0.25, 1.25)
+    area = _PROFILE_STEP_PX * (frac.sum(axis=2) - 0.5 * (frac[:, :, 0] + frac[:, :, -1]))
+    pos = offsets[-1] - area
     span = offsets[-1] - offsets[0]
-    for i in range(4):
-        p = prof[i * m : (i + 1) * m]
-        dark = float(np.median(p[:, :n_end]))
-        light = float(np.median(p[:, -n_end:]))
-        contrast = light - dark
-        if contrast < 10.0:
-            good[i * m : (i + 1) * m] = False
-            pos[i * m : (i + 1) * m] = 0.0
-            continue
-        frac = np.clip((p - dark) / contrast, -0.25, 1.25)
-        area = _PROFILE_STEP_PX * (frac.sum(axis=1) - 0.5 * (frac[:, 0] + frac[:, -1]))
-        pos[i * m : (i + 1) * m] = offsets[-1] - area
-        # a profile whose ends are not at the edge's two levels straddles something else
-        ends_ok = (np.abs(p[:, 0] - dark) < 0.35 * contrast) & (
-            np.abs(p[:, -1] - light) < 0.35 * contrast
-        )
-        good[i * m : (i + 1) * m] = ends_ok & (np.abs(pos[i * m : (i + 1) * m]) < 0.45 * span)
-    out = []
-    for i in range(4):
-        sl = slice(i * m, (i + 1) * m)
-        pts = bases[i] + pos[sl, None] * normals[i]
-        out.append(pts[good[sl]])
-    return out
+    # a profile whose ends are not at the edge's two levels straddles something else
+    good = (
+        (np.abs(prof[:, :, 0] - dark) < 0.35 * contrast)
+        & (np.abs(prof[:, :, -1] - light) < 0.35 * contrast)
+        & (np.abs(pos) < 0.45 * span)
+        & (contrast >= 10.0)
+    )
+    points = bases + pos[..., None] * normals[:, None, :]
+    return points, good
 
 
-def _fit_line(points: np.ndarray) -> np.ndarray | None:
-    """Total-least-squares line (a, b, c), a x + b y + c = 0 with a² + b² = 1.
+def _undistort(camera: CameraModel, px: np.ndarray) -> np.ndarray:
+    """Distorted pixels (N, 2) → ideal normalised coordinates, as ``camera.undistort_pixels``.
 
-    One pass of outlier rejection (3.5 robust sigmas) keeps a speck of dirt or a shadow
-    crossing the edge from tilting the line.
+    cv2.undistortPoints iterated to convergence is ~5x faster than the model's own Newton
+    solver; every point is checked by distorting it back through the model, and those not
+    within 1e-6 px (near a fold of a strong lens, say) are solved by the model instead.
     """
-    pts = points
+    xy = cv2.undistortPoints(
+        px.reshape(-1, 1, 2),
+        camera.camera_matrix,
+        camera.dist_coeffs,
+        None,
+        None,
+        None,
+        _UNDISTORT_CRITERIA,
+    ).reshape(-1, 2)
+    back = camera.distort_normalised(xy)
+    off = ~(np.abs(back - px) < 1e-6).all(axis=1)  # NaN counts as off
+    if off.any():
+        xy[off] = camera.undistort_pixels(px[off])
+    return xy
+
+
+def _row_medians(values: np.ndarray, ok: np.ndarray, count: np.ndarray) -> np.ndarray:
+    """Median of each row's ``ok`` entries, (R, 1); np.nanmedian is ~10x slower here."""
+    ordered = np.sort(np.where(ok, values, np.inf), axis=1)
+    rows = np.arange(len(values))
+    mid = 0.5 * (ordered[rows, (count - 1) // 2] + ordered[rows, count // 2])
+    return mid[:, None]
+
+
+def _fit_lines(points: np.ndarray, usable: np.ndarray) -> np.ndarray | None:
+    """Total-least-squares lines (4, 3), a x + b y + c = 0 with a² + b² = 1, one per edge.
+
+    ``points`` (4, M, 2), ``usable`` (4, M). One pass of outlier rejection (3.5 robust
+    sigmas) keeps a speck of dirt or a shadow crossing the edge from tilting a line; an
+    edge without outliers keeps its first fit, since the second sees the same points.
+    """
+    ok = usable
+    lines = np.empty((4, 3))
     for _ in range(2):
-        if len(pts) < _MIN_POINTS_PER_EDGE:
+        count = ok.sum(axis=1)
+        if (count < _MIN_POINTS_PER_EDGE).any():
             return None
-        mean = pts.mean(axis=0)
-        _, _, vt = np.linalg.svd(pts - mean, full_matrices=False)
-        normal = vt[1]
-        line = np.array([normal[0], normal[1], -float(normal @ mean)])
-        resid = pts @ line[:2] + line[2]
-        mad = float(np.median(np.abs(resid - np.median(resid))))
-        keep = np.abs(resid) <= max(3.5 * 1.4826 * mad, 1e-12)
-        if keep.all():
-            return line
-        pts = pts[keep]
-    return line
+        weight = ok.astype(np.float64)
+        mean = np.einsum("em,emk->ek", weight, points) / count[:, None]
+        d = (points - mean[:, None, :]) * weight[..., None]
+        sxx = np.einsum("em,em->e", d[..., 0], d[..., 0])
+        syy = np.einsum("em,em->e", d[..., 1], d[..., 1])
+        sxy = np.einsum("em,em->e", d[..., 0], d[..., 1])
+        # the major axis of the scatter is the edge's direction; its normal is the line's
+        theta = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)
+        normal = np.column_stack([-np.sin(theta), np.cos(theta)])
+        lines = np.column_stack([normal, -np.sum(normal * mean, axis=1)])
+        resid = np.einsum("emk,ek->em", points, normal) + lines[:, 2:3]
+        med = _row_medians(resid, ok, count)
+        mad = _row_medians(np.abs(resid - med), ok, count)
+        keep = ok & (np.abs(resid) <= np.maximum(3.5 * 1.4826 * mad, 1e-12))
+        if np.array_equal(keep, ok):
+            break
+        ok = keep
+    return lines
 
 
 def refine_corners_normalised(
@@ -129,20 +160,25 @@ def refine_corners_normalised(
     corners_px: np.ndarray,
     camera: CameraModel,
     cells_per_side: int,
+    origin_px: tuple[int, int] = (0, 0),
 ) -> np.ndarray | None:
     """Refined marker corners in ideal normalised camera coordinates, (4, 2).
 
     Parameters
     ----------
     gray
-        Single-channel image (uint8 or float32).
+        Single-channel image (uint8 or float32): the whole frame, or a crop of it whose
+        top-left pixel is ``origin_px`` and which holds the marker with a few pixels to
+        spare (the result is then the same as on the whole frame).
     corners_px
-        The detector's 4 corners (distorted pixels), in ArUco order.
+        The detector's 4 corners (distorted whole-image pixels), in ArUco order.
     camera
         The lens model used to undistort the edge points.
     cells_per_side
         Marker bits plus the two border cells: the profile across an edge spans under half
         a cell so the next (inner) edge of the black border never enters it.
+    origin_px
+        (x, y) of ``gray``'s top-left pixel in the whole image.
 
     Returns
     -------
@@ -156,7 +192,7 @@ def refine_corners_normalised(
     result = None
     # the second pass centres every profile on the first pass's edges
     for _ in range(2):
-        result = _lines_to_corners(gray, out, camera, half_width_px)
+        result = _lines_to_corners(gray, origin_px, out, camera, half_width_px)
         if result is None:
             return None
         out = camera.distort_normalised(result)
@@ -164,26 +200,38 @@ def refine_corners_normalised(
 
 
 def _lines_to_corners(
-    gray: np.ndarray, corners_px: np.ndarray, camera: CameraModel, half_width_px: float
+    gray: np.ndarray,
+    origin_px: tuple[int, int],
+    corners_px: np.ndarray,
+    camera: CameraModel,
+    half_width_px: float,
 ) -> np.ndarray | None:
-    edges = _edge_points_px(gray, corners_px, half_width_px)
-    lines = []
-    for pts in edges:
-        if len(pts) < _MIN_POINTS_PER_EDGE:
-            return None
-        norm = camera.undistort_pixels(pts)
-        norm = norm[np.all(np.isfinite(norm), axis=1)]
-        line = _fit_line(norm)
-        if line is None:
-            return None
-        lines.append(line)
-    out = np.empty((4, 2))
-    # corner i is where edge i-1 (ending at it) meets edge i (starting at it)
-    for i in range(4):
-        p = np.cross(lines[i - 1], lines[i])
-        if abs(p[2]) < 1e-15:
-            return None
-        out[i] = p[:2] / p[2]
+    points_px, good = _edge_points_px(gray, origin_px, corners_px, half_width_px)
+    if (good.sum(axis=1) < _MIN_POINTS_PER_EDGE).any():
+        return None
+    # one undistortion for all four edges: its Newton loop costs per call, not per point
+    norm = np.zeros(points_px.shape)
+    norm[good] = _undistort(camera, points_px[good])
+    finite = np.isfinite(norm).all(axis=2)
+    if not finite.all():
+        good = good & finite
+        norm[~finite] = 0.0
+    lines = _fit_lines(norm, good)
+    if lines is None:
+        return None
+    # corner i is where edge i-1 (ending at it) meets edge i (starting at it): the cross
+    # product of the two lines in homogeneous coordinates
+    a, b = np.roll(lines, 1, axis=0), lines
+    p = np.column_stack(
+        [
+            a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1],
+            a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
+            a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0],
+        ]
+    )
+    if (np.abs(p[:, 2]) < 1e-15).any():
+        return None
+    out = p[:, :2] / p[:, 2:3]
     if not np.all(np.isfinite(out)):
         return None
     return out
