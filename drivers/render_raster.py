@@ -27,6 +27,16 @@ _INSET_FINE_PX = 0.45  # measured: makes fillPoly's coverage unbiased (edge offs
 Colour = tuple[int, int, int]
 
 
+def _next(a: np.ndarray) -> np.ndarray:
+    """Each vertex's successor round a closed polygon (np.roll(a, -1, 0), a tenth the cost)."""
+    return np.concatenate((a[1:], a[:1]))
+
+
+def _prev(a: np.ndarray) -> np.ndarray:
+    """Each vertex's predecessor round a closed polygon (np.roll(a, 1, 0))."""
+    return np.concatenate((a[-1:], a[:-1]))
+
+
 def clip_half_plane(poly: np.ndarray, signed: np.ndarray) -> np.ndarray:
     """Sutherland-Hodgman against ``signed >= 0``, vectorised over the vertices."""
     inside = signed >= 0.0
@@ -34,9 +44,9 @@ def clip_half_plane(poly: np.ndarray, signed: np.ndarray) -> np.ndarray:
         return poly
     if not inside.any():
         return poly[:0]
-    nxt_poly = np.roll(poly, -1, axis=0)
-    nxt_signed = np.roll(signed, -1)
-    cross = inside != np.roll(inside, -1)
+    nxt_poly = _next(poly)
+    nxt_signed = _next(signed)
+    cross = inside != _next(inside)
     with np.errstate(divide="ignore", invalid="ignore"):
         t = np.where(cross, signed / (signed - nxt_signed), 0.0)
     x = poly + t[:, None] * (nxt_poly - poly)
@@ -129,7 +139,7 @@ class Rasteriser:
         return cam.distort_normalised(xy)
 
     def _subdivide(self, xy: np.ndarray) -> np.ndarray:
-        nxt = np.roll(xy, -1, axis=0)
+        nxt = _next(xy)
         n = np.maximum(1, np.ceil(np.linalg.norm(nxt - xy, axis=1) / self._step)).astype(int)
         if (n == 1).all():
             return xy
@@ -214,7 +224,7 @@ def _inset(poly: np.ndarray, d: float) -> np.ndarray:
     """Move every edge of a closed polygon inward by ``d`` (mitred vertices)."""
     if len(poly) < 3:
         return poly
-    nxt = np.roll(poly, -1, axis=0)
+    nxt = _next(poly)
     edge = nxt - poly
     length = np.linalg.norm(edge, axis=1, keepdims=True)
     keep = length[:, 0] > 1e-9
@@ -222,14 +232,14 @@ def _inset(poly: np.ndarray, d: float) -> np.ndarray:
         poly = poly[keep]
         if len(poly) < 3:
             return poly
-        nxt = np.roll(poly, -1, axis=0)
+        nxt = _next(poly)
         edge = nxt - poly
         length = np.linalg.norm(edge, axis=1, keepdims=True)
     normal = np.column_stack([-edge[:, 1], edge[:, 0]]) / length
     area2 = np.sum(poly[:, 0] * nxt[:, 1] - nxt[:, 0] * poly[:, 1])
     if area2 < 0:
         normal = -normal
-    prev = np.roll(normal, 1, axis=0)
+    prev = _prev(normal)
     denom = 1.0 + np.sum(normal * prev, axis=1, keepdims=True)
     # a mitre on a spike would shoot off to infinity; bevel those instead
     miter = np.where(denom > 0.2, (normal + prev) / np.maximum(denom, 0.2), normal)
