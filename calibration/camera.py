@@ -19,7 +19,7 @@ distortion), so pixel → plane → pixel round-trips to well under 1e-6 px.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
@@ -96,6 +96,10 @@ class CameraModel:
     image_size: tuple[int, int]
     rvec: np.ndarray
     tvec: np.ndarray
+    # derived in __post_init__ and cached (a frozen value never changes, so they never go
+    # stale); declared so that tools know them, excluded from the constructor and repr
+    _dist8: np.ndarray = field(init=False, repr=False)  # distortion padded to 8 coefficients
+    _rotation: np.ndarray = field(init=False, repr=False)  # R(rvec)
 
     def __post_init__(self) -> None:
         k = _as_float_array(self.camera_matrix, (3, 3), "camera_matrix")
@@ -125,7 +129,6 @@ class CameraModel:
         d8.setflags(write=False)
         rot = cv2.Rodrigues(self.rvec)[0]
         rot.setflags(write=False)
-        # derived, cached: frozen values never change, so these never go stale
         object.__setattr__(self, "_dist8", d8)
         object.__setattr__(self, "_rotation", rot)
 
@@ -133,7 +136,7 @@ class CameraModel:
     @property
     def rotation(self) -> np.ndarray:
         """R (3x3), floor → camera."""
-        return self._rotation  # type: ignore[attr-defined]
+        return self._rotation
 
     @property
     def camera_centre_m(self) -> np.ndarray:
@@ -168,7 +171,7 @@ class CameraModel:
     def distort_normalised(self, xy: np.ndarray) -> np.ndarray:
         """(N,2) ideal normalised coordinates → (N,2) distorted pixels."""
         xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
-        xd, yd = _distort(xy[:, 0], xy[:, 1], self._dist8)  # type: ignore[attr-defined]
+        xd, yd = _distort(xy[:, 0], xy[:, 1], self._dist8)
         k = self.camera_matrix
         u = k[0, 0] * xd + k[0, 1] * yd + k[0, 2]
         v = k[1, 1] * yd + k[1, 2]
@@ -202,7 +205,7 @@ class CameraModel:
         xd = (px[:, 0] - k[0, 2] - k[0, 1] * yd) / k[0, 0]
         x = xd.copy()
         y = yd.copy()
-        d8 = self._dist8  # type: ignore[attr-defined]
+        d8 = self._dist8
         done = np.zeros(x.shape, dtype=bool)
         for _ in range(_NEWTON_MAX_ITER):
             fx_, fy_, j11, j12, j21, j22 = _distort(x, y, d8, jacobian=True)
@@ -255,7 +258,7 @@ class CameraModel:
         return (
             self.image_size == other.image_size
             and np.array_equal(self.camera_matrix, other.camera_matrix)
-            and np.array_equal(self._dist8, other._dist8)  # type: ignore[attr-defined]
+            and np.array_equal(self._dist8, other._dist8)
         )
 
     @classmethod
