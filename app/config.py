@@ -110,7 +110,7 @@ class Recording:
 
 @dataclass(frozen=True)
 class Viewer:
-    image_every_n_frames: int = 1  # camera images to the rerun recording: every n-th frame
+    image_every_n_frames: int = 2  # camera images to the rerun recording: every n-th frame
     image_scale: float = 0.5  # downscale before JPEG compression
     jpeg_quality: int = 80
 
