@@ -13,6 +13,7 @@ from wmrtrack.app.config import Config
 from wmrtrack.app.loop import PoseMeasurement, TickRecord, TrackingLoop
 from wmrtrack.app.scenario import Scenario
 from wmrtrack.control.path import ReferencePath
+from wmrtrack.control.reference import time_to_stop
 from wmrtrack.control.types import Pose
 from wmrtrack.drivers.direct_sim_link import DirectSimLink
 from wmrtrack.drivers.emulated_board import BoardConfig
@@ -114,6 +115,10 @@ def run_sim(
 
     loop = TrackingLoop(cfg, path or scenario.path, link, sink=keep, truth=lambda: plant.pose)
     duration = scenario.duration_s if duration_s is None else duration_s
+    # for the progress display: the run usually ends when the robot has settled at the end
+    expected = min(
+        duration, time_to_stop(loop.path.length_m, cfg.reference) + cfg.safety.settle_at_end_s
+    )
     cam_dt, tel_dt = 1.0 / cfg.rates.camera_hz, 1.0 / cfg.rates.telemetry_hz
     latency_s = cfg.rates.latency_frames * cam_dt
     pending: deque[tuple[float, PoseMeasurement | None]] = deque()
@@ -138,7 +143,7 @@ def run_sim(
             link.advance(dt)
             t = plant.t_s
             if progress is not None and n_tel % 200 == 0:
-                progress(t, duration)
+                progress(t, expected)
     finally:
         if loop.running:
             loop.stop("duration")

@@ -46,6 +46,13 @@ def arc_length_at(t_s: float, length_m: float, profile: SpeedProfile) -> tuple[f
     return length_m - brake_len + v0 * tau - 0.5 * a * tau * tau, v0 - a * tau, -a
 
 
+def time_to_stop(length_m: float, profile: SpeedProfile) -> float:
+    """When R comes to rest at the end of a path of ``length_m`` [s after the start]."""
+    v, a = profile.speed_mps, profile.decel_mps2
+    brake_len = min(v * v / (2.0 * a), length_m)
+    return (length_m - brake_len) / v + math.sqrt(2.0 * a * brake_len) / a
+
+
 def reference_at(path: ReferencePath, profile: SpeedProfile, t_s: float) -> ReferenceState:
     """State of R at time t_s since the start: q_r, v_r, ω_r = v_r κ (eq. 17), and rates."""
     s, s_dot, s_ddot = arc_length_at(t_s, path.length_m, profile)

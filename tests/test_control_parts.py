@@ -9,7 +9,7 @@ import pytest
 
 from wmrtrack.control.model import RobotParams
 from wmrtrack.control.path import Arc, Line, PathError, ReferencePath
-from wmrtrack.control.reference import SpeedProfile, arc_length_at, reference_at
+from wmrtrack.control.reference import SpeedProfile, arc_length_at, reference_at, time_to_stop
 from wmrtrack.control.saturation import limit_torques, limit_twist
 from wmrtrack.control.tracker import inner_step, outer_step
 from wmrtrack.control.types import Gains, Limits, Pose, Torques, Twist
@@ -79,6 +79,7 @@ def test_reference_cruises_then_stops_exactly_at_the_end() -> None:
     s, v, a = arc_length_at(10.0, length, prof)
     assert (s, v, a) == pytest.approx((0.95 + 0.05 - 0.0125, 0.05, -0.1))
     assert arc_length_at(10.5, length, prof) == (1.0, 0.0, 0.0)
+    assert time_to_stop(length, prof) == pytest.approx(10.5)
     ts = np.linspace(0, 12, 2401)
     s_all = np.array([arc_length_at(t, length, prof)[0] for t in ts])
     assert np.all(np.diff(s_all) >= 0) and s_all[-1] == length
