@@ -10,7 +10,9 @@ as one would choose it; the marker is then 25–60 px wide.
 from __future__ import annotations
 
 import math
+import re
 
+import cv2
 import numpy as np
 import pytest
 
@@ -20,7 +22,8 @@ from wmrtrack.control.types import Pose, wrap_angle
 from wmrtrack.drivers.synthetic_camera import Degradation, SyntheticScene
 from wmrtrack.drivers.synthetic_camera import MarkerSpec as SceneMarker
 from wmrtrack.vision.marker import MarkerDetector, MarkerSpec
-from wmrtrack.vision.path_line import detect_path, robot_exclusion_px
+from wmrtrack.vision.path_line import PathDetectionError, detect_path, robot_exclusion_px
+from wmrtrack.vision.skeleton import crossing_numbers, order_branches, thin
 
 LEVELS = {
     "clean": Degradation(),
@@ -234,3 +237,71 @@ def test_path_degraded_reported(level: str, capsys) -> None:
             f"{1e3 * dist.max():.2f} mm, length {100 * (line.length_m / path.length_m - 1):+.2f} %"
         )
     assert dist.mean() < 5e-3
+
+
+def _tape_image(strokes) -> np.ndarray:
+    """A light floor with dark tape strokes drawn ~ one tape width (10 px) wide."""
+    image = np.full((720, 1280, 3), 200, np.uint8)
+    for stroke in strokes:
+        stroke(image)
+    return image
+
+
+def _line(a, b):
+    return lambda im: cv2.line(im, a, b, (60, 60, 60), 10)
+
+
+@pytest.mark.parametrize(
+    ("strokes", "message", "where_px"),
+    [
+        ([_line((300, 200), (900, 500)), _line((300, 500), (900, 200))], "crosses", (600, 350)),
+        ([_line((300, 360), (900, 360)), _line((600, 360), (600, 600))], "branches", (600, 360)),
+        ([lambda im: cv2.circle(im, (640, 360), 200, (60, 60, 60), 10)], "closed loop", None),
+    ],
+    ids=["crossing", "branch", "loop"],
+)
+def test_path_topology_is_an_error_not_a_guess(strokes, message, where_px) -> None:
+    camera = make_camera("1.5m-down")
+    with pytest.raises(PathDetectionError, match=message) as err:
+        detect_path(_tape_image(strokes), camera)
+    if where_px is not None:  # the junction is reported where it is, in full-frame pixels
+        got = [float(v) for v in re.findall(r"\((\d+), (\d+)\)", str(err.value))[0]]
+        assert math.dist(got, where_px) < 15.0, str(err.value)
+
+
+@pytest.mark.parametrize(
+    "points",
+    [
+        [(20, 30), (180, 30)],
+        [(20, 20), (170, 120)],
+        [(20 + t, 100 + 60 * math.sin(t / 25)) for t in range(0, 161, 4)],
+        [(100 + 70 * math.cos(t / 20), 100 + 70 * math.sin(t / 20)) for t in range(0, 81, 2)],
+    ],
+    ids=["horizontal", "diagonal", "wave", "arc"],
+)
+def test_order_branches_walks_a_curve_end_to_end(points) -> None:
+    # smooth strokes: thinning leaves one junction-free branch (sharp corners grow spurs)
+    canvas = np.zeros((200, 200), np.uint8)
+    cv2.polylines(canvas, [np.round(points).astype(np.int32)], False, 255, 7)
+    skel = thin(canvas)
+    assert np.count_nonzero(crossing_numbers(skel) >= 3) == 0
+    (branch,) = order_branches(skel)
+    route = branch.route_xy
+    steps = np.abs(np.diff(route, axis=0)).max(axis=1)
+    assert np.all(steps == 1)  # 8-connected, no jumps and no repeats
+    assert len(np.unique(route, axis=0)) == len(route)
+    assert not branch.closed
+    # the route runs from one end of the drawn stroke to the other and covers the branch
+    a, b = route[0], route[-1]
+    if math.dist(a, points[0]) > math.dist(b, points[0]):
+        a, b = b, a
+    assert math.dist(a, points[0]) < 6 and math.dist(b, points[-1]) < 6
+    gap = np.min(np.linalg.norm(branch.pixels_xy[:, None] - route[None], axis=2), axis=1)
+    assert gap.max() <= 1.0
+
+
+def test_order_branches_reports_a_closed_loop() -> None:
+    canvas = np.zeros((200, 200), np.uint8)
+    cv2.circle(canvas, (100, 100), 60, 255, 7)
+    (branch,) = order_branches(thin(canvas))
+    assert branch.closed

@@ -36,7 +36,7 @@ import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
 from wmrtrack.calibration.camera import CameraModel
-from wmrtrack.vision.skeleton import crossing_numbers, thin
+from wmrtrack.vision.skeleton import crossing_numbers, order_branches, thin
 
 
 class PathDetectionError(ValueError):
@@ -201,65 +201,40 @@ def robot_exclusion_px(
 
 
 # ------------------------------------------------------------------------------ topology
-_NEIGHBOURS = ((-1, 0), (0, -1), (0, 1), (1, 0), (-1, -1), (-1, 1), (1, -1), (1, 1))
-
-
-def _order_branch(ys: np.ndarray, xs: np.ndarray, index_img: np.ndarray) -> tuple[np.ndarray, bool]:
-    """Walk a branch's pixels end to end; (ordered (n, 2) as (x, y), is_closed_loop).
-
-    ``index_img`` holds each branch pixel's position in (ys, xs) and −1 elsewhere, padded by
-    one pixel so neighbour look-ups never leave it.
-    """
-    n = len(ys)
-    index_img[ys + 1, xs + 1] = np.arange(n)
-    nb = np.stack([index_img[ys + 1 + dy, xs + 1 + dx] for dy, dx in _NEIGHBOURS], axis=1)
-    index_img[ys + 1, xs + 1] = -1
-    degree = np.count_nonzero(nb >= 0, axis=1)
-    nbrs = [[j for j in row if j >= 0] for row in nb.tolist()]  # 4-neighbours come first
-    ends = np.nonzero(degree <= 1)[0]
-    start = int(ends[0]) if len(ends) else 0
-    visited = [False] * n
-    order = [start]
-    visited[start] = True
-    cur = start
-    while True:
-        nxt = next((j for j in nbrs[cur] if not visited[j]), None)
-        if nxt is None:
-            break
-        visited[nxt] = True
-        order.append(nxt)
-        cur = nxt
-    closed = len(ends) == 0 and len(order) > 8 and start in nbrs[cur]
-    o = np.asarray(order)
-    return np.column_stack([xs[o], ys[o]]).astype(np.float64), closed
-
-
 def _skeleton_chains(mask: np.ndarray, scale: float, spur_px: float) -> list[np.ndarray]:
     """Simple chains of the skeleton of ``mask`` (made at ``scale``), in full-scale pixels."""
+    # the tape covers a small part of the view: all of the topology runs on the mask's
+    # bounding box (plus a margin, so the dilations below are not clipped), which thinning
+    # cannot leave, and is the same as on the whole image
+    x0, y0, bw, bh = cv2.boundingRect(mask)
+    margin = 3
+    x0, y0 = max(0, x0 - margin), max(0, y0 - margin)
+    x1 = min(mask.shape[1], x0 + bw + 2 * margin)
+    y1 = min(mask.shape[0], y0 + bh + 2 * margin)
+    chains = _crop_chains(np.ascontiguousarray(mask[y0:y1, x0:x1]), scale, spur_px, (x0, y0))
+    return [(pix + (x0, y0) + 0.5) / scale - 0.5 for pix in chains]
+
+
+def _crop_chains(
+    mask: np.ndarray, scale: float, spur_px: float, origin: tuple[int, int]
+) -> list[np.ndarray]:
+    """Simple chains of the skeleton of ``mask`` (cut out at ``origin``), in its own pixels."""
     skel = thin(mask)
     for _ in range(4):
         cn = crossing_numbers(skel)
         junction = (cn >= 3).astype(np.uint8)
         junction_zone = cv2.dilate(junction, np.ones((3, 3), np.uint8))
         branches = skel & (1 - junction_zone)
-        n_lab, labels = cv2.connectedComponents(branches, connectivity=8)
         touching = cv2.dilate(junction_zone, np.ones((3, 3), np.uint8))
         chains = []
         spurs = []
-        ys_all, xs_all = np.nonzero(branches)
-        labs = labels[ys_all, xs_all]
-        by_label = np.argsort(labs, kind="stable")
-        bounds = np.searchsorted(labs[by_label], np.arange(1, n_lab + 1))
-        index_img = np.full((skel.shape[0] + 2, skel.shape[1] + 2), -1, dtype=np.int64)
-        for lab in range(1, n_lab):
-            sel = by_label[bounds[lab - 1] : bounds[lab]]
-            ys, xs = ys_all[sel], xs_all[sel]
-            pix, closed = _order_branch(ys, xs, index_img)
-            if closed:
+        for branch in order_branches(branches):
+            if branch.closed:
                 raise PathDetectionError("the tape forms a closed loop; the path must be open")
+            pix = branch.route_xy
             ends_at_junction = [bool(touching[int(pix[k, 1]), int(pix[k, 0])]) for k in (0, -1)]
-            if sum(ends_at_junction) == 1 and len(pix) < spur_px:
-                spurs.append(lab)
+            if sum(ends_at_junction) == 1 and len(branch.pixels_xy) < spur_px:
+                spurs.append(branch)
             else:
                 chains.append((pix, ends_at_junction))
         if cv2.countNonZero(junction) == 0:
@@ -268,16 +243,16 @@ def _skeleton_chains(mask: np.ndarray, scale: float, spur_px: float) -> list[np.
             y, x = np.argwhere(junction)[0]
             raise PathDetectionError(
                 "the tape branches or crosses itself near pixel "
-                f"({x / scale:.0f}, {y / scale:.0f}); an open path without crossings is needed"
+                f"({(x + origin[0]) / scale:.0f}, {(y + origin[1]) / scale:.0f}); "
+                "an open path without crossings is needed"
             )
-        for lab in spurs:
-            skel[labels == lab] = 0
+        for spur in spurs:
+            skel[spur.pixels_xy[:, 1], spur.pixels_xy[:, 0]] = 0
         # a junction whose spur is gone is a line again: thin once more and re-split
         skel = thin(skel)
     else:
         raise PathDetectionError("the tape's skeleton does not simplify to a path")
-    # back to full-resolution pixel centres
-    return [(pix + 0.5) / scale - 0.5 for pix, _ in chains]
+    return [pix for pix, _ in chains]
 
 
 # ------------------------------------------------------------------------------ measurement

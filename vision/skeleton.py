@@ -8,11 +8,14 @@ image-wide OpenCV calls (cv2.ximgproc, which has a thinning, is not in the headl
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import cv2
 import numpy as np
 
 # neighbour weights: P2 (N) = 1, P3 (NE) = 2, P4 (E) = 4, ... P9 (NW) = 128, clockwise
 _CODE_KERNEL = np.array([[128, 1, 2], [64, 0, 4], [32, 16, 8]], dtype=np.float32)
+_COUNT_KERNEL = np.array([[1, 1, 1], [1, 0, 1], [1, 1, 1]], dtype=np.float32)
 _MAX_PASSES = 200
 
 
@@ -70,3 +73,53 @@ def thin(mask: np.ndarray) -> np.ndarray:
 def crossing_numbers(skeleton01: np.ndarray) -> np.ndarray:
     """Crossing number of every skeleton pixel (1: end, 2: line, ≥ 3: junction), 0 off it."""
     return cv2.LUT(neighbour_codes(skeleton01), _CROSSING) * skeleton01
+
+
+@dataclass(frozen=True)
+class Branch:
+    """One junction-free piece of a skeleton.
+
+    ``route_xy`` (n, 2) pixel (x, y) from one end to the other; ``pixels_xy`` (m, 2) every
+    pixel of the branch (m ≥ n: staircase corners are not on the route); ``closed`` whether
+    it is a loop.
+    """
+
+    route_xy: np.ndarray
+    pixels_xy: np.ndarray
+    closed: bool
+
+
+def order_branches(branches01: np.ndarray) -> list[Branch]:
+    """Every 8-connected branch of a junction-free 0/1 skeleton, ordered end to end.
+
+    A one-pixel-wide open curve's outer border, as ``cv2.findContours`` traces it, runs
+    from one end pixel along one side to the other end and back along the other side; the
+    stretch from the end first in raster order to the next end is the branch in order,
+    found without any Python per pixel. A branch without an end pixel (one with at most one
+    8-neighbour) that has more than 8 pixels is a closed loop.
+    """
+    contours, _ = cv2.findContours(branches01, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    if not contours:
+        return []
+    w = branches01.shape[1]
+    # 8-neighbour count of every pixel (the centre weight removes the pixel itself)
+    count = cv2.filter2D(branches01, cv2.CV_8U, _COUNT_KERNEL, borderType=cv2.BORDER_CONSTANT)
+    out = []
+    for c in contours:
+        xy = c.reshape(-1, 2)
+        raster = xy[:, 1] * w + xy[:, 0]
+        pixels_raster, first_seen = np.unique(raster, return_index=True)
+        pixels_xy = xy[first_seen]
+        ends = np.nonzero(count[xy[:, 1], xy[:, 0]] <= 1)[0]
+        if len(ends) == 0:
+            out.append(Branch(xy.astype(np.float64), pixels_xy, len(pixels_raster) > 8))
+            continue
+        start = int(ends[np.argmin(raster[ends])])
+        rolled = np.roll(xy, -start, axis=0)
+        later = (ends - start) % len(xy)
+        later = later[later > 0]
+        stop = int(later.min()) if len(later) else len(xy) // 2
+        out.append(Branch(rolled[: stop + 1].astype(np.float64), pixels_xy, False))
+    # the order of the branches' first pixels in raster order, as connected components
+    firsts = [int(np.min(b.pixels_xy[:, 1] * w + b.pixels_xy[:, 0])) for b in out]
+    return [out[k] for k in np.argsort(firsts, kind="stable")]
