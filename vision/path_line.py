@@ -117,6 +117,8 @@ class PathLine:
 _BG_SCALE = 4  # the floor-brightness estimate is computed at 1/4 resolution
 _END_FIT_WIDTHS = 8.0  # tape widths of centreline the end's parabola is fitted to
 _END_TRIM_WIDTHS = 0.75  # the tip's centres lean towards a corner: this much is dropped
+_MAP_COLS = 1024  # samples per row of a cv2.remap map
+_COARSE_PROFILE_EVERY = 5  # the profile that places the measuring one takes every 5th sample
 
 
 @dataclass(frozen=True)
@@ -316,8 +318,14 @@ class _Sampler:
         ok = np.all(np.isfinite(px), axis=1)
         ok &= (px[:, 0] >= 0) & (px[:, 0] <= w - 1) & (px[:, 1] >= 0) & (px[:, 1] <= h - 1)
         px = np.where(ok[:, None], px, 0.0).astype(np.float32)
-        mx = px[:, 0].reshape(-1, 1)
-        my = px[:, 1].reshape(-1, 1)
+        # cv2.remap takes maps of fewer than 32767 rows and columns: lay the samples out in
+        # rows of _MAP_COLS (padded), since a long path's profiles hold 10⁴–10⁵ samples
+        n = len(px)
+        rows = max(1, -(-n // _MAP_COLS))
+        grid = np.zeros((rows * _MAP_COLS, 2), np.float32)
+        grid[:n] = px
+        mx = grid[:, 0].reshape(rows, _MAP_COLS)
+        my = grid[:, 1].reshape(rows, _MAP_COLS)
         sig = cv2.remap(
             self.planes.signal, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
         )
@@ -331,33 +339,59 @@ class _Sampler:
         use = cv2.remap(
             self.usable, mx, my, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0
         )
-        out = vals.reshape(-1).astype(np.float64)
-        out[~ok | (use.reshape(-1) == 0)] = np.nan
+        out = vals.reshape(-1)[:n].astype(np.float64)
+        out[~ok | (use.reshape(-1)[:n] == 0)] = np.nan
         return out
 
 
 def _centre_profile(
     sampler: _Sampler, points: np.ndarray, width_m: float, floor_level: float
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Recentre each point on the tape: (centres (n,2), widths (n,), valid (n,))."""
+    """Recentre each point on the tape: (centres (n,2), widths (n,), valid (n,)).
+
+    The centre is the centroid of the tape's darkness profiled across the tape, ±1.5 tape
+    widths. Measured from the skeleton alone it is ~0.05 mm worse on average: the
+    skeleton's direction, from pixels of the reduced image, is off by degrees and the
+    profile must run square to the tape. So a profile five times coarser first moves the
+    points onto the tape, and the full profile is taken there, square to the direction of
+    the moved points (a second full-density profile gave the same, at 1.7× the cost).
+    """
     step = min(1e-3, width_m / 20.0)
     half = 1.5 * width_m
     offs = np.arange(-half, half + 1e-12, step)
-    normals = _tangents(points) @ np.array([[0.0, 1.0], [-1.0, 0.0]])  # tangent rotated +90°
+    coarse = offs[::_COARSE_PROFILE_EVERY]
+    normals = _normals(points)
+    shift, valid = _centroid(
+        sampler.profiles(points, normals, coarse), coarse, floor_level, width_m
+    )
+    points = points + shift[:, None] * normals
+    normals = _normals(points)
     prof = sampler.profiles(points, normals, offs)
-    valid = np.all(np.isfinite(prof), axis=1)
+    shift, valid = _centroid(prof, offs, floor_level, width_m)
     prof = np.nan_to_num(prof, nan=0.0)
+    peak = prof.max(axis=1)
+    width = step * np.sum(prof, axis=1) / np.maximum(peak, 1e-6)
+    return points + shift[:, None] * normals, width, valid
+
+
+def _normals(points: np.ndarray) -> np.ndarray:
+    """Unit normals (n, 2) of a polyline: its tangents rotated +90°."""
+    return _tangents(points) @ np.array([[0.0, 1.0], [-1.0, 0.0]])
+
+
+def _centroid(
+    prof: np.ndarray, offs: np.ndarray, floor_level: float, width_m: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Centroid offsets (n,) of profiles (n, k) sampled at ``offs`` (0 where not valid)."""
+    valid = np.all(np.isfinite(prof), axis=1)
     # noise on the floor on both sides would pull the centroid nowhere on average, but a
     # floor threshold keeps far-off specks from adding variance
-    weight = np.clip(prof - floor_level, 0.0, None)
+    weight = np.clip(np.nan_to_num(prof, nan=0.0) - floor_level, 0.0, None)
     mass = weight.sum(axis=1)
     with np.errstate(divide="ignore", invalid="ignore"):
         shift = (weight * offs).sum(axis=1) / mass
-    peak = prof.max(axis=1)
-    width = step * np.sum(prof, axis=1) / np.maximum(peak, 1e-6)
     valid &= (mass > 0) & np.isfinite(shift) & (np.abs(shift) < 0.6 * width_m)
-    centres = points + np.nan_to_num(shift)[:, None] * normals
-    return centres, width, valid
+    return np.where(valid, shift, 0.0), valid
 
 
 def _smooth(points: np.ndarray, sigma_samples: float) -> np.ndarray:
@@ -396,11 +430,8 @@ def _measure_chain(
         return [], []
     pts = _smooth(pts, 2.0)
     floor_level = 0.15 * tape.contrast
-    widths: list[float] = []
-    valid = np.ones(len(pts), dtype=bool)
-    for _ in range(2):
-        centres, width, valid = _centre_profile(sampler, pts, tape.width_m, floor_level)
-        pts = np.where(valid[:, None], centres, pts)
+    centres, width, valid = _centre_profile(sampler, pts, tape.width_m, floor_level)
+    pts = np.where(valid[:, None], centres, pts)
     widths = list(width[valid])
     pieces = []
     run_start = None
