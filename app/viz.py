@@ -9,6 +9,8 @@ Entity tree (stable, so a saved viewer layout keeps working):
 
 from __future__ import annotations
 
+import os
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -64,8 +66,7 @@ def open_recording(
     rec = rr.RecordingStream(APP_ID, recording_id=recording_id)
     bp = blueprint(with_camera)
     sinks: list = []
-    if spawn:
-        rec.spawn(connect=False)  # start a viewer; the gRPC sink below connects to it
+    if spawn and _spawn_viewer(rec):
         sinks.append(rr.GrpcSink())
     elif connect_url:
         sinks.append(rr.GrpcSink(connect_url))
@@ -76,6 +77,25 @@ def open_recording(
     for entity, (_, _, colour) in SERIES.items():
         rec.log(entity, rr.SeriesLines(colors=[colour], names=entity.split("/")[-1]), static=True)
     return rec
+
+
+def _spawn_viewer(rec: rr.RecordingStream) -> bool:
+    """Start a rerun viewer; on failure say why on one line and go on without it (the run
+    and its recording.rrd matter more than the live view)."""
+    # rerun-sdk installs the viewer next to this interpreter; a venv used by absolute path
+    # without being activated does not have that folder on PATH
+    bin_dir = str(Path(sys.executable).parent)
+    if bin_dir not in os.environ.get("PATH", "").split(os.pathsep):
+        os.environ["PATH"] = bin_dir + os.pathsep + os.environ.get("PATH", "")
+    try:
+        rec.spawn(connect=False)  # start a viewer; the gRPC sink connects to it
+    except RuntimeError as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        print(
+            f"wmrtrack: no live viewer ({first}); recording.rrd is still written", file=sys.stderr
+        )
+        return False
+    return True
 
 
 def log_path(rec: rr.RecordingStream, path_xy_m: np.ndarray, entity: str = "floor/path") -> None:
@@ -157,5 +177,11 @@ def log_image_path(rec: rr.RecordingStream, path_px: np.ndarray, scale: float = 
 
 
 def close(rec: rr.RecordingStream) -> None:
-    rec.flush()
+    """Flush everything to the sinks. A live viewer that went away (or never came up: no
+    display) must not cost the run its ending; the file sink is flushed regardless."""
+    try:
+        rec.flush(timeout_sec=2.0)
+    except RuntimeError as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        print(f"wmrtrack: live viewer unreachable ({first})", file=sys.stderr)
     rec.disconnect()

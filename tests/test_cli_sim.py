@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -130,3 +131,33 @@ def test_malformed_scenario_file(tmp_path: Path) -> None:
     )
     proc = _wmrtrack("sim", "--out", str(tmp_path / "o"), "--quiet", "--scenario", str(sc))
     assert proc.returncode == 2 and "unknown segment keys" in proc.stderr
+
+
+def test_viewer_that_cannot_open_costs_only_a_warning(tmp_path: Path) -> None:
+    """--viewer with no display: the viewer process dies; the run and its recording go on."""
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "wmrtrack.app.cli",
+            "sim",
+            "--camera",
+            "none",
+            "--seconds",
+            "0.5",
+            "--viewer",
+            "--quiet",
+            "--no-plots",
+            "--out",
+            str(tmp_path),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=env,
+    )
+    assert proc.returncode == 0
+    assert "Traceback" not in proc.stderr
+    assert json.loads((tmp_path / "summary.json").read_text())["sim_time_s"] >= 0.5
+    assert (tmp_path / "recording.rrd").stat().st_size > 1000
