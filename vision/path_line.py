@@ -133,6 +133,7 @@ class _Planes:
     signal: np.ndarray
     background: np.ndarray
     dark: bool
+    half: np.ndarray | None = None  # signal at exactly half size (INTER_AREA), if made
 
 
 def _strength(signal: np.ndarray, background: np.ndarray, dark: bool) -> np.ndarray:
@@ -146,11 +147,18 @@ def _planes(image: np.ndarray, tape: TapeSpec, tape_px: float) -> _Planes:
         diff = img.astype(np.float32) - np.asarray(tape.color_bgr, np.float32)
         # tape pixels are *close* to the tape colour: small signal, like a dark tape
         signal = np.sqrt(np.sum(diff * diff, axis=2))
-        return _Planes(signal, _background(signal, tape_px, erase_dark=True), dark=True)
-    gray = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
-    signal = gray.astype(np.float32)
-    dark = tape.polarity == "dark"
-    return _Planes(signal, _background(signal, tape_px, erase_dark=dark), dark)
+        dark = True
+    else:
+        gray = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+        signal = gray.astype(np.float32)
+        dark = tape.polarity == "dark"
+    h, w = signal.shape
+    if h % _BG_SCALE or w % _BG_SCALE:
+        return _Planes(signal, _background(signal, tape_px, erase_dark=dark), dark)
+    # area averaging by 2 twice is averaging by 4 (to float rounding), and the half-size
+    # image is the one the topology works on: one full-size pass instead of two
+    half = cv2.resize(signal, (w // 2, h // 2), interpolation=cv2.INTER_AREA)
+    return _Planes(signal, _background(half, tape_px / 2, erase_dark=dark, scale=2), dark, half)
 
 
 def tape_strength(image: np.ndarray, tape: TapeSpec, tape_px: float) -> np.ndarray:
@@ -165,13 +173,15 @@ def tape_strength(image: np.ndarray, tape: TapeSpec, tape_px: float) -> np.ndarr
     return _strength(planes.signal, bg, planes.dark).astype(np.float32)
 
 
-def _background(g: np.ndarray, tape_px: float, erase_dark: bool) -> np.ndarray:
-    """Floor level with tape-sized features removed, at 1/_BG_SCALE resolution."""
+def _background(g: np.ndarray, tape_px: float, erase_dark: bool, scale: int = 1) -> np.ndarray:
+    """Floor level with tape-sized features removed, at 1/_BG_SCALE of full resolution.
+
+    ``g`` is the signal at 1/``scale`` of full resolution, ``tape_px`` in its pixels.
+    """
     h, w = g.shape[:2]
-    small = cv2.resize(
-        g, (max(1, w // _BG_SCALE), max(1, h // _BG_SCALE)), interpolation=cv2.INTER_AREA
-    )
-    k = 2 * math.ceil(0.75 * tape_px / _BG_SCALE) + 3
+    f = _BG_SCALE // scale
+    small = cv2.resize(g, (max(1, w // f), max(1, h // f)), interpolation=cv2.INTER_AREA)
+    k = 2 * math.ceil(0.75 * tape_px * scale / _BG_SCALE) + 3
     kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (k, k))
     op = cv2.MORPH_CLOSE if erase_dark else cv2.MORPH_OPEN
     small = cv2.morphologyEx(small, op, kernel)
@@ -274,10 +284,21 @@ def _tangents(points: np.ndarray) -> np.ndarray:
     return d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
 
 
+def _maps(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Zeroed float32 x and y maps for cv2.remap with room for ``n`` samples.
+
+    cv2.remap takes maps of fewer than 32767 rows and columns, and a long path's profiles
+    hold 10⁴–10⁵ samples: they are laid out in rows of _MAP_COLS, the last one padded.
+    """
+    rows = max(1, -(-n // _MAP_COLS))
+    return np.zeros((rows, _MAP_COLS), np.float32), np.zeros((rows, _MAP_COLS), np.float32)
+
+
 class _Sampler:
     """Samples the tape-strength image at floor points (z = 0), NaN where not usable."""
 
-    def __init__(self, camera: CameraModel, planes: _Planes, usable: np.ndarray) -> None:
+    def __init__(self, camera: CameraModel, planes: _Planes, usable: np.ndarray | None) -> None:
+        """``usable`` 0 where the tape is not to be looked for; None: usable everywhere."""
         self.camera = camera
         self.planes = planes
         self.usable = usable
@@ -287,7 +308,11 @@ class _Sampler:
         shape = floor_xy.shape[:-1]
         flat = floor_xy.reshape(-1, 2)
         px = self.camera.project(np.column_stack([flat, np.zeros(len(flat))]))
-        return self._at_px(px).reshape(shape)
+        finite = np.all(np.isfinite(px), axis=1)
+        mx, my = _maps(len(px))
+        mx.reshape(-1)[: len(px)] = np.where(finite, px[:, 0], 0.0)
+        my.reshape(-1)[: len(px)] = np.where(finite, px[:, 1], 0.0)
+        return self._at_maps(mx, my, finite).reshape(shape)
 
     def profiles(self, centres: np.ndarray, dirs: np.ndarray, offsets: np.ndarray) -> np.ndarray:
         """Values at centres[i] + offsets[j]·dirs[i], (n, k).
@@ -295,37 +320,36 @@ class _Sampler:
         Only the two ends and the middle of each profile go through the camera model; the
         pixels between follow the quadratic through those three. Over a few centimetres
         perspective and distortion bend a line by far less than 0.01 px, and this is ~20×
-        cheaper than projecting every sample.
+        cheaper than projecting every sample. The samples' pixels are laid out directly in
+        float32, the precision cv2.remap reads them in.
         """
         a = float(np.max(np.abs(offsets)))
-        n = len(centres)
+        n, k = len(centres), len(offsets)
         three = np.concatenate([centres - a * dirs, centres, centres + a * dirs])
         px = self.camera.project(np.column_stack([three, np.zeros(3 * n)]))
+        finite = np.all(np.isfinite(px.reshape(3, n, 2)), axis=(0, 2))
+        px[~np.tile(finite, 3)] = 0.0
         lo, mid, hi = px[:n], px[n : 2 * n], px[2 * n :]
-        u = offsets / a  # in [-1, 1]
         # quadratic through (−1, lo), (0, mid), (1, hi)
-        c1 = 0.5 * (hi - lo)
-        c2 = 0.5 * (hi + lo) - mid
-        grid = (
-            mid[:, None, :]
-            + u[None, :, None] * c1[:, None, :]
-            + (u**2)[None, :, None] * (c2[:, None, :])
-        )
-        return self._at_px(grid.reshape(-1, 2)).reshape(n, len(offsets))
+        c1 = (0.5 * (hi - lo)).astype(np.float32)
+        c2 = (0.5 * (hi + lo) - mid).astype(np.float32)
+        mid = mid.astype(np.float32)
+        u = (offsets / a).astype(np.float32)  # in [-1, 1]
+        u2 = u * u
+        mx, my = _maps(n * k)
+        for axis, m in ((0, mx), (1, my)):
+            grid = m.reshape(-1)[: n * k].reshape(n, k)
+            np.multiply(u[None, :], c1[:, axis, None], out=grid)
+            grid += u2[None, :] * c2[:, axis, None]
+            grid += mid[:, axis, None]
+        return self._at_maps(mx, my, np.repeat(finite, k)).reshape(n, k)
 
-    def _at_px(self, px: np.ndarray) -> np.ndarray:
+    def _at_maps(self, mx: np.ndarray, my: np.ndarray, finite: np.ndarray) -> np.ndarray:
+        """Values at the pixels of maps from :func:`_maps` (the first len(finite) count)."""
+        n = len(finite)
         h, w = self.planes.signal.shape
-        ok = np.all(np.isfinite(px), axis=1)
-        ok &= (px[:, 0] >= 0) & (px[:, 0] <= w - 1) & (px[:, 1] >= 0) & (px[:, 1] <= h - 1)
-        px = np.where(ok[:, None], px, 0.0).astype(np.float32)
-        # cv2.remap takes maps of fewer than 32767 rows and columns: lay the samples out in
-        # rows of _MAP_COLS (padded), since a long path's profiles hold 10⁴–10⁵ samples
-        n = len(px)
-        rows = max(1, -(-n // _MAP_COLS))
-        grid = np.zeros((rows * _MAP_COLS, 2), np.float32)
-        grid[:n] = px
-        mx = grid[:, 0].reshape(rows, _MAP_COLS)
-        my = grid[:, 1].reshape(rows, _MAP_COLS)
+        x, y = mx.reshape(-1)[:n], my.reshape(-1)[:n]
+        ok = finite & (x >= 0) & (x <= w - 1) & (y >= 0) & (y <= h - 1)
         sig = cv2.remap(
             self.planes.signal, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
         )
@@ -336,11 +360,18 @@ class _Sampler:
             self.planes.background, bmx, bmy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
         )
         vals = _strength(sig, bg, self.planes.dark)
-        use = cv2.remap(
-            self.usable, mx, my, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0
-        )
         out = vals.reshape(-1)[:n].astype(np.float64)
-        out[~ok | (use.reshape(-1)[:n] == 0)] = np.nan
+        if self.usable is not None:
+            use = cv2.remap(
+                self.usable,
+                mx,
+                my,
+                cv2.INTER_NEAREST,
+                borderMode=cv2.BORDER_CONSTANT,
+                borderValue=0,
+            )
+            ok &= use.reshape(-1)[:n] != 0
+        out[~ok] = np.nan
         return out
 
 
@@ -414,14 +445,10 @@ class _Chain:
 
 
 def _measure_chain(
-    sampler: _Sampler,
-    pixels: np.ndarray,
-    camera: CameraModel,
-    tape: TapeSpec,
-    settings: PathSettings,
+    sampler: _Sampler, floor: np.ndarray, tape: TapeSpec, settings: PathSettings
 ) -> tuple[list[np.ndarray], list[float]]:
-    """Floor centreline pieces of one skeleton chain (split where the tape is not seen)."""
-    floor = camera.intersect_plane(pixels, 0.0)[:, :2]
+    """Floor centreline pieces of one skeleton chain, its pixels on the floor (n, 2) [m]
+    (split where the tape is not seen)."""
     floor = floor[np.all(np.isfinite(floor), axis=1)]
     if len(floor) < 2:
         return [], []
@@ -576,20 +603,29 @@ def detect_path(
     # the mask only feeds the topology, so it is made at the topology's resolution
     scale = settings.topology_scale
     size_small = (max(1, round(w * scale)), max(1, round(h * scale)))
-    sig_small = cv2.resize(planes.signal, size_small, interpolation=cv2.INTER_AREA)
+    halved = planes.half is not None and size_small == planes.half.shape[::-1]
+    if halved:
+        sig_small = planes.half
+        use_small = usable[::2, ::2]  # what INTER_NEAREST picks at exactly half size
+    else:
+        sig_small = cv2.resize(planes.signal, size_small, interpolation=cv2.INTER_AREA)
+        use_small = cv2.resize(usable, size_small, interpolation=cv2.INTER_NEAREST)
     bg_small = cv2.resize(planes.background, size_small, interpolation=cv2.INTER_LINEAR)
-    use_small = cv2.resize(usable, size_small, interpolation=cv2.INTER_NEAREST)
     strength_small = _strength(sig_small, bg_small, planes.dark)
     mask = ((strength_small >= tape.contrast) & (use_small > 0)).astype(np.uint8)
     if cv2.countNonZero(mask) == 0:
         raise PathDetectionError("no tape found in the image")
     spur_px = max(6.0, 3.0 * tape_px * scale)
     chains_px = _skeleton_chains(mask, scale, spur_px)
-    sampler = _Sampler(camera, planes, usable)
+    sampler = _Sampler(camera, planes, usable if exclude_px else None)
     pieces: list[np.ndarray] = []
     widths: list[float] = []
-    for pix in chains_px:
-        got, wds = _measure_chain(sampler, pix, camera, tape, settings)
+    # one pixel-to-floor solve for all chains: its Newton iteration costs per call, and
+    # each point's result does not depend on the others in the batch
+    floor_all = camera.intersect_plane(np.vstack(chains_px), 0.0)[:, :2]
+    splits = np.cumsum([len(pix) for pix in chains_px])[:-1]
+    for floor in np.split(floor_all, splits):
+        got, wds = _measure_chain(sampler, floor, tape, settings)
         pieces.extend(got)
         widths.extend(wds)
     lengths = [float(np.sum(np.linalg.norm(np.diff(p, axis=0), axis=1))) for p in pieces]
