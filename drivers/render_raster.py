@@ -138,6 +138,46 @@ class Rasteriser:
         xy = self._subdivide(xy)
         return cam.distort_normalised(xy)
 
+    def outlines_px(self, polygons: Sequence[np.ndarray]) -> list[np.ndarray | None]:
+        """:meth:`outline_px` of many polygons (each (M_i, 3)), the same numbers, batched.
+
+        A frame's robot is ~100 small polygons (more with motion blur) and the per-call
+        overhead of a dozen numpy operations was most of its cost: the polygons that need
+        no clipping, nearly all of them, are transformed, subdivided and distorted in one
+        go; the rest take the one-by-one path.
+        """
+        if not polygons:
+            return []
+        cam = self.camera
+        sizes = np.array([len(p) for p in polygons])
+        starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+        pts = np.concatenate([np.asarray(p, dtype=np.float64) for p in polygons])
+        pts = pts @ cam.rotation.T + cam.tvec
+        with np.errstate(divide="ignore", invalid="ignore"):
+            xy = pts[:, :2] / pts[:, 2:3]
+        lo, hi = self._lo, self._hi
+        ok = (pts[:, 2] >= self.near_m) & np.all((xy >= lo) & (xy <= hi), axis=1)
+        simple = np.logical_and.reduceat(ok, starts) & (sizes >= 3)
+        out: list[np.ndarray | None] = [None] * len(polygons)
+        for i in np.nonzero(~simple)[0]:
+            out[i] = self.outline_px(polygons[i])
+        if not simple.any():
+            return out
+        idx = np.nonzero(simple)[0]
+        take = np.repeat(simple, sizes)
+        xy = xy[take]
+        sub_sizes = sizes[idx]
+        nxt = xy[_next_index(sub_sizes)]
+        n = np.maximum(1, np.ceil(np.linalg.norm(nxt - xy, axis=1) / self._step)).astype(int)
+        start = np.repeat(xy, n, axis=0)
+        delta = np.repeat((nxt - xy) / n[:, None], n, axis=0)
+        frac = np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)
+        px = cam.distort_normalised(start + frac[:, None] * delta)
+        per_poly = np.add.reduceat(n, np.concatenate([[0], np.cumsum(sub_sizes)[:-1]]))
+        for i, piece in zip(idx, np.split(px, np.cumsum(per_poly)[:-1]), strict=True):
+            out[i] = piece
+        return out
+
     def _subdivide(self, xy: np.ndarray) -> np.ndarray:
         nxt = _next(xy)
         n = np.maximum(1, np.ceil(np.linalg.norm(nxt - xy, axis=1) / self._step)).astype(int)
@@ -155,6 +195,22 @@ class Rasteriser:
         fine = (outline_px - np.asarray(origin_px, dtype=np.float64) + 0.5) * ss - 0.5
         fine = _inset(fine, _INSET_FINE_PX)
         return np.round(fine * (1 << _SHIFT)).astype(np.int32)
+
+    def fine_outlines(
+        self, outlines_px: Sequence[np.ndarray], origin_px: tuple[int, int]
+    ) -> list[np.ndarray]:
+        """:meth:`fine_outline` of many outlines, the same numbers, batched."""
+        if not outlines_px:
+            return []
+        sizes = np.array([len(o) for o in outlines_px])
+        ss = self.supersample
+        fine = (np.concatenate(outlines_px) - np.asarray(origin_px, dtype=np.float64) + 0.5) * ss
+        fine -= 0.5
+        inset = _inset_many(fine, sizes, _INSET_FINE_PX)
+        if inset is None:  # a polygon with a repeated vertex: the one-by-one path drops it
+            return [self.fine_outline(o, origin_px) for o in outlines_px]
+        fixed = np.round(inset * (1 << _SHIFT)).astype(np.int32)
+        return np.split(fixed, np.cumsum(sizes)[:-1])
 
     def draw(
         self,
@@ -240,6 +296,40 @@ def _inset(poly: np.ndarray, d: float) -> np.ndarray:
     if area2 < 0:
         normal = -normal
     prev = _prev(normal)
+    denom = 1.0 + np.sum(normal * prev, axis=1, keepdims=True)
+    # a mitre on a spike would shoot off to infinity; bevel those instead
+    miter = np.where(denom > 0.2, (normal + prev) / np.maximum(denom, 0.2), normal)
+    return poly + d * miter
+
+
+def _next_index(sizes: np.ndarray) -> np.ndarray:
+    """Index of each vertex's successor in concatenated closed polygons of ``sizes``."""
+    idx = np.arange(int(sizes.sum())) + 1
+    ends = np.cumsum(sizes)
+    idx[ends - 1] = ends - sizes  # the last vertex of each polygon wraps to its first
+    return idx
+
+
+def _inset_many(poly: np.ndarray, sizes: np.ndarray, d: float) -> np.ndarray | None:
+    """:func:`_inset` of concatenated closed polygons of ``sizes`` (each ≥ 3 vertices).
+
+    None if any polygon has a repeated vertex (which :func:`_inset` drops).
+    """
+    if (sizes < 3).any():
+        return None
+    nxt_i = _next_index(sizes)
+    prev_i = np.empty_like(nxt_i)
+    prev_i[nxt_i] = np.arange(len(nxt_i))
+    nxt = poly[nxt_i]
+    edge = nxt - poly
+    length = np.linalg.norm(edge, axis=1, keepdims=True)
+    if not (length[:, 0] > 1e-9).all():
+        return None
+    normal = np.column_stack([-edge[:, 1], edge[:, 0]]) / length
+    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    area2 = np.add.reduceat(poly[:, 0] * nxt[:, 1] - nxt[:, 0] * poly[:, 1], starts)
+    normal = np.where(np.repeat(area2 < 0, sizes)[:, None], -normal, normal)
+    prev = normal[prev_i]
     denom = 1.0 + np.sum(normal * prev, axis=1, keepdims=True)
     # a mitre on a spike would shoot off to infinity; bevel those instead
     miter = np.where(denom > 0.2, (normal + prev) / np.maximum(denom, 0.2), normal)

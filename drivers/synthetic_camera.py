@@ -415,10 +415,16 @@ class SyntheticScene:
     ) -> None:
         """Paint one object (or its motion-blur copies, averaged) over the albedo."""
         raster = raster or self.raster
+        # every polygon of every sub-pose through the camera in one batch
+        flat = raster.outlines_px([p for polys in polygon_sets for p, _ in polys])
         outlines = []
+        k = 0
         for polys in polygon_sets:
-            outlines.append([(o, c) for p, c in polys if (o := raster.outline_px(p)) is not None])
-        roi = raster.bounds(o for group in outlines for o, _ in group)
+            group = [(o, c) for o, (_, c) in zip(flat[k : k + len(polys)], polys, strict=True)]
+            outlines.append([(o, c) for o, c in group if o is not None])
+            k += len(polys)
+        visible = [o for group in outlines for o, _ in group]
+        roi = raster.bounds([np.concatenate(visible)] if visible else [])
         if roi is None:
             return
         h, w = img.shape[:2]
@@ -430,11 +436,13 @@ class SyntheticScene:
         albedo = self._albedo[y0:y1, x0:x1]
         fine0 = np.repeat(np.repeat(albedo, ss, axis=0), ss, axis=1)
         acc = None
+        fine_all = raster.fine_outlines(visible, (x0, y0))
+        k = 0
         for group in outlines:
             fine = fine0.copy()
-            for o, colour in group:
-                pts = raster.fine_outline(o, (x0, y0))
+            for pts, (_, colour) in zip(fine_all[k : k + len(group)], group, strict=True):
                 cv2.fillPoly(fine, [pts], colour, cv2.LINE_8, 8)
+            k += len(group)
             small = cv2.resize(fine, (x1 - x0, y1 - y0), interpolation=cv2.INTER_AREA)
             if len(outlines) == 1:
                 acc = small
