@@ -49,7 +49,7 @@ from wmrtrack.calibration.boards import BoardSpec, marker_bits
 from wmrtrack.calibration.camera import CameraModel
 from wmrtrack.control.types import Pose, Twist
 from wmrtrack.drivers.interfaces import Frame
-from wmrtrack.drivers.render_raster import Rasteriser, clip_half_plane
+from wmrtrack.drivers.render_raster import Rasteriser, clip_half_plane, upsample
 from wmrtrack.drivers.synthetic_boards import BoardPose, board_polygons, marker_polygons
 from wmrtrack.vision.marker import MarkerSpec  # one definition of the marker, drawn and found
 
@@ -219,6 +219,9 @@ class SyntheticScene:
             self.marker.dictionary, self.marker.marker_id, marker_corners_robot(self.marker)
         )
         marker_bits(self.marker.dictionary, self.marker.marker_id)  # validates id early
+        # all marker polygons as one array, moved to a pose in one call and split
+        self._marker_pts_robot = np.concatenate([p for p, _ in self._marker_polys_robot])
+        self._marker_splits = np.cumsum([len(p) for p, _ in self._marker_polys_robot])[:-1]
 
     # ------------------------------------------------------------- static parts
     def _floor_coordinates(self) -> tuple[np.ndarray, np.ndarray]:
@@ -360,7 +363,8 @@ class SyntheticScene:
             for _, face in sorted(sides, key=lambda s: s[0]):  # back faces first
                 polys.append((face, b.side_bgr))
             polys.append((top, b.top_bgr))
-        polys += [(robot_to_floor(pose, p), c) for p, c in self._marker_polys_robot]
+        moved = np.split(robot_to_floor(pose, self._marker_pts_robot), self._marker_splits)
+        polys += [(p, c) for p, (_, c) in zip(moved, self._marker_polys_robot, strict=True)]
         return polys
 
     def _truth(self, pose: Pose | None, t_s: float) -> FrameTruth:
@@ -434,7 +438,7 @@ class SyntheticScene:
             return
         ss = raster.supersample
         albedo = self._albedo[y0:y1, x0:x1]
-        fine0 = np.repeat(np.repeat(albedo, ss, axis=0), ss, axis=1)
+        fine0 = upsample(albedo, ss)
         acc = None
         fine_all = raster.fine_outlines(visible, (x0, y0))
         k = 0
