@@ -1,4 +1,5 @@
-"""Synthetic camera speed at 1280×720 on one core (target: ≤ 10 ms per clean frame).
+"""Synthetic camera speed at 1280×720 on one core (target: ≤ 10 ms per frame, clean and
+with motion blur).
 
 Run: python benchmarks/bench_renderer.py [--repeats N]
 
@@ -92,9 +93,13 @@ def main() -> None:
     print(f"{'setting':38s} {'ms/frame':>9s} {'x baseline':>11s} {'scene setup s':>14s}")
     for name, ms, ratio, setup in rows:
         print(f"{name:38s} {ms:9.2f} {ratio:11.2f} {setup:14.2f}")
-    clean = rows[0][1]
-    verdict = "meets" if clean <= TARGET_MS else "MISSES"
-    print(f"clean frame {clean:.2f} ms: {verdict} the {TARGET_MS:.0f} ms target")
+    for name, ms, ratio, _ in rows:
+        if name.startswith(("clean", "motion blur")):
+            verdict = "meets" if ms <= TARGET_MS else "MISSES"
+            print(
+                f"{name}: {ms:.2f} ms ({ratio:.2f}x baseline) "
+                f"{verdict} the {TARGET_MS:.0f} ms target"
+            )
 
 
 if __name__ == "__main__":

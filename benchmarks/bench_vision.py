@@ -1,9 +1,10 @@
 """Vision speed and accuracy on synthetic 1280×720 frames, one core.
 
-Run: python benchmarks/bench_vision.py [--repeats N] [--poses N]
+Run: python benchmarks/bench_vision.py [--repeats N] [--speed-poses N] [--poses N]
 
-Speed (targets of issue 4: marker ≤ 4 ms, path ≤ 10 ms per frame): the median time of
-the marker search over the whole frame, the marker search in the tracking window the loop
+Speed (targets of issue 4: marker ≤ 4 ms, path ≤ 10 ms per frame): median and 90th
+percentile over several robot poses along the path (``--speed-poses``) of the marker search
+over the whole frame, the marker search in the tracking window the loop
 uses (roi_around the previous detection), and the path line with the robot masked out; each
 also as a ratio to a baseline of known cost timed in the same run on the same frame, a 5×5
 Gaussian blur of the BGR image (as benchmarks/bench_renderer.py), so a loaded or slower
@@ -88,73 +89,78 @@ def poses_over_view(camera: CameraModel, n: int, seed: int) -> list[Pose]:
     return out
 
 
-def median_ms(fn, repeats: int) -> float:
+def times_ms(fn, repeats: int) -> list[float]:
     fn()  # warm caches
     times = []
     for _ in range(repeats):
         t0 = time.perf_counter()
         fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times) * 1e3
+        times.append((time.perf_counter() - t0) * 1e3)
+    return times
 
 
-def time_setup(setup: str, repeats: int) -> list[tuple[str, float, float]]:
-    """(what, median ms, target ms) on one mild frame of ``setup``, baseline first."""
+def p90(values: list[float]) -> float:
+    return float(np.percentile(values, 90))
+
+
+def time_setup(setup: str, repeats: int, n_poses: int) -> list[tuple[str, float, float, float]]:
+    """(what, median ms, p90 ms, target ms) over ``n_poses`` mild frames, baseline first.
+
+    The robot stands at ``n_poses`` places along the path (it hides a different stretch of
+    tape each time, and the marker is seen at a different place in the view); every pose
+    is timed ``repeats`` times and the median and 90th percentile are over all of them.
+    """
     camera = make_camera(setup)
     path = view_path(camera)
     scene = SyntheticScene(camera, path.points_m, degradation=LEVELS["mild"], seed=3)
-    ref = path.at(0.45 * path.length_m)
-    image, _ = scene.render(Pose(ref.x_m, ref.y_m, ref.heading_rad))
     detector = MarkerDetector(camera)
-    det = detector.detect(image, t_s=0.0)
-    if det is None:
-        return []
-    roi = roi_around(det, camera.image_size)
-    exclude = [robot_exclusion_px(camera, det.centre_m, ROBOT_RADIUS_M, 0.15)]
-    start = (det.pose.x_m, det.pose.y_m)
-    return [
-        (
-            "baseline GaussianBlur",
-            median_ms(lambda: cv2.GaussianBlur(image, (5, 5), 0), repeats),
-            0,
-        ),
-        (
-            "marker, whole frame",
-            median_ms(lambda: detector.detect(image, 0.0), repeats),
-            MARKER_TARGET_MS,
-        ),
-        (
-            "marker, tracking ROI",
-            median_ms(lambda: detector.detect(image, 0.0, roi=roi), repeats),
-            MARKER_TARGET_MS,
-        ),
-        (
-            "path, robot masked",
-            median_ms(
-                lambda: detect_path(image, camera, start_near_xy_m=start, exclude_px=exclude),
-                repeats,
+    per_pose = max(1, repeats // n_poses)
+    base, whole, tracked, line = [], [], [], []
+    for k in range(n_poses):
+        ref = path.at((0.1 + 0.8 * k / max(1, n_poses - 1)) * path.length_m)
+        image, _ = scene.render(Pose(ref.x_m, ref.y_m, ref.heading_rad), t_s=k / 30.0)
+        det = detector.detect(image, t_s=0.0)
+        if det is None:
+            continue
+        roi = roi_around(det, camera.image_size)
+        exclude = [robot_exclusion_px(camera, det.centre_m, ROBOT_RADIUS_M, 0.15)]
+        start = (det.pose.x_m, det.pose.y_m)
+        base += times_ms(lambda im=image: cv2.GaussianBlur(im, (5, 5), 0), per_pose)
+        whole += times_ms(lambda im=image: detector.detect(im, 0.0), per_pose)
+        tracked += times_ms(lambda im=image, r=roi: detector.detect(im, 0.0, roi=r), per_pose)
+        line += times_ms(
+            lambda im=image, s=start, e=exclude: detect_path(
+                im, camera, start_near_xy_m=s, exclude_px=e
             ),
-            PATH_TARGET_MS,
-        ),
-    ]
+            per_pose,
+        )
+    if not base:
+        return []
+    rows = [("baseline GaussianBlur", base, 0.0), ("marker, whole frame", whole, MARKER_TARGET_MS)]
+    rows += [("marker, tracking ROI", tracked, MARKER_TARGET_MS)]
+    rows += [("path, robot masked", line, PATH_TARGET_MS)]
+    return [(name, statistics.median(t), p90(t), target) for name, t, target in rows]
 
 
-def speed_table(repeats: int) -> None:
-    print(f"speed, one core, median of {repeats} (ratio: time / 5x5 GaussianBlur of the frame)")
-    print(f"{'setup':<12}{'what':<22}{'ms':>8}{'ratio':>8}{'target':>8}  ok")
+def speed_table(repeats: int, n_poses: int) -> None:
+    print(
+        f"speed, one core, {n_poses} robot poses per setup, {repeats} timings per row "
+        "(ratio: median / median 5x5 GaussianBlur of the same frames)"
+    )
+    print(f"{'setup':<12}{'what':<22}{'median':>8}{'p90':>8}{'ratio':>8}{'target':>8}  ok")
     for setup in SETUPS:
-        rows = time_setup(setup, repeats)
+        rows = time_setup(setup, repeats, n_poses)
         if not rows:
             print(f"{setup:<12}marker not found: no timing")
             continue
         base = rows[0][1]
-        for k, (name, ms, target) in enumerate(rows):
+        for k, (name, ms, ms90, target) in enumerate(rows):
             label = setup if k == 0 else ""
             if k == 0:
-                print(f"{label:<12}{name:<22}{ms:8.2f}{1.0:8.2f}")
+                print(f"{label:<12}{name:<22}{ms:8.2f}{ms90:8.2f}{1.0:8.2f}")
                 continue
             ok = "yes" if ms <= target else "NO"
-            print(f"{label:<12}{name:<22}{ms:8.2f}{ms / base:8.2f}{target:8.1f}  {ok}")
+            print(f"{label:<12}{name:<22}{ms:8.2f}{ms90:8.2f}{ms / base:8.2f}{target:8.1f}  {ok}")
 
 
 def marker_accuracy(level: str, n_poses: int) -> str:
@@ -214,11 +220,12 @@ def path_accuracy(level: str) -> str:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeats", type=int, default=30)
+    parser.add_argument("--repeats", type=int, default=40, help="timings per row and setup")
+    parser.add_argument("--speed-poses", type=int, default=8, help="robot poses timed per setup")
     parser.add_argument("--poses", type=int, default=12, help="marker poses per setup")
     args = parser.parse_args()
     cv2.setNumThreads(1)
-    speed_table(args.repeats)
+    speed_table(args.repeats, args.speed_poses)
     print(f"\nmarker accuracy, {len(SETUPS)} setups x {args.poses} poses (errors mm / deg)")
     print(f"{'level':<8}{'found':>9}{'pos mean':>9}{'max':>8}{'head mean':>10}{'max':>8}")
     for level in LEVELS:
