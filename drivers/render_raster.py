@@ -108,7 +108,7 @@ class Rasteriser:
         margin = 0.03 * (hi - lo)
         lo, hi = lo - margin, hi + margin
         # keep the clip rectangle inside the region where the lens model is one-to-one
-        r_fold = 0.98 * _fold_radius(camera._dist8)  # type: ignore[attr-defined]
+        r_fold = 0.98 * _fold_radius(camera._dist8)
         corner_r = float(np.hypot(np.maximum(-lo, hi)[0], np.maximum(-lo, hi)[1]))
         if corner_r > r_fold:
             shrink = r_fold / corner_r

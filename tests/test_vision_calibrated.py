@@ -22,7 +22,6 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-from test_vision_synthetic import LEVELS, SETUPS, make_camera, poses_over_view
 
 from wmrtrack.app.cli import main
 from wmrtrack.calibration.boards import BOARD_TO_FLOOR_ON_FLOOR, CharucoSpec, ChessboardSpec
@@ -32,6 +31,7 @@ from wmrtrack.control.types import wrap_angle
 from wmrtrack.drivers.synthetic_boards import BoardPose, calibration_poses
 from wmrtrack.drivers.synthetic_camera import MarkerSpec as SceneMarker
 from wmrtrack.drivers.synthetic_camera import SyntheticScene
+from wmrtrack.drivers.synthetic_setups import LEVELS, SETUPS, make_camera, poses_over_view
 from wmrtrack.vision.marker import MarkerDetector
 
 CHESS = ChessboardSpec(9, 6, 0.03)

@@ -10,10 +10,10 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
-from test_vision_synthetic import LEVELS, SETUPS, make_camera, poses_over_view
 
 from wmrtrack.drivers.synthetic_camera import MarkerSpec as SceneMarker
 from wmrtrack.drivers.synthetic_camera import SyntheticScene
+from wmrtrack.drivers.synthetic_setups import LEVELS, SETUPS, make_camera, poses_over_view
 from wmrtrack.vision.marker import FLAG_DUPLICATE_ID, MarkerDetector, roi_around
 
 
