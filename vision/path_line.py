@@ -545,7 +545,7 @@ def _assemble(
             del gaps[k]
         paths.append(merged)
         gaps.append(gap_marks)
-    return paths[0], [(float(g[0]), float(g[1])) for g in gaps[0]]
+    return paths[0], [tuple(g) for g in gaps[0]]  # type: ignore[misc]
 
 
 # ------------------------------------------------------------------------------ entry point
