@@ -545,6 +545,8 @@ def _assemble(
             del gaps[k]
         paths.append(merged)
         gaps.append(gap_marks)
+    # each gap is a (start, end) pair of arc lengths; tuple() of it cannot tell a type
+    # checker that it has two elements, hence the ignore
     return paths[0], [tuple(g) for g in gaps[0]]  # type: ignore[misc]
 
 
