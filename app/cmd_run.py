@@ -14,9 +14,8 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
 from wmrtrack.app import report
+from wmrtrack.app.camera_view import CameraView
 from wmrtrack.app.config import Config, add_config_arguments, load_config
 from wmrtrack.app.errors import UserError
 from wmrtrack.app.live import LiveRunner
@@ -176,12 +175,6 @@ def run(args: argparse.Namespace) -> int:
         rec = viz.open_recording(
             out / "recording.rrd", spawn=args.viewer, connect_url=args.connect, with_camera=True
         )
-        viz.log_image_path(
-            rec,
-            camera.project(np.column_stack([line.points_m, np.zeros(len(line.points_m))])),
-            cfg.viewer.image_scale,
-        )
-        viz.log_path(rec, line.points_m, "floor/detected_path")
         log = RunLogWriter(out / "log.csv")
         stack.callback(log.close)
         recorder = None
@@ -191,26 +184,17 @@ def run(args: argparse.Namespace) -> int:
             record_setup(recorder, cfg, camera, survey, first.t_s, (robot.pose.x_m, robot.pose.y_m))
             log = TeeLog(log, RunLogWriter(recorder.log_path))
             stack.callback(log.close)
-        every = max(1, cfg.viewer.image_every_n_frames)
+        true_pose = None if truth is None else (lambda: (truth.latest() or (0, None))[1])
+        runner = LiveRunner(cfg, path, frames, link, perception, sink=log, truth=true_pose)
+        # R is drawn from the loop's own reference (its clock starts when the loop does)
+        view = CameraView(rec, camera, cfg, line.points_m, runner.loop.reference)
 
         def on_frame(frame, result, t_cmd: float) -> None:
             if recorder is not None:
                 recorder.write_frame(frame, t_cmd)
-            if frame.index % every == 0:
-                viz.log_camera_frame(
-                    rec,
-                    frame.t_s,
-                    frame.index,
-                    frame.image,
-                    scale=cfg.viewer.image_scale,
-                    jpeg_quality=cfg.viewer.jpeg_quality,
-                    marker_px=None if result.detection is None else result.detection.corners_px,
-                )
+            view(frame, result)
 
-        true_pose = None if truth is None else (lambda: (truth.latest() or (0, None))[1])
-        runner = LiveRunner(
-            cfg, path, frames, link, perception, sink=log, on_frame=on_frame, truth=true_pose
-        )
+        runner.on_frame = on_frame
         if not args.quiet:
             print(
                 f"board v{versions.protocol_version} fw {versions.fw_major}."

@@ -77,8 +77,8 @@ def _overrides(args: argparse.Namespace) -> list[str]:
 
 
 def _vision_setup(cfg, scenario, rec, recorder=None):
-    """Camera model, scene, perception; the path detected in the first frame; the hook."""
-    from wmrtrack.app import viz
+    """Camera model, scene, perception; the path found in the survey frame; the hook."""
+    from wmrtrack.app.camera_view import CameraView
     from wmrtrack.app.perception import Perception
     from wmrtrack.app.sim_camera import (
         FrameStats,
@@ -87,7 +87,6 @@ def _vision_setup(cfg, scenario, rec, recorder=None):
         synthetic_scene,
         vision_measure,
     )
-    from wmrtrack.control.laws import tracking_point
     from wmrtrack.control.reference import reference_at
 
     camera = synthetic_camera_model(cfg)
@@ -99,36 +98,15 @@ def _vision_setup(cfg, scenario, rec, recorder=None):
         from wmrtrack.app.session import record_setup
 
         record_setup(recorder, cfg, camera, start.survey, 0.0, start.near_xy_m)
-    v = cfg.viewer
-    line = start.line.points_m
-    viz.log_image_path(
-        rec, camera.project(np.column_stack([line, np.zeros(len(line))])), v.image_scale
+    # the simulated loop starts at t = 0, so R at time t is reference_at(..., t)
+    view = CameraView(
+        rec, camera, cfg, start.line.points_m, lambda t: reference_at(start.path, cfg.reference, t)
     )
-    viz.log_path(rec, line, "floor/detected_path")
 
     def on_frame(frame, result) -> None:
         if recorder is not None:
             recorder.write_frame(frame, frame.t_s + latency_s)
-        if frame.index % max(1, v.image_every_n_frames):
-            return
-        ref = reference_at(start.path, cfg.reference, frame.t_s)
-        r_px = camera.project(np.array([[ref.x_m, ref.y_m, 0.0]]))[0]
-        p_px = marker = None
-        if result.detection is not None:
-            xp, yp = tracking_point(result.detection.pose, cfg.robot.point_offset_m)
-            p_px = camera.project(np.array([[xp, yp, 0.0]]))[0]
-            marker = result.detection.corners_px
-        viz.log_camera_frame(
-            rec,
-            frame.t_s,
-            frame.index,
-            frame.image,
-            scale=v.image_scale,
-            jpeg_quality=v.jpeg_quality,
-            marker_px=marker,
-            r_px=r_px,
-            p_px=p_px,
-        )
+        view(frame, result)
 
     stats = FrameStats()
     return start, stats, vision_measure(scene, perception, stats, on_frame)
@@ -198,7 +176,7 @@ def run(args: argparse.Namespace) -> int:
     }
     if stats is not None:
         summary["vision"] = {**stats.summary(), "path_error_mm": start.path_error_mm}
-        write_frame_stats(out / "frames.csv", stats)
+        stats.write_csv(out / "frames.csv")
     outputs = report.write_outputs(
         out, summary, cols, scenario.path, plots=not args.no_plots, rec=rec
     )
@@ -207,12 +185,3 @@ def run(args: argparse.Namespace) -> int:
         print("wrote " + ", ".join(str(p) for p in outputs))
         print(f"open the recording with:  rerun {out / 'recording.rrd'}")
     return 0
-
-
-def write_frame_stats(path: Path, stats) -> None:
-    import csv
-
-    with open(path, "w", newline="", encoding="utf-8") as fh:
-        w = csv.writer(fh, lineterminator="\n")
-        w.writerow(stats.HEADER)
-        w.writerows(stats.rows)

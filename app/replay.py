@@ -55,7 +55,8 @@ class ReplayLink:
 
 @dataclass(frozen=True)
 class ReplayResult:
-    records: list[TickRecord]
+    """How a replay ended; its ticks went to the sink (the log)."""
+
     stop_reason: str
     frames: int
     path: ReferencePath
@@ -110,14 +111,7 @@ def replay(
     near = run.get("start_near_xy_m")
     line = survey_path(reader, perception, tuple(near) if near else None)
     path = perception.reference_path(line)
-    records: list[TickRecord] = []
-
-    def keep(rec: TickRecord) -> None:
-        records.append(rec)
-        if sink is not None:
-            sink(rec)
-
-    loop = TrackingLoop(cfg, path, ReplayLink(), sink=keep)
+    loop = TrackingLoop(cfg, path, ReplayLink(), sink=sink)
     log = read_run_log(reader.log_path) if reader.has_log else None
     frames = _frame_events(reader)
     first = next(frames, None)
@@ -142,7 +136,7 @@ def replay(
             loop.on_telemetry(item, t)
     if loop.running:
         loop.stop("end_of_recording")
-    return ReplayResult(records, loop.stop_reason or "end_of_recording", n_frames, path, line)
+    return ReplayResult(loop.stop_reason or "end_of_recording", n_frames, path, line)
 
 
 def replay_video(
@@ -175,14 +169,7 @@ def replay_video(
         raise UserError(f"no usable path in the video's first frame: {exc}", 3) from None
     path = perception.reference_path(line)
     perception.reset()
-    records: list[TickRecord] = []
-
-    def keep(rec: TickRecord) -> None:
-        records.append(rec)
-        if sink is not None:
-            sink(rec)
-
-    loop = TrackingLoop(cfg, path, ReplayLink(), sink=keep)
+    loop = TrackingLoop(cfg, path, ReplayLink(), sink=sink)
     tel_dt = 1.0 / cfg.rates.telemetry_hz
     loop.start(first.t_s)
     frame, n, t_tel = first, 0, first.t_s
@@ -198,7 +185,7 @@ def replay_video(
         frame = nxt
     if loop.running:
         loop.stop("end_of_recording")
-    return ReplayResult(records, loop.stop_reason or "end_of_recording", n, path, line)
+    return ReplayResult(loop.stop_reason or "end_of_recording", n, path, line)
 
 
 # tolerances of --check: per column, the largest absolute difference allowed

@@ -97,6 +97,14 @@ class FrameStats:
             )
         )
 
+    def write_csv(self, path) -> None:
+        import csv
+
+        with open(path, "w", newline="", encoding="utf-8") as fh:
+            w = csv.writer(fh, lineterminator="\n")
+            w.writerow(self.HEADER)
+            w.writerows(self.rows)
+
     def summary(self) -> dict:
         n = len(self.rows)
         visible = [r for r in self.rows if r[2]]
