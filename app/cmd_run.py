@@ -168,7 +168,9 @@ def run(args: argparse.Namespace) -> int:
         else:
             survey = first.image
         try:
-            line = perception.find_path(survey, None if args.survey or scene else robot)
+            # the survey shows the robot unless it came from --survey or the renderer
+            in_view = args.survey is None and scene is None
+            line = perception.find_path(survey, (robot.pose.x_m, robot.pose.y_m), in_view)
         except (PathDetectionError, ValueError) as exc:
             raise UserError(f"no usable path: {exc}; not arming", 3) from None
         path = perception.reference_path(line)

@@ -57,16 +57,24 @@ class Perception:
     def reset(self) -> None:
         self._last = None
 
-    def find_path(self, image: np.ndarray, robot: MarkerDetection | None) -> PathLine:
-        """The tape centreline, starting at the end nearest the robot (if it is seen)."""
-        exclude, near = None, None
-        if robot is not None:
-            near = (robot.pose.x_m, robot.pose.y_m)
-            exclude = [
-                robot_exclusion_px(self.camera, near, ROBOT_RADIUS_M, self.cfg.marker.height_m)
-            ]
+    def find_path(
+        self,
+        image: np.ndarray,
+        near_xy_m: tuple[float, float] | None = None,
+        robot_in_view: bool = False,
+    ) -> PathLine:
+        """The tape centreline, starting at the end nearest ``near_xy_m`` (the robot).
+
+        With ``robot_in_view`` the robot's body, standing at ``near_xy_m``, is masked out of
+        the tape search and the tape it hides is bridged; a survey of the empty floor needs
+        no mask.
+        """
+        exclude = None
+        if robot_in_view and near_xy_m is not None:
+            h = self.cfg.marker.height_m
+            exclude = [robot_exclusion_px(self.camera, near_xy_m, ROBOT_RADIUS_M, h)]
         return detect_path(
-            image, self.camera, self.cfg.tape, self.cfg.path_detection, near, exclude
+            image, self.camera, self.cfg.tape, self.cfg.path_detection, near_xy_m, exclude
         )
 
     def reference_path(self, line: PathLine) -> ReferencePath:

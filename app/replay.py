@@ -79,7 +79,7 @@ def _frame_events(reader: RecordingReader) -> Iterator[tuple[float, int, Frame]]
 
 def survey_path(reader: RecordingReader, perception: Perception, near_xy_m) -> PathLine:
     """The path from the recording's survey image (or, without one, its first frame)."""
-    image = None
+    image, in_view = None, False
     for name in (SURVEY_IMAGE, SURVEY_IMAGE.replace(".png", ".jpg")):
         if (reader.folder / name).is_file():
             image = cv2.imread(str(reader.folder / name), cv2.IMREAD_COLOR)
@@ -88,13 +88,9 @@ def survey_path(reader: RecordingReader, perception: Perception, near_xy_m) -> P
         first = reader.frames().read()
         if first is None:
             raise UserError(f"{reader.folder}: the recording holds no frames")
-        image = first.image
-    from wmrtrack.vision.path_line import detect_path
-
+        image, in_view = first.image, True
     try:
-        return detect_path(
-            image, perception.camera, perception.cfg.tape, perception.cfg.path_detection, near_xy_m
-        )
+        return perception.find_path(image, near_xy_m, robot_in_view=in_view)
     except PathDetectionError as exc:
         raise UserError(f"{reader.folder}: no usable path in the survey image: {exc}", 3) from None
 
@@ -164,7 +160,7 @@ def replay_video(
             "no marker in the video's first frame: cannot tell where the path starts", 3
         )
     try:
-        line = perception.find_path(first.image, robot)
+        line = perception.find_path(first.image, (robot.pose.x_m, robot.pose.y_m), True)
     except PathDetectionError as exc:
         raise UserError(f"no usable path in the video's first frame: {exc}", 3) from None
     path = perception.reference_path(line)

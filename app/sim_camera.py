@@ -20,7 +20,7 @@ from wmrtrack.drivers.interfaces import Frame
 from wmrtrack.drivers.plant import RobotPlant
 from wmrtrack.drivers.synthetic_camera import Degradation, SyntheticScene
 from wmrtrack.drivers.synthetic_camera import TapeSpec as RenderTape
-from wmrtrack.vision.path_line import PathDetectionError, PathLine, detect_path
+from wmrtrack.vision.path_line import PathDetectionError, PathLine
 
 
 def synthetic_camera_model(cfg: Config) -> CameraModel:
@@ -164,7 +164,7 @@ def detect_start(
     survey, _ = scene.render(None, 0.0)
     near = (first.pose.x_m, first.pose.y_m)
     try:
-        line = detect_path(survey, camera, cfg.tape, cfg.path_detection, near)
+        line = perception.find_path(survey, near)
     except PathDetectionError as exc:
         raise UserError(f"sim: no usable path in the survey frame: {exc}", 3) from None
     d = scenario.path.distance_to(line.points_m[:, 0], line.points_m[:, 1]) * 1e3
