@@ -14,12 +14,13 @@ from enum import Enum
 from wmrtrack.app.config import Config
 from wmrtrack.control.laws import tracking_point, twist_from_wheel_speeds
 from wmrtrack.control.path import ReferencePath
-from wmrtrack.control.reference import reference_at
+from wmrtrack.control.reference import reference_at, time_to_stop
 from wmrtrack.control.tracker import STOP_COMMAND, OuterCommand, inner_step, outer_step
 from wmrtrack.control.types import Pose, ReferenceState, Torques, Twist, WheelSpeeds
 from wmrtrack.drivers.interfaces import MotorLink, Telemetry
 
 NAN = float("nan")
+END_TURN_RATE_RADPS = 0.05  # [rad/s] at the path end the robot counts as still below this
 
 
 class Phase(Enum):
@@ -95,9 +96,11 @@ class TrackingLoop:
         self._outer: OuterCommand = STOP_COMMAND
         self._pose: PoseMeasurement | None = None
         self._twist = Twist(0.0, 0.0)
-        self._last_frame_t: float | None = None
-        self._last_tel_t: float | None = None
-        self._end_t: float | None = None
+        self._last_frame_t = 0.0  # both set by start(); checked only while running
+        self._last_tel_t = 0.0
+        self._end_t = 0.0
+        # R comes to rest at a time known in advance (its motion depends on time only)
+        self._ref_stop_s = time_to_stop(path.length_m, cfg.reference)
         self._seen_armed = False
         self._board_armed = True
 
@@ -174,21 +177,22 @@ class TrackingLoop:
         pose_t = self._pose.t_capture_s if self._pose is not None else self._t0
         if t_s - pose_t > s.marker_timeout_s:
             self.stop("marker_lost")
-        elif self._last_frame_t is not None and t_s - self._last_frame_t > (
-            s.camera_stall_periods / self.cfg.rates.camera_hz
-        ):
+        elif t_s - self._last_frame_t > s.camera_stall_periods / self.cfg.rates.camera_hz:
             self.stop("camera_stalled")
-        elif self._last_tel_t is not None and t_s - self._last_tel_t > s.telemetry_stale_s:
+        elif t_s - self._last_tel_t > s.telemetry_stale_s:
             self.stop("telemetry_stale")
         elif self._seen_armed and not self._board_armed:
             # the board disarmed itself (watchdog, fault, reset): it will not re-arm on its
             # own, and tracking on as if it had would log commands no motor obeys
             self.stop("board_disarmed")
-        elif self.phase is Phase.TRACKING and self.reference(t_s).at_end:
+        elif self.phase is Phase.TRACKING and t_s - self._t0 >= self._ref_stop_s:
             self.phase = Phase.ENDING
             self._end_t = t_s
-        elif self.phase is Phase.ENDING and self._end_t is not None:
-            still = abs(self._twist.v_mps) < s.end_speed_mps and abs(self._twist.omega_radps) < 0.05
+        elif self.phase is Phase.ENDING:
+            still = (
+                abs(self._twist.v_mps) < s.end_speed_mps
+                and abs(self._twist.omega_radps) < END_TURN_RATE_RADPS
+            )
             if still or t_s - self._end_t >= s.settle_at_end_s:
                 self.stop("path_end")
 
