@@ -76,7 +76,9 @@ def _replay_video(args: argparse.Namespace) -> int:
         **control_summary(cols, result.path, cfg.reference, cfg.robot.point_offset_m),
         "stop_reason": result.stop_reason,
     }
-    report.write_outputs(out, summary, cols, result.path, plots=not args.no_plots)
+    report.write_outputs(
+        out, summary, cols, result.path, cfg.robot.point_offset_m, plots=not args.no_plots
+    )
     if not args.quiet:
         print(
             f"replayed {result.frames} frames of {args.source} in {wall:.2f} s; "
@@ -150,7 +152,9 @@ def run(args: argparse.Namespace) -> int:
             "divergences": problems,
             "tolerance": {k: v * scale for k, v in CHECK_TOLERANCE.items()},
         }
-    report.write_outputs(out, summary, cols, result.path, plots=not args.no_plots)
+    report.write_outputs(
+        out, summary, cols, result.path, cfg.robot.point_offset_m, plots=not args.no_plots
+    )
     if not args.quiet:
         print(
             f"replayed {result.frames} frames of {src} in {wall:.2f} s "

@@ -242,7 +242,7 @@ def run(args: argparse.Namespace) -> int:
     }
     if recorder is not None:
         summary["recording"] = {"folder": str(args.record), **recorder.stats().__dict__}
-    report.write_outputs(out, summary, cols, path, rec=rec)
+    report.write_outputs(out, summary, cols, path, cfg.robot.point_offset_m, rec=rec)
     if not args.quiet:
         print(report.text_summary(summary))
         print(f"wrote {out}; open the recording with:  rerun {out / 'recording.rrd'}")

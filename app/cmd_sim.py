@@ -178,7 +178,13 @@ def run(args: argparse.Namespace) -> int:
         summary["vision"] = {**stats.summary(), "path_error_mm": start.path_error_mm}
         stats.write_csv(out / "frames.csv")
     outputs = report.write_outputs(
-        out, summary, cols, scenario.path, plots=not args.no_plots, rec=rec
+        out,
+        summary,
+        cols,
+        scenario.path,
+        cfg.robot.point_offset_m,
+        plots=not args.no_plots,
+        rec=rec,
     )
     if not args.quiet:
         print(report.text_summary(summary))

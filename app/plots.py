@@ -10,6 +10,7 @@ matplotlib.use("Agg")  # files only; never needs a display
 import matplotlib.pyplot as plt
 import numpy as np
 
+from wmrtrack.app.runlog import robot_track
 from wmrtrack.control.path import ReferencePath
 
 RAD2DEG = 180.0 / np.pi
@@ -35,7 +36,9 @@ def _series(out: Path, name: str, t: np.ndarray, title: str, ylabel: str, curves
     return _save(fig, out / name)
 
 
-def write_plots(cols: dict[str, np.ndarray], path: ReferencePath, out_dir: Path) -> list[Path]:
+def write_plots(
+    cols: dict[str, np.ndarray], path: ReferencePath, out_dir: Path, d_m: float
+) -> list[Path]:
     """Write fig4_errors … fig9_xy into ``out_dir`` (created) and return their paths."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -89,14 +92,9 @@ def write_plots(cols: dict[str, np.ndarray], path: ReferencePath, out_dir: Path)
     fig, ax = plt.subplots(figsize=(6, 6))
     pts = path.points_m
     ax.plot(pts[:, 0] * 1e3, pts[:, 1] * 1e3, "k--", lw=1, label="reference path")
-    has_truth = np.any(np.isfinite(cols["true_x_m"]))
-    x = cols["true_x_m"] if has_truth else cols["x_m"]
-    y = cols["true_y_m"] if has_truth else cols["y_m"]
-    h = cols["true_heading_rad"] if has_truth else cols["heading_rad"]
-    d = np.hypot(cols["xp_m"] - cols["x_m"], cols["yp_m"] - cols["y_m"])
-    d = float(np.nanmedian(d)) if np.any(np.isfinite(d)) else 0.0
+    x, y, _, xp, yp, _ = robot_track(cols, d_m)
     ax.plot(x * 1e3, y * 1e3, lw=1.2, label="axle centre P_o")
-    ax.plot((x + d * np.cos(h)) * 1e3, (y + d * np.sin(h)) * 1e3, lw=1.2, label="tracking point P")
+    ax.plot(xp * 1e3, yp * 1e3, lw=1.2, label="tracking point P")
     ax.plot(cols["xr_m"] * 1e3, cols["yr_m"] * 1e3, ":", lw=1, label="reference point R")
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x [mm]")

@@ -100,7 +100,14 @@ class Progress:
 
 
 def write_outputs(
-    out: Path, summary: dict[str, Any], cols: dict, path, *, plots: bool = True, rec=None
+    out: Path,
+    summary: dict[str, Any],
+    cols: dict,
+    path,
+    d_m: float,
+    *,
+    plots: bool = True,
+    rec=None,
 ) -> list[Path]:
     """summary.json, plots/ and the run's series in recording.rrd; returns what was written.
 
@@ -113,7 +120,7 @@ def write_outputs(
     if plots and len(cols["t_s"]):
         from wmrtrack.app.plots import write_plots
 
-        write_plots(cols, path, Path(out) / "plots")
+        write_plots(cols, path, Path(out) / "plots", d_m)
         written.append(Path(out) / "plots")
     stream = rec if rec is not None else viz.open_recording(Path(out) / "recording.rrd")
     viz.log_run_columns(stream, cols, path)

@@ -51,6 +51,20 @@ def records_to_columns(records: list[TickRecord]) -> dict[str, np.ndarray]:
     return out
 
 
+def robot_track(
+    cols: dict[str, np.ndarray], d_m: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, bool]:
+    """The robot's track to score and draw: (x, y, heading of P_o, x_p, y_p, from truth).
+
+    The true pose where the log has it (simulation), else the measured one; P from eq. 15.
+    """
+    truth = bool(np.any(np.isfinite(cols["true_x_m"])))
+    if not truth:
+        return (cols["x_m"], cols["y_m"], cols["heading_rad"], cols["xp_m"], cols["yp_m"], False)
+    x, y, h = cols["true_x_m"], cols["true_y_m"], cols["true_heading_rad"]
+    return x, y, h, x + d_m * np.cos(h), y + d_m * np.sin(h), True
+
+
 def read_run_log(path: Path) -> dict[str, np.ndarray]:
     """Read a run log back as columns; a torn last line (killed writer) is dropped."""
     text = Path(path).read_text(encoding="utf-8")

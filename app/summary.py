@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from wmrtrack.app.runlog import robot_track
 from wmrtrack.control.laws import tracking_errors
 from wmrtrack.control.path import ReferencePath
 from wmrtrack.control.reference import SpeedProfile
@@ -79,14 +80,11 @@ def control_summary(
     # times from the first tick: the log's clock may be simulated, wall or replayed
     cols = {**cols, "t_s": cols["t_s"] - cols["t_s"][0]}
     t = cols["t_s"]
-    has_truth = bool(np.any(np.isfinite(cols["true_x_m"])))
+    _, _, _, px, py, has_truth = robot_track(cols, d_m)
     if has_truth:
         e1, e2, e3 = true_error_columns(cols, d_m)
-        px = cols["true_x_m"] + d_m * np.cos(cols["true_heading_rad"])
-        py = cols["true_y_m"] + d_m * np.sin(cols["true_heading_rad"])
     else:
         e1, e2, e3 = cols["e1_m"], cols["e2_m"], cols["e3_rad"]
-        px, py = cols["xp_m"], cols["yp_m"]
     changes = path.curvature_changes_m()
     t_joint = time_reaching(cols, float(changes[0])) if len(changes) else t[-1]
     t_change = t_joint

@@ -17,6 +17,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from wmrtrack.app.runlog import robot_track
 from wmrtrack.control.path import ReferencePath
 
 APP_ID = "wmrtrack"
@@ -112,9 +113,7 @@ def log_run_columns(
     for entity, (col, scale, _) in SERIES.items():
         y = cols[col] * scale
         rec.send_columns(entity, indexes=times, columns=rr.Scalars.columns(scalars=y))
-    has_truth = np.any(np.isfinite(cols["true_x_m"]))
-    x = cols["true_x_m"] if has_truth else cols["x_m"]
-    y = cols["true_y_m"] if has_truth else cols["y_m"]
+    x, y, _, _, _, _ = robot_track(cols, 0.0)  # the axle centre's track
     step = max(1, len(t) // 400)  # the track as a growing strip would be quadratic; sample it
     track = np.column_stack([x, y])
     rec.log(
