@@ -47,6 +47,11 @@ class Safety:
     settle_at_end_s: float = 1.0
     end_speed_mps: float = 0.005
 
+    def __post_init__(self) -> None:
+        for name, value in self.__dict__.items():
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be > 0, got {value!r}")
+
 
 @dataclass(frozen=True)
 class SimSettings:
