@@ -1,24 +1,35 @@
-"""The `wmrtrack` command. Each sub-command lives in its own module ``wmrtrack.app.cmd_*``
-exposing ``register(subparsers)``, which adds a parser whose ``func(args) -> int`` runs it."""
+"""The `wmrtrack` command. Each sub-command lives in its own module
+``wmrtrack.app.commands.*`` exposing ``register(subparsers)``, which adds a parser whose
+``func(args) -> int`` runs it."""
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import importlib.metadata
 import sys
 
 from wmrtrack.app.errors import UserError
 
 # sub-command modules, in the order `wmrtrack --help` lists them
 COMMAND_MODULES = (
-    "cmd_sim",
-    "cmd_run",
-    "cmd_replay",
-    "cmd_calibrate",
-    "cmd_detect",
-    "cmd_link",
-    "cmd_config",
+    "sim",
+    "run",
+    "replay",
+    "calibrate",
+    "detect",
+    "emulate",
+    "link_check",
+    "config",
 )
+
+
+def version() -> str:
+    """The installed distribution's version (pyproject.toml's, through the package metadata)."""
+    try:
+        return importlib.metadata.version("wmrtrack")
+    except importlib.metadata.PackageNotFoundError:
+        return "unknown (not installed)"
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -26,15 +37,10 @@ def build_parser() -> argparse.ArgumentParser:
         prog="wmrtrack",
         description="Camera-in-the-loop path tracking for a two-wheeled mobile robot.",
     )
+    parser.add_argument("--version", action="version", version=f"wmrtrack {version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name in COMMAND_MODULES:
-        try:
-            module = importlib.import_module(f"wmrtrack.app.{name}")
-        except ModuleNotFoundError as exc:
-            if exc.name == f"wmrtrack.app.{name}":
-                continue  # not built yet
-            raise
-        module.register(sub)
+        importlib.import_module(f"wmrtrack.app.commands.{name}").register(sub)
     return parser
 
 

@@ -13,10 +13,10 @@ from pathlib import Path
 from typing import Any
 
 from wmrtrack.app.errors import UserError
+from wmrtrack.calibration.marker_spec import MarkerSpec
 from wmrtrack.control.model import RobotParams
 from wmrtrack.control.reference import SpeedProfile
 from wmrtrack.control.types import Gains, Limits
-from wmrtrack.vision.marker import MarkerSpec
 from wmrtrack.vision.path_line import PathSettings, TapeSpec
 
 DATA_DIR = Path(__file__).resolve().parents[1] / "data"

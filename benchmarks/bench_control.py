@@ -15,8 +15,8 @@ import numpy as np
 
 from wmrtrack.app.config import load_config
 from wmrtrack.app.runlog import records_to_columns
-from wmrtrack.app.scenario import load_scenario
-from wmrtrack.app.sim import run_sim
+from wmrtrack.app.sim.loop import run_sim
+from wmrtrack.app.sim.scenario import load_scenario
 from wmrtrack.app.summary import control_summary, true_error_columns
 
 CASES = [

@@ -25,7 +25,6 @@ import tty
 
 from wmrtrack.control.types import Pose, Torques
 from wmrtrack.drivers.link_host import percentile
-from wmrtrack.drivers.plant import PlantConfig, RobotPlant
 from wmrtrack.drivers.protocol import (
     FrameDecoder,
     Param,
@@ -35,7 +34,8 @@ from wmrtrack.drivers.protocol import (
     encode_message,
 )
 from wmrtrack.drivers.serial_link import SerialLink
-from wmrtrack.drivers.sim_link import ProtocolSimLink
+from wmrtrack.drivers.sim.plant import PlantConfig, RobotPlant
+from wmrtrack.drivers.sim.sim_link import ProtocolSimLink
 
 try:  # single core, as the rule for every benchmark here says (cv2 is not used otherwise)
     import cv2

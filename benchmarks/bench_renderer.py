@@ -19,8 +19,9 @@ import cv2
 import numpy as np
 
 from wmrtrack.calibration.camera import CameraModel
+from wmrtrack.calibration.marker_spec import MarkerSpec
 from wmrtrack.control.types import Pose, Twist
-from wmrtrack.drivers.synthetic_camera import Degradation, MarkerSpec, SyntheticScene
+from wmrtrack.drivers.sim.synthetic_camera import Degradation, SyntheticScene
 
 TARGET_MS = 10.0
 

@@ -14,10 +14,10 @@ import statistics
 import time
 
 from wmrtrack.app.config import load_config
-from wmrtrack.app.scenario import load_scenario
-from wmrtrack.app.sim import plant_config, run_sim
+from wmrtrack.app.sim.loop import plant_config, run_sim
+from wmrtrack.app.sim.scenario import load_scenario
 from wmrtrack.control.types import Torques
-from wmrtrack.drivers.plant import RobotPlant
+from wmrtrack.drivers.sim.plant import RobotPlant
 
 
 def _plant_only(cfg, seconds: float) -> float:

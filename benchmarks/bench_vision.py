@@ -27,10 +27,10 @@ import time
 import cv2
 import numpy as np
 
+from wmrtrack.calibration.marker_spec import MarkerSpec
 from wmrtrack.control.types import Pose, wrap_angle
-from wmrtrack.drivers.synthetic_camera import MarkerSpec as SceneMarker
-from wmrtrack.drivers.synthetic_camera import SyntheticScene
-from wmrtrack.drivers.synthetic_setups import (
+from wmrtrack.drivers.sim.synthetic_camera import SyntheticScene
+from wmrtrack.drivers.sim.synthetic_setups import (
     LEVELS,
     SETUPS,
     make_camera,
@@ -123,7 +123,7 @@ def marker_accuracy(level: str, n_poses: int) -> str:
     pos, head, missed, visible = [], [], 0, 0
     for setup in SETUPS:
         camera = make_camera(setup)
-        scene = SyntheticScene(camera, None, marker=SceneMarker(), degradation=LEVELS[level])
+        scene = SyntheticScene(camera, None, marker=MarkerSpec(), degradation=LEVELS[level])
         detector = MarkerDetector(camera)
         for i, pose in enumerate(poses_over_view(camera, n_poses, seed=0)):
             image, truth = scene.render(pose, t_s=i / 30.0)

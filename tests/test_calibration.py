@@ -12,8 +12,8 @@ from wmrtrack.calibration.camera import CameraModel
 from wmrtrack.calibration.errors import CalibrationError
 from wmrtrack.calibration.floor import floor_extrinsics
 from wmrtrack.calibration.intrinsics import calibrate_intrinsics, coverage_of
-from wmrtrack.drivers.synthetic_boards import BoardPose, calibration_poses
-from wmrtrack.drivers.synthetic_camera import SyntheticScene
+from wmrtrack.drivers.sim.synthetic_boards import BoardPose, calibration_poses
+from wmrtrack.drivers.sim.synthetic_camera import SyntheticScene
 
 IMAGE_SIZE = (1280, 720)  # the sim camera; at 960x540 a pixel is ~5 mm on a floor 3.5 m away
 SETUPS = {

@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 
 from wmrtrack.app.cli import main
-from wmrtrack.app.cmd_calibrate import synthetic_capture_camera
+from wmrtrack.app.commands.calibrate import synthetic_capture_camera
 from wmrtrack.calibration.boards import CharucoSpec
 from wmrtrack.calibration.calib_file import load_calibration
-from wmrtrack.drivers.synthetic_boards import BoardPose
-from wmrtrack.drivers.synthetic_camera import SyntheticScene
+from wmrtrack.drivers.sim.synthetic_boards import BoardPose
+from wmrtrack.drivers.sim.synthetic_camera import SyntheticScene
 
 CHARUCO = ["--board", "charuco", "--squares-x", "7", "--squares-y", "5"]
 CHARUCO += ["--square", "0.04", "--marker", "0.03", "--dict", "DICT_5X5_100"]

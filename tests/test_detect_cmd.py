@@ -14,7 +14,7 @@ from wmrtrack.calibration.calib_file import Calibration, save_calibration
 from wmrtrack.calibration.camera import CameraModel
 from wmrtrack.control.path import Arc, Line, ReferencePath
 from wmrtrack.control.types import Pose
-from wmrtrack.drivers.synthetic_camera import Degradation, SyntheticScene
+from wmrtrack.drivers.sim.synthetic_camera import Degradation, SyntheticScene
 
 
 @pytest.fixture(scope="module")

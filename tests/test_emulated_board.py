@@ -7,7 +7,6 @@ import math
 import pytest
 
 from wmrtrack.control.types import Torques, WheelSpeeds
-from wmrtrack.drivers.emulated_board import BoardConfig, EmulatedBoard
 from wmrtrack.drivers.protocol import (
     Ack,
     Arm,
@@ -31,6 +30,7 @@ from wmrtrack.drivers.protocol import (
     decode_message,
     encode_message,
 )
+from wmrtrack.drivers.sim.emulated_board import BoardConfig, EmulatedBoard
 
 
 class FakeWheels:

@@ -7,10 +7,10 @@ import math
 import pytest
 
 from wmrtrack.control.types import Pose, Torques
-from wmrtrack.drivers.emulated_board import BoardConfig
-from wmrtrack.drivers.plant import PlantConfig, RobotPlant
 from wmrtrack.drivers.protocol import BoardState, FaultBits
-from wmrtrack.drivers.sim_link import ProtocolSimLink
+from wmrtrack.drivers.sim.emulated_board import BoardConfig
+from wmrtrack.drivers.sim.plant import PlantConfig, RobotPlant
+from wmrtrack.drivers.sim.sim_link import ProtocolSimLink
 
 
 def make(**kw) -> ProtocolSimLink:

@@ -14,12 +14,12 @@ import numpy as np
 import pytest
 
 from wmrtrack.calibration.camera import CameraModel
+from wmrtrack.calibration.marker_spec import MarkerSpec
 from wmrtrack.control.types import Pose, Twist
-from wmrtrack.drivers.render_raster import Rasteriser
-from wmrtrack.drivers.synthetic_boards import BLACK, WHITE
-from wmrtrack.drivers.synthetic_camera import (
+from wmrtrack.drivers.sim.render_raster import Rasteriser
+from wmrtrack.drivers.sim.synthetic_boards import BLACK, WHITE
+from wmrtrack.drivers.sim.synthetic_camera import (
     Degradation,
-    MarkerSpec,
     SyntheticCamera,
     SyntheticScene,
     TapeSpec,

@@ -24,14 +24,14 @@ from wmrtrack.app.config import load_config
 from wmrtrack.app.live import LiveRunner
 from wmrtrack.app.loop import PoseMeasurement
 from wmrtrack.app.perception import FrameResult
-from wmrtrack.app.scenario import load_scenario
+from wmrtrack.app.sim.scenario import load_scenario
 from wmrtrack.control.path import Line, ReferencePath
 from wmrtrack.control.types import Torques
-from wmrtrack.drivers.board_server import BoardServer
-from wmrtrack.drivers.emulated_board import BoardState
 from wmrtrack.drivers.interfaces import Frame
-from wmrtrack.drivers.plant import PlantConfig, RobotPlant
 from wmrtrack.drivers.serial_link import SerialLink
+from wmrtrack.drivers.sim.board_server import BoardServer
+from wmrtrack.drivers.sim.emulated_board import BoardState
+from wmrtrack.drivers.sim.plant import PlantConfig, RobotPlant
 
 SCENARIO = load_scenario("paper")
 CFG = load_config()
@@ -205,7 +205,7 @@ def test_ctrl_c_and_sigterm_disarm_before_exit(
     """`wmrtrack run` in its own process, signalled mid-run, against a board in this one."""
     plant = RobotPlant(PlantConfig(), SCENARIO.start_pose(CFG.robot.point_offset_m))
     sock = str(tmp_path / "pose.sock")
-    from wmrtrack.drivers.pose_channel import PosePublisher
+    from wmrtrack.drivers.sim.pose_channel import PosePublisher
 
     pub = PosePublisher(sock)
     server = BoardServer(plant, on_advance=lambda t, p: pub.publish(t, p.pose, p.twist)).start()

@@ -12,13 +12,13 @@ import pytest
 
 from wmrtrack.app.config import load_config
 from wmrtrack.app.loop import PoseMeasurement, TrackingLoop
-from wmrtrack.app.scenario import load_scenario
-from wmrtrack.app.sim import noisy_truth, plant_config, run_sim
+from wmrtrack.app.sim.loop import noisy_truth, plant_config, run_sim
+from wmrtrack.app.sim.scenario import load_scenario
 from wmrtrack.control.types import Torques
-from wmrtrack.drivers.direct_sim_link import DirectSimLink
-from wmrtrack.drivers.emulated_board import BoardState
-from wmrtrack.drivers.plant import RobotPlant
-from wmrtrack.drivers.sim_link import ProtocolSimLink
+from wmrtrack.drivers.sim.direct_sim_link import DirectSimLink
+from wmrtrack.drivers.sim.emulated_board import BoardState
+from wmrtrack.drivers.sim.plant import RobotPlant
+from wmrtrack.drivers.sim.sim_link import ProtocolSimLink
 
 SCENARIO = load_scenario("paper")
 

@@ -27,11 +27,11 @@ from wmrtrack.app.cli import main
 from wmrtrack.calibration.boards import BOARD_TO_FLOOR_ON_FLOOR, CharucoSpec, ChessboardSpec
 from wmrtrack.calibration.calib_file import load_calibration
 from wmrtrack.calibration.camera import CameraModel
+from wmrtrack.calibration.marker_spec import MarkerSpec
 from wmrtrack.control.types import wrap_angle
-from wmrtrack.drivers.synthetic_boards import BoardPose, calibration_poses
-from wmrtrack.drivers.synthetic_camera import MarkerSpec as SceneMarker
-from wmrtrack.drivers.synthetic_camera import SyntheticScene
-from wmrtrack.drivers.synthetic_setups import LEVELS, SETUPS, make_camera, poses_over_view
+from wmrtrack.drivers.sim.synthetic_boards import BoardPose, calibration_poses
+from wmrtrack.drivers.sim.synthetic_camera import SyntheticScene
+from wmrtrack.drivers.sim.synthetic_setups import LEVELS, SETUPS, make_camera, poses_over_view
 from wmrtrack.vision.marker import MarkerDetector
 
 CHESS = ChessboardSpec(9, 6, 0.03)
@@ -77,7 +77,7 @@ def test_marker_pose_with_a_calibrated_camera(setup: str, tmp_path: Path, capsys
     # calibration floor frame → scene floor frame: a turn about z and a shift
     to_scene = board_pose.rotation @ BOARD_TO_FLOOR_ON_FLOOR
     yaw = math.atan2(to_scene[1, 0], to_scene[0, 0])
-    scene = SyntheticScene(truth_cam, None, marker=SceneMarker(), degradation=LEVELS["mild"])
+    scene = SyntheticScene(truth_cam, None, marker=MarkerSpec(), degradation=LEVELS["mild"])
     detector = MarkerDetector(estimated)
     pos, head, visible = [], [], 0
     for i, pose in enumerate(poses_over_view(truth_cam, 12, seed=0)):

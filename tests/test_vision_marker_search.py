@@ -11,15 +11,15 @@ import cv2
 import numpy as np
 import pytest
 
-from wmrtrack.drivers.synthetic_camera import MarkerSpec as SceneMarker
-from wmrtrack.drivers.synthetic_camera import SyntheticScene
-from wmrtrack.drivers.synthetic_setups import LEVELS, SETUPS, make_camera, poses_over_view
+from wmrtrack.calibration.marker_spec import MarkerSpec
+from wmrtrack.drivers.sim.synthetic_camera import SyntheticScene
+from wmrtrack.drivers.sim.synthetic_setups import LEVELS, SETUPS, make_camera, poses_over_view
 from wmrtrack.vision.marker import FLAG_DUPLICATE_ID, MarkerDetector, roi_around
 
 
 def _frames(setup: str, level: str, n: int):
     camera = make_camera(setup)
-    scene = SyntheticScene(camera, None, marker=SceneMarker(), degradation=LEVELS[level], seed=2)
+    scene = SyntheticScene(camera, None, marker=MarkerSpec(), degradation=LEVELS[level], seed=2)
     for i, pose in enumerate(poses_over_view(camera, n, seed=3)):
         image, truth = scene.render(pose, t_s=i / 30.0)
         if truth.marker_visible:

@@ -16,10 +16,10 @@ import cv2
 import numpy as np
 import pytest
 
+from wmrtrack.calibration.marker_spec import MarkerSpec
 from wmrtrack.control.types import Pose, wrap_angle
-from wmrtrack.drivers.synthetic_camera import MarkerSpec as SceneMarker
-from wmrtrack.drivers.synthetic_camera import SyntheticScene
-from wmrtrack.drivers.synthetic_setups import (
+from wmrtrack.drivers.sim.synthetic_camera import SyntheticScene
+from wmrtrack.drivers.sim.synthetic_setups import (
     LEVELS,
     SETUPS,
     arc_ends_path,
@@ -27,7 +27,7 @@ from wmrtrack.drivers.synthetic_setups import (
     poses_over_view,
     view_path,
 )
-from wmrtrack.vision.marker import MarkerDetector, MarkerSpec
+from wmrtrack.vision.marker import MarkerDetector
 from wmrtrack.vision.path_line import PathDetectionError, detect_path, robot_exclusion_px
 from wmrtrack.vision.skeleton import crossing_numbers, order_branches, thin
 
@@ -36,7 +36,7 @@ ROBOT_RADIUS_M = 0.17  # circumscribes the renderer's 0.24 × 0.20 m body, with 
 
 def marker_errors(setup: str, level: str, n: int, seed: int = 0):
     camera = make_camera(setup)
-    scene = SyntheticScene(camera, None, marker=SceneMarker(), degradation=LEVELS[level], seed=seed)
+    scene = SyntheticScene(camera, None, marker=MarkerSpec(), degradation=LEVELS[level], seed=seed)
     detector = MarkerDetector(camera, MarkerSpec())
     pos, head, missed, visible = [], [], 0, 0
     for i, pose in enumerate(poses_over_view(camera, n, seed)):

@@ -8,7 +8,7 @@ give the marker centre and, by a rigid fit of the known square, its heading; the
 turns that into the axle-centre pose P_o of the paper (the tracking point P = P_o + d·(cos φ,
 sin φ), eq. 15, is the control core's business).
 
-Conventions (shared with drivers/synthetic_camera.py): the marker lies face up with the top
+Conventions (shared with drivers/sim/synthetic_camera.py): the marker lies face up with the top
 edge of the printed image (ArUco corner 0 → 1) at the robot's front, so corner 0 is
 front-left, 1 front-right, 2 rear-right, 3 rear-left; the marker's *heading* is the direction
 its top points. ``offset_m`` is the marker centre in the robot frame (x forward, y left)
@@ -24,14 +24,11 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from wmrtrack.calibration.boards import aruco_dictionary
 from wmrtrack.calibration.camera import CameraModel
+from wmrtrack.calibration.marker_spec import MarkerSpec
 from wmrtrack.control.types import Pose, wrap_angle
 from wmrtrack.vision.quad_edges import refine_corners_normalised
-
-
-class MarkerError(ValueError):
-    """A marker specification that cannot be used (unknown dictionary, bad id or size)."""
-
 
 # cv2.aruco's corners (TL, TR, BR, BL of the printed image) in a frame whose x is the
 # marker's heading (its top) and y its left: front-left, front-right, rear-right, rear-left
@@ -50,56 +47,6 @@ FLAG_DUPLICATE_ID = "duplicate_id"
 _MAX_COARSE_CANDIDATES = 4  # unread half-resolution squares looked at before a full search
 _MEASURE_MARGIN_PX = 16  # grey margin round the marker for the refinement [px]
 _COARSE_THRESHOLD_OFFSET = 14.0  # [grey levels] of the half-resolution candidate search
-
-
-@dataclass(frozen=True)
-class MarkerSpec:
-    """Which marker to look for and how it sits on the robot.
-
-    Parameters
-    ----------
-    dictionary
-        Name of a cv2.aruco predefined dictionary, e.g. ``"DICT_4X4_50"``.
-    marker_id
-        Id within that dictionary.
-    size_m
-        Side of the black square (outer edge of the border) [m].
-    height_m
-        Height of the marker face above the floor [m].
-    offset_m
-        Marker centre in the robot frame (x forward, y left) relative to the axle centre [m].
-    yaw_rad
-        The marker's turn in the robot frame: robot heading = marker heading − yaw_rad.
-    """
-
-    dictionary: str = "DICT_4X4_50"
-    marker_id: int = 0
-    size_m: float = 0.08
-    height_m: float = 0.15
-    offset_m: tuple[float, float] = (0.0, 0.0)
-    yaw_rad: float = 0.0
-
-    def __post_init__(self) -> None:
-        if not (math.isfinite(self.size_m) and self.size_m > 0.0):
-            raise MarkerError(f"marker size must be > 0 m, got {self.size_m!r}")
-        if not (math.isfinite(self.height_m) and self.height_m >= 0.0):
-            raise MarkerError(f"marker height must be ≥ 0 m, got {self.height_m!r}")
-        if len(self.offset_m) != 2 or not all(math.isfinite(v) for v in self.offset_m):
-            raise MarkerError(f"marker offset must be two finite numbers, got {self.offset_m}")
-        dictionary = aruco_dictionary(self.dictionary)
-        n_ids = dictionary.bytesList.shape[0]
-        if not 0 <= self.marker_id < n_ids:
-            raise MarkerError(
-                f"marker id {self.marker_id} is not in {self.dictionary} (ids 0..{n_ids - 1})"
-            )
-
-
-def aruco_dictionary(name: str) -> cv2.aruco.Dictionary:
-    """The cv2.aruco predefined dictionary called ``name`` (e.g. ``"DICT_4X4_50"``)."""
-    code = getattr(cv2.aruco, name, None) if name.startswith("DICT_") else None
-    if not isinstance(code, int):
-        raise MarkerError(f"unknown ArUco dictionary {name!r} (expected e.g. 'DICT_4X4_50')")
-    return cv2.aruco.getPredefinedDictionary(code)
 
 
 @dataclass(frozen=True)

@@ -13,13 +13,13 @@ from wmrtrack.app.config import Config
 from wmrtrack.app.errors import UserError
 from wmrtrack.app.loop import PoseMeasurement
 from wmrtrack.app.perception import FrameResult, Perception, pose_error
-from wmrtrack.app.scenario import Scenario
+from wmrtrack.app.sim.scenario import Scenario
 from wmrtrack.calibration.camera import CameraModel
 from wmrtrack.control.path import ReferencePath
 from wmrtrack.drivers.interfaces import Frame
-from wmrtrack.drivers.plant import RobotPlant
-from wmrtrack.drivers.synthetic_camera import Degradation, SyntheticScene
-from wmrtrack.drivers.synthetic_camera import TapeSpec as RenderTape
+from wmrtrack.drivers.sim.plant import RobotPlant
+from wmrtrack.drivers.sim.synthetic_camera import Degradation, SyntheticScene
+from wmrtrack.drivers.sim.synthetic_camera import TapeSpec as RenderTape
 from wmrtrack.vision.path_line import PathDetectionError, PathLine
 
 

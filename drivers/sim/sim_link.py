@@ -10,10 +10,10 @@ from __future__ import annotations
 
 from dataclasses import replace
 
-from wmrtrack.drivers.byte_pipe import BytePipe
-from wmrtrack.drivers.emulated_board import BoardConfig, EmulatedBoard
 from wmrtrack.drivers.link_host import HostConfig, HostLinkMixin, LinkHost
-from wmrtrack.drivers.plant import RobotPlant
+from wmrtrack.drivers.sim.byte_pipe import BytePipe
+from wmrtrack.drivers.sim.emulated_board import BoardConfig, EmulatedBoard
+from wmrtrack.drivers.sim.plant import RobotPlant
 
 _MIN_STEP_S = 1e-9  # [s] shorter plant steps are rounding noise, not physics
 

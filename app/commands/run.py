@@ -71,7 +71,7 @@ def _camera_model(args: argparse.Namespace, cfg: Config):
     if args.calib is None:
         if args.camera != "synthetic":
             raise UserError("--calib FILE is required with a real camera")
-        from wmrtrack.app.sim_camera import synthetic_camera_model
+        from wmrtrack.app.sim.camera import synthetic_camera_model
 
         return synthetic_camera_model(cfg)
     try:
@@ -84,10 +84,10 @@ def _frame_source(args, cfg, camera, stack: contextlib.ExitStack):
     """The camera; synthetic only: the scene (for a survey without the robot) and the
     emulator's true pose (to score the run, never to steer it)."""
     if args.camera == "synthetic":
-        from wmrtrack.app.scenario import load_scenario
-        from wmrtrack.app.sim_camera import synthetic_scene
-        from wmrtrack.drivers.pose_channel import PoseSubscriber
-        from wmrtrack.drivers.synthetic_live import PacedSyntheticCamera
+        from wmrtrack.app.sim.camera import synthetic_scene
+        from wmrtrack.app.sim.scenario import load_scenario
+        from wmrtrack.drivers.sim.pose_channel import PoseSubscriber
+        from wmrtrack.drivers.sim.synthetic_live import PacedSyntheticCamera
 
         if not args.pose_socket:
             raise UserError("--camera synthetic needs --pose-socket (see `wmrtrack emulate`)")
@@ -212,7 +212,7 @@ def run(args: argparse.Namespace) -> int:
     st = runner.stats
     true_path = None
     if scene is not None:
-        from wmrtrack.app.scenario import load_scenario
+        from wmrtrack.app.sim.scenario import load_scenario
 
         true_path = load_scenario(args.scenario).path
     summary = {

@@ -13,8 +13,8 @@ from wmrtrack.app import report
 from wmrtrack.app.config import add_config_arguments, load_config
 from wmrtrack.app.errors import UserError
 from wmrtrack.app.runlog import RunLogWriter, TeeLog, read_run_log
-from wmrtrack.app.scenario import load_scenario
-from wmrtrack.app.sim import run_sim
+from wmrtrack.app.sim.loop import run_sim
+from wmrtrack.app.sim.scenario import load_scenario
 from wmrtrack.app.summary import control_summary
 
 CAMERAS = ("synthetic", "none")
@@ -80,7 +80,7 @@ def _vision_setup(cfg, scenario, rec, recorder=None):
     """Camera model, scene, perception; the path found in the survey frame; the hook."""
     from wmrtrack.app.camera_view import CameraView
     from wmrtrack.app.perception import Perception
-    from wmrtrack.app.sim_camera import (
+    from wmrtrack.app.sim.camera import (
         FrameStats,
         detect_start,
         synthetic_camera_model,

@@ -11,7 +11,7 @@ import numpy as np
 from wmrtrack.calibration.camera import CameraModel
 from wmrtrack.control.path import Arc, Line, ReferencePath
 from wmrtrack.control.types import Pose
-from wmrtrack.drivers.synthetic_camera import Degradation
+from wmrtrack.drivers.sim.synthetic_camera import Degradation
 
 LEVELS = {
     "clean": Degradation(),

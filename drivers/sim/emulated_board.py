@@ -3,7 +3,7 @@
 It speaks the real codec, keeps the watchdog, clamps torques and streams telemetry at its
 rate, and drives whatever it is wired to (the simulated RobotPlant, in practice). Time comes
 in as an argument to every call, so the same object runs on wall time behind a pty
-(drivers/board_pty.py) and on simulated time behind an in-memory pipe (drivers/sim_link.py).
+(drivers/board_pty.py) and on simulated time behind an in-memory pipe (drivers/sim/sim_link.py).
 """
 
 from __future__ import annotations

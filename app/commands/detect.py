@@ -18,7 +18,8 @@ import numpy as np
 from wmrtrack.app.errors import UserError
 from wmrtrack.calibration.calib_file import load_calibration
 from wmrtrack.calibration.errors import CalibrationError
-from wmrtrack.vision.marker import MarkerDetection, MarkerDetector, MarkerError, MarkerSpec
+from wmrtrack.calibration.marker_spec import MarkerError, MarkerSpec
+from wmrtrack.vision.marker import MarkerDetection, MarkerDetector
 from wmrtrack.vision.path_line import (
     PathDetectionError,
     PathLine,

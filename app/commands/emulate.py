@@ -1,28 +1,23 @@
-"""`wmrtrack emulate` and `wmrtrack link-check`: the STM32 link without and with a robot.
+"""`wmrtrack emulate`: the emulated STM32 board and simulated robot on a pseudo-terminal.
 
-``emulate`` serves the emulated board and simulated robot on a pseudo-terminal (or on
-stdin/stdout) on wall time, so any serial client can talk to it; ``link-check`` opens a
-port, says hello, arms nothing, and reports versions, round-trip times and telemetry rate.
+It serves the board (or stdin/stdout) on wall time, so any serial client -- `wmrtrack run`,
+`link-check`, a terminal program -- can talk to it as to a real board.
 """
 
 from __future__ import annotations
 
 import argparse
-import os
 import signal
 import sys
 import threading
-import time
 from types import FrameType
 
 from wmrtrack.app.errors import UserError
 from wmrtrack.control.types import Pose
-from wmrtrack.drivers.board_server import BoardServer
-from wmrtrack.drivers.emulated_board import BoardConfig
-from wmrtrack.drivers.link_host import percentile
-from wmrtrack.drivers.plant import PlantConfig, RobotPlant
 from wmrtrack.drivers.protocol import fault_names
-from wmrtrack.drivers.serial_link import LinkUnavailable, SerialLink
+from wmrtrack.drivers.sim.board_server import BoardServer
+from wmrtrack.drivers.sim.emulated_board import BoardConfig
+from wmrtrack.drivers.sim.plant import PlantConfig, RobotPlant
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -47,21 +42,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     e.set_defaults(func=run)
 
-    c = sub.add_parser("link-check", help="talk to a board: versions, RTT, telemetry rate")
-    c.add_argument("--port", required=True, help="serial port, e.g. /dev/serial/by-id/usb-...")
-    c.add_argument("--baud", type=int, default=921_600, help="baud rate (ignored by USB CDC)")
-    c.add_argument("--seconds", type=float, default=2.0, help="how long to measure")
-    c.add_argument("--rate-hz", type=float, default=200.0, help="heartbeat rate while measuring")
-    c.set_defaults(func=run)
-
 
 def run(args: argparse.Namespace) -> int:
-    if args.command == "emulate":
-        return _emulate(args)
-    return _link_check(args)
-
-
-def _emulate(args: argparse.Namespace) -> int:
     if not (args.telemetry_hz > 0 and args.watchdog_ms > 0 and args.torque_limit_nm > 0):
         raise UserError("--telemetry-hz, --watchdog-ms and --torque-limit-nm must be > 0")
     if args.stdio and args.link:
@@ -73,13 +55,13 @@ def _emulate(args: argparse.Namespace) -> int:
     )
     start = Pose(0.0, 0.0, 0.0)
     if args.scenario:
-        from wmrtrack.app.scenario import load_scenario
+        from wmrtrack.app.sim.scenario import load_scenario
 
         start = load_scenario(args.scenario).start_pose(PlantConfig().params.point_offset_m)
     plant = RobotPlant(PlantConfig(), start)
     on_advance = None
     if args.pose_socket:
-        from wmrtrack.drivers.pose_channel import PosePublisher
+        from wmrtrack.drivers.sim.pose_channel import PosePublisher
 
         publisher = PosePublisher(args.pose_socket)
 
@@ -127,54 +109,4 @@ def _emulate(args: argparse.Namespace) -> int:
         f"rx errors {b.rx_errors}",
         file=sys.stderr,
     )
-    return 0
-
-
-def _link_check(args: argparse.Namespace) -> int:
-    if not args.seconds > 0 or not args.rate_hz > 0:
-        raise UserError("--seconds and --rate-hz must be > 0")
-    if not os.path.exists(args.port):
-        raise UserError(f"no such port: {args.port}", exit_code=4)
-    link = SerialLink(args.port, baudrate=args.baud)
-    try:
-        link.open()
-    except LinkUnavailable as exc:
-        raise UserError(str(exc), exit_code=4) from None
-    try:
-        try:
-            v = link.hello()
-        except LinkUnavailable as exc:
-            raise UserError(str(exc), exit_code=4) from None
-        print(f"port        {args.port} -> {link.resolved_port}")
-        print(f"protocol    v{v.protocol_version}")
-        print(f"firmware    {v.fw_major}.{v.fw_minor}.{v.fw_patch}  board id 0x{v.board_id:08x}")
-        period_s = 1.0 / args.rate_hz
-        start = time.monotonic()
-        before = len(link.host.rtt_samples())
-        k = 0
-        while (now := time.monotonic()) < start + args.seconds:
-            k += 1
-            link.host.heartbeat()
-            time.sleep(max(0.0, start + k * period_s - now))
-        time.sleep(0.05)  # the last echoes
-        rtts = sorted(link.host.rtt_samples()[before:])
-        h = link.health()
-    finally:
-        link.close()
-    if rtts:
-        ms = [r * 1e3 for r in rtts]
-        print(
-            f"rtt         p50 {percentile(ms, 50):.2f} ms  p90 {percentile(ms, 90):.2f} ms  "
-            f"p99 {percentile(ms, 99):.2f} ms  max {ms[-1]:.2f} ms  ({len(ms)} samples, "
-            "send -> echo in telemetry)"
-        )
-    else:
-        print("rtt         no echoes received")
-    print(f"telemetry   {h.telemetry_rate_hz:.1f} Hz")
-    state = h.board_state.name if h.board_state is not None else "unknown"
-    faults = fault_names(h.faults)
-    print(f"board       {state}, faults {faults}, board rx errors {h.board_rx_errors}")
-    print(f"host        bad frames {h.bad_frames}, lost frames {h.lost_frames}")
-    if not rtts or h.telemetry_rate_hz <= 0.0:
-        raise UserError("the board answered HELLO but sent no telemetry", exit_code=4)
     return 0

@@ -11,7 +11,7 @@ degradation=Degradation(), seed=0, robot_body=True, floor_texture=True, body=Bod
   averaged over poses integrated across the exposure, centred on ``t_s``.
 - ``render_board(board, board_pose, t_s=0.0) -> (image, BoardTruth)``: a chessboard or
   ChArUco board (no robot) on the floor or in the air, see
-  :mod:`wmrtrack.drivers.synthetic_boards`.
+  :mod:`wmrtrack.drivers.sim.synthetic_boards`.
 
 ``SyntheticCamera(scene, pose_at, fps=30.0, n_frames=...)`` is a ``FrameSource``: frame i is
 taken at t_s = t0_s + i / fps with the robot at ``pose_at(t_s)``; ``Frame.truth`` holds the
@@ -32,7 +32,7 @@ How it stays fast (1280×720 in a few ms, benchmarks/bench_renderer.py)
 -----------------------------------------------------------------------
 The floor, its texture and lighting, the tape, and the static brightness gain/gradient are
 rendered once. Per frame only the robot's region is redrawn: its polygons are projected
-exactly (drivers/render_raster.py) and filled 4× supersampled inside their bounding box.
+exactly (drivers/sim/render_raster.py) and filled 4× supersampled inside their bounding box.
 Blur, noise and JPEG, if asked for, are whole-image operations and cost what OpenCV costs.
 """
 
@@ -47,11 +47,11 @@ import numpy as np
 
 from wmrtrack.calibration.boards import BoardSpec, marker_bits
 from wmrtrack.calibration.camera import CameraModel
+from wmrtrack.calibration.marker_spec import MarkerSpec
 from wmrtrack.control.types import Pose, Twist
 from wmrtrack.drivers.interfaces import Frame
-from wmrtrack.drivers.render_raster import Rasteriser, clip_half_plane, upsample
-from wmrtrack.drivers.synthetic_boards import BoardPose, board_polygons, marker_polygons
-from wmrtrack.vision.marker import MarkerSpec  # one definition of the marker, drawn and found
+from wmrtrack.drivers.sim.render_raster import Rasteriser, clip_half_plane, upsample
+from wmrtrack.drivers.sim.synthetic_boards import BoardPose, board_polygons, marker_polygons
 
 _TEXEL_M = 0.004  # floor texture resolution [m]
 _TEXTURE_SIZE = 1024  # texels per side of the (wrapping) floor texture tile

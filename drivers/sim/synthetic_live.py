@@ -9,7 +9,7 @@ from collections.abc import Callable
 
 from wmrtrack.control.types import Pose, Twist
 from wmrtrack.drivers.interfaces import Frame
-from wmrtrack.drivers.synthetic_camera import SyntheticScene
+from wmrtrack.drivers.sim.synthetic_camera import SyntheticScene
 
 PoseSource = Callable[[], tuple[float, Pose, Twist] | None]
 

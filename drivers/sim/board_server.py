@@ -17,8 +17,8 @@ import time
 import tty
 from collections.abc import Callable
 
-from wmrtrack.drivers.emulated_board import BoardConfig, EmulatedBoard
-from wmrtrack.drivers.plant import RobotPlant
+from wmrtrack.drivers.sim.emulated_board import BoardConfig, EmulatedBoard
+from wmrtrack.drivers.sim.plant import RobotPlant
 
 _MAX_WAIT_S = 0.002  # [s] the plant is integrated at least this often, even on a quiet line
 

@@ -10,7 +10,7 @@ import numpy as np
 
 from wmrtrack.control.types import Torques
 from wmrtrack.drivers.interfaces import Telemetry
-from wmrtrack.drivers.plant import RobotPlant
+from wmrtrack.drivers.sim.plant import RobotPlant
 
 
 class DirectSimLink:

@@ -11,15 +11,15 @@ import numpy as np
 
 from wmrtrack.app.config import Config
 from wmrtrack.app.loop import PoseMeasurement, TickRecord, TrackingLoop
-from wmrtrack.app.scenario import Scenario
+from wmrtrack.app.sim.scenario import Scenario
 from wmrtrack.control.path import ReferencePath
 from wmrtrack.control.reference import time_to_stop
 from wmrtrack.control.types import Pose
-from wmrtrack.drivers.direct_sim_link import DirectSimLink
-from wmrtrack.drivers.emulated_board import BoardConfig
 from wmrtrack.drivers.link_host import HostConfig
-from wmrtrack.drivers.plant import PlantConfig, RobotPlant
-from wmrtrack.drivers.sim_link import ProtocolSimLink
+from wmrtrack.drivers.sim.direct_sim_link import DirectSimLink
+from wmrtrack.drivers.sim.emulated_board import BoardConfig
+from wmrtrack.drivers.sim.plant import PlantConfig, RobotPlant
+from wmrtrack.drivers.sim.sim_link import ProtocolSimLink
 
 SimLink = DirectSimLink | ProtocolSimLink
 

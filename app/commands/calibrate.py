@@ -242,8 +242,8 @@ class _SyntheticBoardSource:
     """The renderer moving a board through calibration poses, as a frame source."""
 
     def __init__(self, board: BoardSpec, n_poses: int) -> None:
-        from wmrtrack.drivers.synthetic_boards import calibration_poses
-        from wmrtrack.drivers.synthetic_camera import SyntheticScene
+        from wmrtrack.drivers.sim.synthetic_boards import calibration_poses
+        from wmrtrack.drivers.sim.synthetic_camera import SyntheticScene
 
         cam = synthetic_capture_camera()
         self._scene = SyntheticScene(cam, None, seed=0)
