@@ -4,6 +4,13 @@ an inner thread (torque law); one lock orders them around the shared TrackingLoo
 
 Every way out — path end, a safety stop, Ctrl-C, SIGTERM, an exception — ends in
 ``TrackingLoop.stop`` (zero torque, disarm) before ``run`` returns or raises.
+
+Ctrl-C and SIGTERM do not raise into whatever the main thread is doing (a KeyboardInterrupt
+in the middle of a frame's processing or a serial write can leave a lock held, and a frame
+can take a while): their handlers only record the request, and the inner thread, which
+looks every ``INNER_POLL_S``, stops the robot at once. The promise: torque zero and the
+board disarmed within ``SIGNAL_STOP_BOUND_S`` of the signal; the main thread then finishes
+the frame in hand and returns.
 """
 
 from __future__ import annotations
@@ -28,10 +35,10 @@ INNER_POLL_S = 0.0005  # [s] how often the inner thread looks for a new wheel-sp
 # frame processing holding it in Python code, the serial reader and the torque thread would
 # wait that long per hand-off, a 200 Hz loop's whole period; 0.5 ms keeps them on time.
 GIL_SWITCH_INTERVAL_S = 0.0005
-
-
-class Terminated(BaseException):
-    """SIGTERM arrived: unwind like Ctrl-C does."""
+# [s] signal → zero torque and disarm: a few inner polls and one lock hand-off, with room
+# for a loaded machine (measured ≈ 5 ms with both cores busy)
+SIGNAL_STOP_BOUND_S = 0.25
+SIGNAL_REASONS = {signal.SIGINT: "interrupted", signal.SIGTERM: "terminated"}
 
 
 @dataclass
@@ -68,13 +75,14 @@ class LiveRunner:
         self.stats = LiveStats()
         self._lock = threading.Lock()
         self._done = threading.Event()
+        self._signalled: str | None = None  # the stop a signal asked for
         self.loop = TrackingLoop(cfg, path, link, sink=sink, truth=truth)
 
     # ------------------------------------------------------------------ main thread
     def run(self, max_seconds: float | None = None) -> str:
         """Track until the loop stops (or ``max_seconds``); returns the stop reason."""
         period = 1.0 / self.cfg.rates.camera_hz
-        old_term = _install_sigterm()
+        old_handlers = self._install_signal_handlers()
         old_switch = sys.getswitchinterval()
         sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
         inner = threading.Thread(target=self._inner, name="torque-loop", daemon=True)
@@ -83,9 +91,11 @@ class LiveRunner:
                 self.loop.start(self.clock())
             t0 = self.clock()
             inner.start()
-            while self.loop.running:
+            while self.loop.running and self._signalled is None:
                 frame = self.frames.read(timeout_s=period)
                 now = self.clock()
+                if self._signalled is not None:
+                    break
                 if max_seconds is not None and now - t0 >= max_seconds:
                     with self._lock:
                         self.loop.stop("duration")
@@ -95,10 +105,10 @@ class LiveRunner:
                         self.loop.supervise(now)
                     continue
                 self._process(frame, period)
-        except KeyboardInterrupt:
+            if self._signalled is not None:
+                self._stop(self._signalled)
+        except KeyboardInterrupt:  # raised by code of ours, or with no handler installed
             self._stop("interrupted")
-        except Terminated:
-            self._stop("terminated")
         except BaseException:
             self._stop("exception")
             raise
@@ -107,10 +117,24 @@ class LiveRunner:
             if inner.is_alive():
                 inner.join(timeout=1.0)
             self._stop("ended")  # no-op if already stopped; always zero torque and disarm
-            if threading.current_thread() is threading.main_thread():
-                signal.signal(signal.SIGTERM, old_term)
+            for signum, handler in old_handlers.items():
+                signal.signal(signum, handler)
             sys.setswitchinterval(old_switch)
         return self.loop.stop_reason or "ended"
+
+    def request_stop(self, reason: str) -> None:
+        """Ask the run to stop (from a signal handler or another thread); never blocks."""
+        if self._signalled is None:
+            self._signalled = reason
+
+    def _install_signal_handlers(self) -> dict[int, object]:
+        if threading.current_thread() is not threading.main_thread():
+            return {}  # signals can only be handled on the main thread
+
+        def on_signal(signum: int, frame: FrameType | None) -> None:
+            self.request_stop(SIGNAL_REASONS[signum])
+
+        return {signum: signal.signal(signum, on_signal) for signum in SIGNAL_REASONS}
 
     def _process(self, frame: Frame, period: float) -> None:
         result = self.perception.locate(frame)
@@ -139,6 +163,8 @@ class LiveRunner:
             tel = self.link.telemetry()
             now = self.clock()
             with self._lock:
+                if self._signalled is not None:
+                    self.loop.stop(self._signalled)
                 if not self.loop.running:
                     return
                 if tel is not None and tel.received_t_s != last_rx:
@@ -150,13 +176,3 @@ class LiveRunner:
                 else:
                     self.loop.supervise(now)
             time.sleep(INNER_POLL_S)
-
-
-def _raise_terminated(signum: int, frame: FrameType | None) -> None:
-    raise Terminated()
-
-
-def _install_sigterm():
-    if threading.current_thread() is not threading.main_thread():
-        return signal.getsignal(signal.SIGTERM)  # signals can only be handled on the main thread
-    return signal.signal(signal.SIGTERM, _raise_terminated)

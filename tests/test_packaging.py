@@ -36,3 +36,18 @@ def test_listed_packages_exist_and_import() -> None:
     for name in packages:
         module = importlib.import_module(name)
         assert Path(module.__file__).resolve().is_relative_to(ROOT)
+
+
+def test_version_flag_prints_the_project_version() -> None:
+    import subprocess
+    import sys
+
+    version = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["version"]
+    out = subprocess.run(
+        [sys.executable, "-m", "wmrtrack.app.cli", "--version"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert out.returncode == 0
+    assert out.stdout.strip() == f"wmrtrack {version}"

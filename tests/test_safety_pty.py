@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 
 from wmrtrack.app.config import load_config
-from wmrtrack.app.live import LiveRunner
+from wmrtrack.app.live import SIGNAL_STOP_BOUND_S, LiveRunner
 from wmrtrack.app.loop import PoseMeasurement
 from wmrtrack.app.perception import FrameResult
 from wmrtrack.app.sim.scenario import load_scenario
@@ -231,7 +231,15 @@ def test_ctrl_c_and_sigterm_disarm_before_exit(
         assert server.board.state is BoardState.ARMED
         time.sleep(0.5)
         proc.send_signal(sig)
-        _, err = proc.communicate(timeout=10)
+        t_signal = time.monotonic()
+        # the real-time promise: the robot stops within SIGNAL_STOP_BOUND_S of the signal
+        while server.board.state is BoardState.ARMED and time.monotonic() < t_signal + 5.0:
+            time.sleep(0.001)
+        disarmed_after_s = time.monotonic() - t_signal
+        assert disarmed_after_s <= SIGNAL_STOP_BOUND_S, f"disarmed {disarmed_after_s:.3f} s late"
+        # then the outputs are written (≈ 1.3 s idle, ≈ 2.6 s with both cores busy): the exit
+        # is bounded generously, it is no safety promise
+        _, err = proc.communicate(timeout=60)
         assert proc.returncode == code, err
         _assert_safe(server, plant)
         summary = json.loads((tmp_path / "out" / "summary.json").read_text())
