@@ -14,6 +14,11 @@ times in a row (unplugged, end of a file) or raises latches ``failure`` too. Aft
 ``read()`` returns None at once; the app decides what to do (DESIGN.md: drivers report, the
 app decides).
 
+A video file can stand in for the camera (``run --camera clip.avi``): it is opened with the
+same class and played as a camera would deliver it — one frame per period of its own frame
+rate on the injected clock, at its own size — so the loop meets the same timing and the
+same failure (the end of the file is a camera that stops delivering).
+
 Settings cameras ignore are common (asking 1920×1080 from a 720p camera, or a frame rate the
 chosen pixel format cannot sustain); they are read back after setting and listed in
 ``warnings`` rather than raised.
@@ -27,6 +32,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Protocol
 
 import cv2
@@ -123,8 +129,22 @@ def resolve_device(device: int | str) -> tuple[int | str, int]:
     return device, cv2.CAP_ANY
 
 
+def is_video_file(device: int | str) -> bool:
+    """Whether ``device`` names a video file (an existing regular file), not a camera."""
+    if isinstance(device, int) or device.isdigit() or device.startswith("/dev/"):
+        return False
+    return Path(device).is_file()
+
+
 def _open_cv2_capture(source: int | str, api: int) -> Capture:
-    return cv2.VideoCapture(source, api)
+    # OpenCV prints its own multi-line warnings when a device is missing; CameraError says it
+    # once, in one line
+    level = cv2.utils.logging.getLogLevel()
+    cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_ERROR)
+    try:
+        return cv2.VideoCapture(source, api)
+    finally:
+        cv2.utils.logging.setLogLevel(level)
 
 
 class LiveCamera:
@@ -148,6 +168,10 @@ class LiveCamera:
         Allowance for the first frame (cameras take a while to start streaming).
     capture_factory
         ``(source, api) -> capture``; cv2.VideoCapture by default, a fake in tests.
+    paced
+        Deliver no faster than the capture's frame rate (``settings.fps``, else the rate it
+        reports) on ``clock``: what a video file standing in for a camera needs, since it
+        decodes as fast as it is asked. Default: paced when the device is a video file.
     """
 
     def __init__(
@@ -158,6 +182,7 @@ class LiveCamera:
         stall_timeout_s: float | None = None,
         first_frame_timeout_s: float = 3.0,
         capture_factory: CaptureFactory = _open_cv2_capture,
+        paced: bool | None = None,
     ) -> None:
         self.settings = settings
         self.clock = clock
@@ -179,10 +204,19 @@ class LiveCamera:
             raise CameraError(f"cannot open {self._name}: no such device, busy, or unreadable")
         self._cap = cap
         self._apply_settings()
+        fps = settings.fps or cap.get(cv2.CAP_PROP_FPS)
+        fps = fps if math.isfinite(fps) and fps > 0 else 0.0
         if stall_timeout_s is None:
-            fps = settings.fps or cap.get(cv2.CAP_PROP_FPS)
             stall_timeout_s = 3.0 / fps if fps > 0 else _UNKNOWN_RATE_STALL_S
         self.stall_timeout_s = stall_timeout_s
+        if paced is None:
+            paced = is_video_file(settings.device)
+        if paced and fps <= 0:
+            cap.release()
+            raise CameraError(f"cannot pace {self._name}: it reports no frame rate")
+        self._pace_period_s = 1.0 / fps if paced else None
+        self.paced = paced
+        self.fps = fps  # nominal frame rate [1/s]; 0 when neither settings nor device tell
 
         self._cond = threading.Condition()
         self._latest: Frame | None = None
@@ -219,6 +253,8 @@ class LiveCamera:
             got_fps = cap.get(cv2.CAP_PROP_FPS)
             if not math.isclose(got_fps, s.fps, rel_tol=0.01):
                 self.warnings.append(f"{self._name}: asked {s.fps:g} fps, got {got_fps:g} fps")
+        if is_video_file(s.device):
+            return  # a file has no driver queue and no exposure
         if not cap.set(cv2.CAP_PROP_BUFFERSIZE, s.buffer_size):
             # harmless: the grabber thread drains the queue anyway, at a little extra latency
             self.warnings.append(f"{self._name}: buffer size {s.buffer_size} not supported")
@@ -246,8 +282,15 @@ class LiveCamera:
 
     def _grab_loop(self) -> None:
         failures = 0
+        next_due = self.clock()
         try:
             while not self._stop.is_set():
+                if self._pace_period_s is not None:
+                    # a file plays at its own rate; a late grab does not make the next early
+                    wait = next_due - self.clock()
+                    if wait > 0 and self._stop.wait(wait):
+                        break
+                    next_due = max(next_due + self._pace_period_s, self.clock())
                 try:
                     grabbed = self._cap.grab()
                     t_s = self.clock()  # capture stamp: before the decode, not after

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import os
 import sys
 import time
@@ -95,21 +96,29 @@ def _frame_source(args, cfg, camera, stack: contextlib.ExitStack):
         sub = PoseSubscriber(args.pose_socket)
         stack.callback(sub.close)
         return PacedSyntheticCamera(scene, sub.latest, cfg.synthetic.fps), scene, sub
-    from wmrtrack.drivers.camera import CameraError, CameraSettings, LiveCamera
+    from wmrtrack.drivers.camera import CameraError, CameraSettings, LiveCamera, is_video_file
 
     c = cfg.camera
-    settings = CameraSettings(args.camera, c.width, c.height, c.fps, c.exposure)
+    if is_video_file(args.camera):
+        # a video file stands in for the camera: it plays at its own rate and size
+        settings = CameraSettings(args.camera)
+    elif args.camera.isdigit() or args.camera.startswith("/dev/"):
+        if tuple(camera.image_size) != (c.width, c.height):
+            raise UserError(
+                f"the calibration is for {camera.image_size[0]}x{camera.image_size[1]} "
+                f"but the camera is set to {c.width}x{c.height} (camera.width, camera.height)"
+            )
+        settings = CameraSettings(args.camera, c.width, c.height, c.fps, c.exposure)
+    else:
+        raise UserError(f"--camera {args.camera}: no such video file (nor a camera index/device)")
     try:
         cam = LiveCamera(settings, stall_timeout_s=c.stall_timeout_s)
     except CameraError as exc:
         raise UserError(str(exc), exit_code=4) from None
     stack.callback(cam.close)
-    if tuple(camera.image_size) != (c.width, c.height):
-        raise UserError(
-            f"the calibration is for {camera.image_size[0]}x{camera.image_size[1]} "
-            f"but the camera is set to {c.width}x{c.height}"
-        )
-    return cam, None
+    for warning in cam.warnings:
+        print(f"wmrtrack run: warning: {warning}", file=sys.stderr)
+    return cam, None, None
 
 
 def _open_link(port: str, cfg: Config, stack: contextlib.ExitStack):
@@ -131,12 +140,21 @@ def _open_link(port: str, cfg: Config, stack: contextlib.ExitStack):
     return link, versions
 
 
-def _find_marker(frames, perception: Perception):
+def _find_marker(frames, perception: Perception, image_size: tuple[int, int]):
     deadline = time.monotonic() + FIND_MARKER_TIMEOUT_S
     while time.monotonic() < deadline:
         frame = frames.read(timeout_s=0.2)
         if frame is None:
+            failure = getattr(frames, "failure", None)
+            if failure is not None:
+                raise UserError(f"{failure}; not arming", 4)
             continue
+        h, w = frame.image.shape[:2]
+        if (w, h) != tuple(image_size):
+            raise UserError(
+                f"the camera delivers {w}x{h} images but the calibration is for "
+                f"{image_size[0]}x{image_size[1]}; not arming"
+            )
         result = perception.locate(frame)
         if result.measurement is not None:
             return frame, result.detection
@@ -155,8 +173,13 @@ def run(args: argparse.Namespace) -> int:
     with contextlib.ExitStack() as stack:
         link, versions = _open_link(args.port, cfg, stack)
         frames, scene, truth = _frame_source(args, cfg, camera, stack)
+        if scene is None and getattr(frames, "paced", False):
+            # a video file sets the pace: stall detection and the summary follow its rate
+            cfg = dataclasses.replace(
+                cfg, rates=dataclasses.replace(cfg.rates, camera_hz=frames.fps)
+            )
         perception = Perception(camera, cfg)
-        first, robot = _find_marker(frames, perception)
+        first, robot = _find_marker(frames, perception, camera.image_size)
         if args.survey is not None:
             import cv2
 
