@@ -18,7 +18,10 @@ which costs more than the frame period, so only ``close()`` fsyncs.
 
 Why a writer thread: encoding a 1280×720 png takes longer than the control loop can wait
 (benchmarks/bench_recording.py). ``write_frame`` only queues the frame; when the queue is
-full the frame is dropped and counted, so the loop never blocks on the disk. cv2.imencode
+full the frame is dropped and counted, so a live loop never blocks on the disk. On simulated
+time nothing is gained by dropping (the simulator can simply wait for the writer) and a
+recording with holes can never pass its own ``replay --check``: there ``block_when_full``
+makes ``write_frame`` wait for room instead. cv2.imencode
 releases the GIL, so the encoding runs on another core.
 """
 
@@ -52,6 +55,7 @@ FRAMES_CSV = "frames.csv"
 FRAMES_DIR = "frames"
 LOG_FILE = "log.csv"
 FRAME_FIELDS = ("index", "t_capture_s", "t_processed_s", "file")
+_WAIT_POLL_S = 0.1  # [s] a waiting write_frame checks this often that the writer still lives
 
 ImageFormat = Literal["png", "jpg"]
 Encoder = Callable[[np.ndarray], bytes]
@@ -176,6 +180,7 @@ class RecordingWriter:
         png_fast: bool = True,
         encode: Encoder | None = None,
         copy_images: bool = True,
+        block_when_full: bool = False,
     ) -> None:
         if image_format not in ("png", "jpg"):
             raise RecordingError(f"image format must be png or jpg, got {image_format!r}")
@@ -192,6 +197,7 @@ class RecordingWriter:
             raise RecordingError(f"cannot create recording folder {self.folder}: {exc}") from None
         self.image_format = image_format
         self.copy_images = copy_images
+        self.block_when_full = block_when_full
         self._encode = encode or _make_encoder(
             image_format, jpeg_quality, png_compression, png_fast
         )
@@ -225,18 +231,32 @@ class RecordingWriter:
         if self._closed:
             self.dropped_frames += 1
             return False
-        if self._queue.full():  # decide before paying for the copy
+        if self._queue.full() and not self.block_when_full:  # decide before paying for the copy
             self.dropped_frames += 1
             return False
         image = frame.image.copy() if self.copy_images else frame.image
         item = (self._sequence, Frame(image=image, t_s=frame.t_s, index=frame.index), t_processed_s)
         try:
-            self._queue.put_nowait(item)
+            if self.block_when_full:
+                self._put_waiting(item)
+            else:
+                self._queue.put_nowait(item)
         except queue.Full:
             self.dropped_frames += 1
             return False
         self._sequence += 1
         return True
+
+    def _put_waiting(self, item: tuple) -> None:
+        """Queue ``item``, waiting for room while the writer thread lives; raises queue.Full
+        if it died (its error is in ``error``), so a dead writer never hangs the caller."""
+        while True:
+            try:
+                self._queue.put(item, timeout=_WAIT_POLL_S)
+                return
+            except queue.Full:
+                if not self._thread.is_alive():
+                    raise
 
     @property
     def queued_frames(self) -> int:

@@ -18,9 +18,16 @@ from wmrtrack.calibration.camera import CameraModel
 CALIBRATION_FILE = "calibration.yaml"
 
 
-def open_recorder(folder: Path, cfg: Config) -> RecordingWriter:
+def open_recorder(folder: Path, cfg: Config, *, simulated_time: bool = False) -> RecordingWriter:
+    """The run's recorder. On simulated time it never drops a frame (the simulator waits for
+    the disk), so a sim recording always passes its own ``replay --check``."""
     try:
-        rec = RecordingWriter(folder, cfg.record.image_format, jpeg_quality=cfg.record.jpeg_quality)
+        rec = RecordingWriter(
+            folder,
+            cfg.record.image_format,
+            jpeg_quality=cfg.record.jpeg_quality,
+            block_when_full=simulated_time,
+        )
     except RecordingError as exc:
         raise UserError(str(exc)) from None
     rec.write_json("config", config_as_dict(cfg))

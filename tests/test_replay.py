@@ -186,3 +186,65 @@ def test_bare_video_replays_open_loop(recording: Path, tmp_path: Path) -> None:
     assert len(cols["t_s"]) >= 6 * (len(reader) - 1)  # 200 Hz ticks between 30 Hz frames
     assert abs(cols["e2_m"][-1]) < 0.01  # vision found the robot near the path throughout
     assert _cli("replay", str(video), "--out", str(tmp_path / "x")).returncode == 2  # no --calib
+
+
+@pytest.mark.parametrize(
+    ("fps_in_file", "fps_arg", "expected"), [(15.0, None, 15.0), (15.0, 10, 10.0)]
+)
+def test_bare_video_replays_on_its_own_frame_rate(
+    recording: Path, tmp_path: Path, fps_in_file: float, fps_arg: int | None, expected: float
+) -> None:
+    """The container's rate (or --fps), not the configured 30 Hz camera rate, sets the
+    video's time axis."""
+    import cv2
+
+    video = tmp_path / "clip.avi"
+    writer = None
+    n = 12
+    for i, frame in zip(range(n), RecordingReader(recording).frames(), strict=False):
+        if writer is None:
+            h, w = frame.image.shape[:2]
+            writer = cv2.VideoWriter(
+                str(video), cv2.VideoWriter.fourcc(*"MJPG"), fps_in_file, (w, h)
+            )
+        writer.write(frame.image)
+        del i
+    writer.release()
+    out = tmp_path / "out"
+    extra = [] if fps_arg is None else ["--fps", str(fps_arg)]
+    calib = str(recording / "calibration.yaml")
+    argv = ["replay", str(video), "--calib", calib, "--out", str(out), "--quiet", "--no-plots"]
+    assert main(argv + extra) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["fps"] == pytest.approx(expected)
+    t = read_run_log(out / "log.csv")["t_s"]
+    # n frames span (n - 1) periods, and the ticks run one more period past the last frame
+    assert t[-1] - t[0] == pytest.approx(n / expected, abs=2.0 / 200.0)
+
+
+def test_fps_is_refused_for_a_recording_folder(recording: Path, tmp_path: Path) -> None:
+    proc = _cli("replay", str(recording), "--fps", "15", "--out", str(tmp_path / "o"))
+    assert proc.returncode == 2 and "--fps is for a bare video" in proc.stderr
+
+
+def test_a_14_s_sim_recording_passes_its_own_check(tmp_path: Path) -> None:
+    """The simulator waits for the recorder: nothing is dropped, so --check always passes."""
+    rec = tmp_path / "rec"
+    sim = _cli(
+        "sim",
+        "--seconds",
+        "14",
+        "--record",
+        str(rec),
+        "--out",
+        str(tmp_path / "sim"),
+        "--quiet",
+        "--no-plots",
+    )
+    assert sim.returncode == 0, sim.stderr
+    summary = json.loads((tmp_path / "sim" / "summary.json").read_text())
+    assert summary["recording"]["dropped_frames"] == 0
+    assert summary["recording"]["frames_written"] == 14 * 30 + 1
+    check = _cli("replay", str(rec), "--out", str(tmp_path / "re"), "--check", "--no-plots")
+    assert check.returncode == 0, check.stderr
+    assert "match the recording" in check.stdout

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import time
 from pathlib import Path
@@ -37,6 +38,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--check", action="store_true", help="compare with the recorded log; exit 1 if they diverge"
     )
+    p.add_argument(
+        "--fps",
+        type=float,
+        help="bare video only: its frame rate when the container's is missing or wrong",
+    )
     p.add_argument("--no-plots", action="store_true", help="skip plots/")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
     p.set_defaults(func=run)
@@ -54,9 +60,12 @@ def _replay_video(args: argparse.Namespace) -> int:
     cfg = load_config(args.config, args.overrides)
     try:
         camera = load_calibration(args.calib).camera_model()
-        frames = VideoFileSource(args.source, fps=cfg.rates.camera_hz)
+        # the video's own time axis: the container's rate unless --fps says otherwise
+        frames = VideoFileSource(args.source, fps=args.fps)
     except (CalibrationError, CameraError) as exc:
         raise UserError(str(exc)) from None
+    # the loop's frame period (stall detection, the end-of-video tick) follows the video
+    cfg = dataclasses.replace(cfg, rates=dataclasses.replace(cfg.rates, camera_hz=frames.fps))
     out = report.prepare_out_dir(args.out or Path("out") / f"replay-{args.source.stem}")
     log = RunLogWriter(out / "log.csv")
     wall0 = time.perf_counter()
@@ -71,6 +80,7 @@ def _replay_video(args: argparse.Namespace) -> int:
         "mode": "replay",
         "source": str(args.source),
         "frames": result.frames,
+        "fps": frames.fps,
         "telemetry": "none in a bare video: the robot is assumed to follow v_p, ω_p exactly",
         "wall_s": round(wall, 4),
         **control_summary(cols, result.path, cfg.reference, cfg.robot.point_offset_m),
@@ -107,6 +117,8 @@ def run(args: argparse.Namespace) -> int:
     src = args.source
     if src.is_file():
         return _replay_video(args)
+    if args.fps is not None:
+        raise UserError("--fps is for a bare video; a recording keeps its frame times")
     try:
         reader = RecordingReader(src)
     except RecordingError as exc:

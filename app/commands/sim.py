@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
 from wmrtrack.app import report
+from wmrtrack.app.commands.run import EXIT_SAFETY_STOP, SAFETY_STOPS
 from wmrtrack.app.config import add_config_arguments, load_config
 from wmrtrack.app.errors import UserError
 from wmrtrack.app.runlog import RunLogWriter, TeeLog, read_run_log
@@ -142,7 +144,7 @@ def run(args: argparse.Namespace) -> int:
             raise UserError("--record needs a camera (there are no frames with --camera none)")
         from wmrtrack.app.session import open_recorder
 
-        recorder = open_recorder(args.record, cfg)
+        recorder = open_recorder(args.record, cfg, simulated_time=True)
     if args.camera == "synthetic":
         start, stats, measure = _vision_setup(cfg, scenario, rec, recorder)
         path = start.path
@@ -174,6 +176,8 @@ def run(args: argparse.Namespace) -> int:
         "latency": _latency(cols),
         "stop_reason": result.stop_reason,
     }
+    if recorder is not None:
+        summary["recording"] = {"folder": str(args.record), **recorder.stats().__dict__}
     if stats is not None:
         summary["vision"] = {**stats.summary(), "path_error_mm": start.path_error_mm}
         stats.write_csv(out / "frames.csv")
@@ -190,4 +194,8 @@ def run(args: argparse.Namespace) -> int:
         print(report.text_summary(summary))
         print("wrote " + ", ".join(str(p) for p in outputs))
         print(f"open the recording with:  rerun {out / 'recording.rrd'}")
+    if result.stop_reason in SAFETY_STOPS:
+        # like `run`: scripts, sweeps and benchmarks must see that the run did not finish
+        print(f"wmrtrack sim: safety stop: {result.stop_reason}", file=sys.stderr)
+        return EXIT_SAFETY_STOP
     return 0
