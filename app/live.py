@@ -65,6 +65,7 @@ class LiveRunner:
         on_frame: Callable[[Frame, FrameResult, float], None] | None = None,
         clock: Callable[[], float] = time.monotonic,
         truth: Callable[[], Pose | None] | None = None,
+        on_start: Callable[[float], None] | None = None,
     ) -> None:
         self.cfg = cfg
         self.frames = frames
@@ -72,6 +73,7 @@ class LiveRunner:
         self.perception = perception
         self.clock = clock
         self.on_frame = on_frame
+        self.on_start = on_start  # told the loop's start time (a recording needs it)
         self.stats = LiveStats()
         self._lock = threading.Lock()
         self._done = threading.Event()
@@ -87,9 +89,11 @@ class LiveRunner:
         sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
         inner = threading.Thread(target=self._inner, name="torque-loop", daemon=True)
         try:
-            with self._lock:
-                self.loop.start(self.clock())
             t0 = self.clock()
+            with self._lock:
+                self.loop.start(t0)
+            if self.on_start is not None:
+                self.on_start(t0)
             inner.start()
             while self.loop.running and self._signalled is None:
                 frame = self.frames.read(timeout_s=period)

@@ -186,6 +186,7 @@ def replay_video(
 
 # tolerances of --check: per column, the largest absolute difference allowed
 CHECK_TOLERANCE = {
+    "s_m": 1e-4,  # where R was: the loop's start time as recorded
     "e1_m": 1e-4,  # 0.1 mm
     "e2_m": 1e-4,
     "e3_rad": math.radians(0.05),
@@ -209,6 +210,12 @@ def check_against(new_log: Path, recorded_log: Path, scale: float = 1.0) -> list
     problems = []
     if n == 0:
         return ["no ticks to compare"]
+    if len(new["t_s"]) != len(old["t_s"]):
+        # a replay that stops early (or runs on) took another decision than the run did
+        problems.append(
+            f"the replay has {len(new['t_s'])} ticks, the recording {len(old['t_s'])}: "
+            "it stopped at another time"
+        )
     if not np.allclose(new["t_s"][:n], old["t_s"][:n], rtol=0, atol=1e-9):
         problems.append("tick times differ: the replay did not follow the recorded telemetry")
     for col, tol0 in CHECK_TOLERANCE.items():

@@ -55,5 +55,13 @@ def record_setup(
     )
     # the survey in the recording's own image format: lossless png, or a small jpg
     name = SURVEY_IMAGE if rec.image_format == "png" else SURVEY_IMAGE.replace(".png", ".jpg")
-    cv2.imwrite(str(rec.folder / name), survey, [cv2.IMWRITE_JPEG_QUALITY, cfg.record.jpeg_quality])
+    params = [cv2.IMWRITE_JPEG_QUALITY, cfg.record.jpeg_quality] if name.endswith(".jpg") else []
+    cv2.imwrite(str(rec.folder / name), survey, params)
+    record_start(rec, t_start_s, near_xy_m)
+
+
+def record_start(rec: RecordingWriter, t_start_s: float, near_xy_m: tuple[float, float]) -> None:
+    """When the loop started (its reference point R starts moving then) and where the robot
+    stood. Replay starts its loop at exactly this time: a start off by 10 ms puts R 1 mm
+    elsewhere, which ``replay --check`` sees."""
     rec.write_json(RUN_FILE, {"t_start_s": t_start_s, "start_near_xy_m": list(near_xy_m)})

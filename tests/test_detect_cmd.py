@@ -100,3 +100,17 @@ def test_detect_bad_calibration(scene_files, capsys, tmp_path) -> None:
     bad.write_text("%YAML:1.0\nfoo: 1\n")
     assert main(["detect", "--calib", str(bad), str(d / "robot.png")]) == 2
     assert "camera_matrix" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("level", [0, 5])
+def test_a_black_image_has_no_path(scene_files, capsys, tmp_path, level) -> None:
+    """An all-black (or nearly black, noisy) image once gave a phantom 1 m straight path."""
+    d, _, _ = scene_files
+    rng = np.random.default_rng(level)
+    image = rng.integers(0, level + 1, (720, 1280, 3)).astype(np.uint8)
+    cv2.imwrite(str(tmp_path / "black.png"), image)
+    got = main(["detect", "--calib", str(d / "calib.yaml"), str(tmp_path / "black.png")])
+    captured = capsys.readouterr()
+    assert got == 3
+    out = json.loads(captured.out)
+    assert out["robot"] is None and not out["path"]

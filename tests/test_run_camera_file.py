@@ -167,3 +167,19 @@ def test_run_with_a_camera_that_is_not_there(clip, board, tmp_path, camera, code
     assert res.returncode == code, res.stderr
     assert res.stderr.count("\n") == 1 and words in res.stderr, res.stderr
     assert board.board.state is not BoardState.ARMED
+
+
+def test_run_refuses_a_black_survey_image(clip, board, tmp_path) -> None:
+    """No tape seen is no path: the run does not arm (it once drove a phantom 1 m line)."""
+    video, calib = clip
+    black = tmp_path / "black.png"
+    cv2.imwrite(str(black), np.zeros((720, 1280, 3), np.uint8))
+    res = _wmrtrack(
+        "run",
+        *("--camera", str(video), "--calib", str(calib), "--port", board.path),
+        *("--survey", str(black), "--out", str(tmp_path / "out"), "--quiet"),
+    )
+    assert res.returncode == 3, res.stderr
+    assert res.stderr.count("\n") == 1 and "no tape" in res.stderr
+    assert board.board.state is not BoardState.ARMED
+    assert board.board.torque_ignored == 0 and board.board.tau == Torques(0.0, 0.0)

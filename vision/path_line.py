@@ -43,6 +43,10 @@ class PathDetectionError(ValueError):
     """The tape is not one clean open path (none found, branching, crossing, closed, broken)."""
 
 
+# [grey levels] least step between floor and tape that counts as tape: several times the
+# sensor noise of a webcam (2–3 grey levels), so a black or nearly black image has no tape
+MIN_TAPE_STEP_GREY = 12.0
+
 @dataclass(frozen=True)
 class TapeSpec:
     """What the tape looks like.
@@ -136,9 +140,15 @@ class _Planes:
     half: np.ndarray | None = None  # signal at exactly half size (INTER_AREA), if made
 
 
+def _step(signal: np.ndarray, background: np.ndarray, dark: bool) -> np.ndarray:
+    """How much darker (lighter) than the floor each pixel is, in grey levels."""
+    return background - signal if dark else signal - background
+
+
 def _strength(signal: np.ndarray, background: np.ndarray, dark: bool) -> np.ndarray:
-    ratio = signal / np.maximum(background, 1.0)
-    return np.clip(1.0 - ratio if dark else ratio - 1.0, 0.0, 1.0)
+    # the step, not 1 − signal/background: on a floor too dark to measure (a black image)
+    # the ratio is 0/0, which the old form made full-strength tape everywhere
+    return np.clip(_step(signal, background, dark) / np.maximum(background, 1.0), 0.0, 1.0)
 
 
 def _planes(image: np.ndarray, tape: TapeSpec, tape_px: float) -> _Planes:
@@ -614,7 +624,10 @@ def detect_path(
         use_small = cv2.resize(usable, size_small, interpolation=cv2.INTER_NEAREST)
     bg_small = cv2.resize(planes.background, size_small, interpolation=cv2.INTER_LINEAR)
     strength_small = _strength(sig_small, bg_small, planes.dark)
-    mask = ((strength_small >= tape.contrast) & (use_small > 0)).astype(np.uint8)
+    # relative contrast alone sees tape in sensor noise on a very dark floor: a tape pixel
+    # must also stand out by a few noise levels in absolute terms
+    visible = _step(sig_small, bg_small, planes.dark) >= MIN_TAPE_STEP_GREY
+    mask = ((strength_small >= tape.contrast) & visible & (use_small > 0)).astype(np.uint8)
     if cv2.countNonZero(mask) == 0:
         raise PathDetectionError("no tape found in the image")
     spur_px = max(6.0, 3.0 * tape_px * scale)

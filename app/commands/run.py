@@ -163,7 +163,7 @@ def _find_marker(frames, perception: Perception, image_size: tuple[int, int]):
 
 def run(args: argparse.Namespace) -> int:
     from wmrtrack.app import viz
-    from wmrtrack.app.session import open_recorder, record_setup
+    from wmrtrack.app.session import open_recorder, record_setup, record_start
 
     if args.seconds is not None and not args.seconds > 0:
         raise UserError(f"--seconds must be > 0, got {args.seconds}")
@@ -210,7 +210,16 @@ def run(args: argparse.Namespace) -> int:
             log = TeeLog(log, RunLogWriter(recorder.log_path))
             stack.callback(log.close)
         true_pose = None if truth is None else (lambda: (truth.latest() or (0, None))[1])
-        runner = LiveRunner(cfg, path, frames, link, perception, sink=log, truth=true_pose)
+        on_start = None
+        if recorder is not None:
+            near = (robot.pose.x_m, robot.pose.y_m)
+
+            def on_start(t0: float) -> None:
+                record_start(recorder, t0, near)
+
+        runner = LiveRunner(
+            cfg, path, frames, link, perception, sink=log, truth=true_pose, on_start=on_start
+        )
         # R is drawn from the loop's own reference (its clock starts when the loop does)
         view = CameraView(rec, camera, cfg, line.points_m, runner.loop.reference)
 
