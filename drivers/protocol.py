@@ -148,14 +148,17 @@ def parse_frame(block: bytes) -> Frame:
         raise _Rejected("crc", "CRC mismatch")
     version, msg_type, seq, _ = _HEADER.unpack_from(raw)
     if version != PROTOCOL_VERSION:
-        raise _Rejected("version", f"protocol version {version}, expected {PROTOCOL_VERSION}")
+        raise _Rejected(
+            "version", f"protocol version {version}, expected {PROTOCOL_VERSION}", version
+        )
     return Frame(version, msg_type, seq, raw[HEADER_LEN:-CRC_LEN])
 
 
 class _Rejected(ProtocolError):
-    def __init__(self, reason: str, message: str) -> None:
+    def __init__(self, reason: str, message: str, value: int | None = None) -> None:
         super().__init__(message)
         self.reason = reason
+        self.value = value  # the offending field's value, where there is one
 
 
 @dataclass
@@ -168,6 +171,9 @@ class DecoderStats:
     bad_crc: int = 0
     bad_version: int = 0
     overflow: int = 0  # blocks longer than any valid frame, discarded up to the next 0x00
+    # the header version of the last frame dropped for its version: a peer speaking another
+    # protocol shows up here, which tells "wrong version" from "nobody there"
+    last_bad_version: int | None = None
 
     @property
     def dropped(self) -> int:
@@ -223,6 +229,8 @@ class FrameDecoder:
         except _Rejected as exc:
             name = "bad_" + exc.reason
             setattr(self.stats, name, getattr(self.stats, name) + 1)
+            if exc.reason == "version":
+                self.stats.last_bad_version = exc.value
             return None
         self.stats.frames += 1
         return frame
@@ -247,6 +255,10 @@ class _Message:
 
     def payload(self) -> bytes:
         return self.FORMAT.pack(*[getattr(self, name) for name in self._FIELDS])
+
+    def invalid(self) -> str:
+        """Why a decoded field holds a value the protocol does not define ("" if none)."""
+        return ""
 
 
 @_message
@@ -374,6 +386,16 @@ class TelemetryMsg(_Message):
     last_seq: int
     rx_errors: int
 
+    def invalid(self) -> str:
+        # an undefined state says nothing about whether the motors may be driving: the
+        # frame cannot be believed in any of its fields
+        if self.state not in _BOARD_STATES:
+            return f"unknown board state {self.state}"
+        return ""
+
+
+_BOARD_STATES = frozenset(int(s) for s in BoardState)
+
 
 @_message
 @dataclass(frozen=True)
@@ -427,7 +449,9 @@ def decode_message(frame: Frame) -> Message:
     Raises
     ------
     ProtocolError
-        ``.reason`` "type" for an unknown type, "length" for a payload of the wrong size.
+        ``.reason`` "type" for an unknown type, "length" for a payload of the wrong size,
+        "value" for a field outside the values the protocol defines (a TELEMETRY state
+        byte other than 0, 1, 2).
     """
     cls = _REGISTRY.get(frame.msg_type)
     if cls is None:
@@ -436,7 +460,11 @@ def decode_message(frame: Frame) -> Message:
         raise _Rejected(
             "length", f"{cls.__name__} payload is {len(frame.payload)} bytes, not {cls.FORMAT.size}"
         )
-    return cls(*cls.FORMAT.unpack(frame.payload))
+    msg = cls(*cls.FORMAT.unpack(frame.payload))
+    problem = msg.invalid()
+    if problem:
+        raise _Rejected("value", f"{cls.__name__}: {problem}")
+    return msg
 
 
 def seq_newer(a: int, b: int) -> bool:

@@ -16,6 +16,7 @@ from wmrtrack.drivers.protocol import (
     MAX_PAYLOAD,
     Ack,
     Arm,
+    BoardState,
     ClearFault,
     Disarm,
     FaultMsg,
@@ -37,6 +38,8 @@ from wmrtrack.drivers.protocol import (
     encode_message,
     seq_newer,
 )
+
+STATES = st.sampled_from([int(s) for s in BoardState])
 
 frames_st = st.builds(
     Frame,
@@ -222,7 +225,7 @@ MESSAGES = [
     st.builds(HelloAck, u8, u8, u8, u8, u32),
     st.builds(Ack, u16, u8),
     st.builds(Nack, u16, u8, u8),
-    st.builds(TelemetryMsg, u32, f32, f32, f32, f32, u8, u16, u16, u32),
+    st.builds(TelemetryMsg, u32, f32, f32, f32, f32, STATES, u16, u16, u32),
     st.builds(FaultMsg, u32, u16, u16),
     st.builds(ParamValue, u8, f32),
 ]
@@ -249,6 +252,18 @@ def test_malformed_messages_raise(msg_type: int, payload: bytes, reason: str) ->
     with pytest.raises(ProtocolError) as err:
         decode_message(Frame(1, msg_type, 0, payload))
     assert err.value.reason == reason
+
+
+@given(st.integers(3, 255))
+def test_a_telemetry_with_an_undefined_state_is_malformed(state: int) -> None:
+    """A state byte no firmware defines says nothing about the motors: reject the frame."""
+    wire = encode_message(TelemetryMsg(1, 0.0, 0.0, 0.0, 0.0, 1, 0, 0, 0), 0)
+    (frame,) = FrameDecoder().feed(wire)
+    payload = bytearray(frame.payload)
+    payload[20] = state  # the state byte (docs/protocol.md, TELEMETRY offset 20)
+    with pytest.raises(ProtocolError) as err:
+        decode_message(Frame(1, 0x84, 0, bytes(payload)))
+    assert err.value.reason == "value" and str(state) in str(err.value)
 
 
 @pytest.mark.parametrize(
