@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 from wmrtrack.drivers.interfaces import Telemetry
 from wmrtrack.drivers.protocol import (
+    PROTOCOL_VERSION,
     Ack,
     Arm,
     BoardState,
@@ -107,6 +108,9 @@ class LinkHost:
         self.reconnects = -1  # the first connect() is not a reconnect
         self.disconnect_reason = "never connected"
         self.versions: HelloAck | None = None
+        # set when the board's HELLO_ACK names another protocol: nothing is armed or sent
+        # to a board whose messages this host cannot be sure to read as it meant them
+        self.version_refusal = ""
         self.params: dict[int, float] = {}
         self.last_nack: Nack | None = None
         self.frames_tx = 0
@@ -124,8 +128,8 @@ class LinkHost:
         self._rx_seq: int | None = None
         self._latest: TelemetryMsg | None = None
         self._telemetry: Telemetry | None = None
-        self._board_us_prev = 0
-        self._board_wraps = 0
+        self._board_us_raw: int | None = None  # the last raw 32-bit board time
+        self._board_us = 0  # the same, unwrapped
         self._want_armed = False
         self._arm_seq = 0
         self._revoked = ""  # why the board took arming away, until the next arm()
@@ -176,8 +180,13 @@ class LinkHost:
     # ------------------------------------------------------------------ MotorLink
 
     def arm(self) -> None:
-        """Ask the board to arm. After a fault the board refuses until clear_fault()."""
+        """Ask the board to arm. After a fault the board refuses until clear_fault().
+
+        A board that speaks another protocol version is never armed.
+        """
         with self._lock:
+            if self.version_refusal:
+                return
             self._revoked = ""
             seq = self._send(Arm())
             if seq is not None:
@@ -282,6 +291,8 @@ class LinkHost:
     def _refusal(self, now: float) -> str:
         if not self.connected:
             return f"port not connected ({self.disconnect_reason})"
+        if self.version_refusal:
+            return self.version_refusal
         if not self._want_armed:
             latest = self._latest
             if not self._revoked and latest is not None and latest.state == BoardState.FAULT:
@@ -302,6 +313,14 @@ class LinkHost:
             self._on_telemetry(msg, now)
         elif isinstance(msg, HelloAck):
             self.versions = msg
+            self.version_refusal = (
+                ""
+                if msg.protocol_version == PROTOCOL_VERSION
+                else f"the board speaks protocol version {msg.protocol_version}, "
+                f"this host version {PROTOCOL_VERSION}"
+            )
+            if self.version_refusal:
+                self._want_armed = False
         elif isinstance(msg, ParamValue):
             self.params[msg.param] = msg.value
         elif isinstance(msg, Nack):
@@ -314,9 +333,15 @@ class LinkHost:
             pass  # state is confirmed by telemetry, which also carries the applied command
 
     def _on_telemetry(self, msg: TelemetryMsg, now: float) -> None:
-        if msg.board_time_us < self._board_us_prev - 0x80000000:
-            self._board_wraps += 1
-        self._board_us_prev = msg.board_time_us
+        # Unwrap the 32-bit µs counter by the signed step from the last sample: a wrap
+        # (0xFFFFFFxx → 0x000000xx) is a small step forward, and a step backwards stays
+        # one, for the loop's plausibility check to see (docs/protocol.md, section 5).
+        if self._board_us_raw is None:
+            self._board_us = msg.board_time_us
+        else:
+            step = ((msg.board_time_us - self._board_us_raw + 0x80000000) & 0xFFFFFFFF) - 0x80000000
+            self._board_us += step
+        self._board_us_raw = msg.board_time_us
         sent_s = self._tx_time[msg.last_seq]
         if sent_s == sent_s:  # not NaN: first echo of that frame
             self._rtts.append(now - sent_s)
@@ -331,7 +356,7 @@ class LinkHost:
         ):
             self._revoke(f"board is {BoardState(msg.state).name} ({fault_names(msg.faults)})")
         self._telemetry = Telemetry(
-            board_t_s=(self._board_wraps * 0x100000000 + msg.board_time_us) * 1e-6,
+            board_t_s=self._board_us * 1e-6,
             received_t_s=now,
             right_radps=msg.right_radps,
             left_radps=msg.left_radps,

@@ -17,11 +17,15 @@ from collections.abc import Callable
 import serial
 
 from wmrtrack.drivers.link_host import HostConfig, HostLinkMixin, LinkHost
-from wmrtrack.drivers.protocol import HelloAck
+from wmrtrack.drivers.protocol import PROTOCOL_VERSION, HelloAck
 
 
 class LinkUnavailable(ConnectionError):
     """The serial port could not be opened, or the board did not answer."""
+
+
+class ProtocolMismatch(LinkUnavailable):
+    """The board answers, but in another protocol version than this host speaks."""
 
 
 class SerialLink(HostLinkMixin):
@@ -84,13 +88,35 @@ class SerialLink(HostLinkMixin):
     # ---------------------------------------- MotorLink (the rest from HostLinkMixin)
 
     def hello(self, timeout_s: float = 1.0) -> HelloAck:
-        """Say HELLO and wait for the versions; raises LinkUnavailable on silence."""
+        """Say HELLO and wait for the versions.
+
+        Raises
+        ------
+        ProtocolMismatch
+            The board's HELLO_ACK (or the header of the frames it sends) names another
+            protocol version: its fields may not mean what this host reads in them.
+        LinkUnavailable
+            No HELLO_ACK within ``timeout_s``.
+        """
         self.host.versions = None
         self.host.hello()
         if not self.wait_for(lambda: self.host.versions is not None, timeout_s):
+            other = self.host.decoder.stats.last_bad_version
+            if other is not None:
+                raise ProtocolMismatch(
+                    f"the board at {self.port} sends frames of protocol version {other}, "
+                    f"this host speaks version {PROTOCOL_VERSION}; not using it"
+                )
             raise LinkUnavailable(f"no HELLO_ACK from {self.port} within {timeout_s:.1f} s")
-        assert self.host.versions is not None
-        return self.host.versions
+        versions = self.host.versions
+        assert versions is not None
+        if versions.protocol_version != PROTOCOL_VERSION:
+            raise ProtocolMismatch(
+                f"the board at {self.port} speaks protocol version "
+                f"{versions.protocol_version}, this host speaks version {PROTOCOL_VERSION}; "
+                "not using it"
+            )
+        return versions
 
     def wait_for(self, condition: Callable[[], bool], timeout_s: float) -> bool:
         """Poll ``condition`` until it holds or ``timeout_s`` passes on the link's clock."""
