@@ -119,6 +119,10 @@ class LinkHost:
         self._tx_time = [math.nan] * 0x10000  # send time by sequence number, for the RTT
         self._rtts: deque[float] = deque(maxlen=self.config.rtt_window)
         self._arrivals: deque[float] = deque(maxlen=4096)
+        # the board's clock outlives a session (a replugged cable does not reset it), so its
+        # unwrapping does too; a board that did reset shows up as a step backwards
+        self._board_us_raw: int | None = None  # the last raw 32-bit board time
+        self._board_us = 0  # the same, unwrapped
         self._reset_session()
 
     def _reset_session(self) -> None:
@@ -128,8 +132,6 @@ class LinkHost:
         self._rx_seq: int | None = None
         self._latest: TelemetryMsg | None = None
         self._telemetry: Telemetry | None = None
-        self._board_us_raw: int | None = None  # the last raw 32-bit board time
-        self._board_us = 0  # the same, unwrapped
         self._want_armed = False
         self._arm_seq = 0
         self._revoked = ""  # why the board took arming away, until the next arm()
