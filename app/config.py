@@ -39,6 +39,10 @@ class Rates:
             raise ValueError(f"latency_frames must be ≥ 0, got {self.latency_frames}")
 
 
+# A wheel speed beyond the limits by this factor is no measurement the loop may believe
+WHEEL_SPEED_MARGIN = 1.5
+
+
 @dataclass(frozen=True)
 class Safety:
     marker_timeout_s: float = 0.2
@@ -46,10 +50,16 @@ class Safety:
     camera_stall_periods: float = 3.0
     settle_at_end_s: float = 1.0
     end_speed_mps: float = 0.005
+    # [rad/s] telemetry with a faster wheel is implausible; 0: derived from the limits,
+    # see wheel_speed_limit_radps
+    max_wheel_speed_radps: float = 0.0
 
     def __post_init__(self) -> None:
         for name, value in self.__dict__.items():
-            if not (math.isfinite(value) and value > 0):
+            if name == "max_wheel_speed_radps":
+                if not (math.isfinite(value) and value >= 0):
+                    raise ValueError(f"{name} must be ≥ 0 (0: from the limits), got {value!r}")
+            elif not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be > 0, got {value!r}")
 
 
@@ -136,6 +146,27 @@ class Config:
     synthetic: SyntheticCamera = field(default_factory=SyntheticCamera)
     record: Recording = field(default_factory=Recording)
     viewer: Viewer = field(default_factory=Viewer)
+
+
+def wheel_speed_limit_radps(cfg: Config) -> float:
+    """The fastest wheel speed [rad/s] a plausible telemetry sample may report.
+
+    ``safety.max_wheel_speed_radps`` when set, else derived from the limits: the outer wheel
+    of a robot at v_max turning at ω_max spins at (v_max + b·ω_max)/r, and the torque loop
+    may overshoot that a little, hence the margin:
+
+    .. math:: \\Omega_{max} = 1.5\\,(v_{max} + b\\,\\omega_{max}) / r
+
+    (≈ 48.9 rad/s for the paper's robot and the default limits).
+    """
+    if cfg.safety.max_wheel_speed_radps > 0:
+        return cfg.safety.max_wheel_speed_radps
+    lim, robot = cfg.limits, cfg.robot
+    return (
+        WHEEL_SPEED_MARGIN
+        * (lim.v_max_mps + robot.half_axle_m * lim.omega_max_radps)
+        / robot.wheel_radius_m
+    )
 
 
 def _build(cls: type, values: Any, where: str) -> Any:

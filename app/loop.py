@@ -7,11 +7,12 @@ motor link → log. Time is always passed in (simulated, wall or logged).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from enum import Enum
 
-from wmrtrack.app.config import Config
+from wmrtrack.app.config import Config, wheel_speed_limit_radps
 from wmrtrack.control.laws import tracking_point, twist_from_wheel_speeds
 from wmrtrack.control.path import ReferencePath
 from wmrtrack.control.reference import reference_at, time_to_stop
@@ -21,6 +22,11 @@ from wmrtrack.drivers.interfaces import MotorLink, Telemetry
 
 NAN = float("nan")
 END_TURN_RATE_RADPS = 0.05  # [rad/s] at the path end the robot counts as still below this
+# the stop reasons that are the supervisor protecting the robot (a command exits 5 on them),
+# as opposed to the run ending (path_end, duration) or being ended (signals, exceptions)
+SAFETY_STOPS = frozenset(
+    {"marker_lost", "telemetry_stale", "telemetry_implausible", "camera_stalled", "board_disarmed"}
+)
 
 
 class Phase(Enum):
@@ -74,6 +80,30 @@ class TickRecord:
     true_heading_rad: float = NAN
 
 
+def telemetry_problem(tel: Telemetry, prev_board_t_s: float | None, max_wheel_radps: float) -> str:
+    """Why a wheel-speed sample cannot be believed, or "" when it can (DESIGN.md: telemetry
+    is checked for plausibility before the loop believes it).
+
+    Plausible: both wheel speeds finite and within ``max_wheel_radps``; the board's clock
+    (unwrapped by the link) finite and, when ``prev_board_t_s`` is given (the last believed
+    sample's), strictly after it. A board that lies about any of these cannot be trusted
+    about the rest either.
+    """
+    for side, w in (("right", tel.right_radps), ("left", tel.left_radps)):
+        if not math.isfinite(w):
+            return f"{side} wheel speed is {w}"
+        if abs(w) > max_wheel_radps:
+            return f"{side} wheel speed {w:.4g} rad/s exceeds {max_wheel_radps:.4g} rad/s"
+    if not math.isfinite(tel.board_t_s):
+        return f"board time is {tel.board_t_s}"
+    if prev_board_t_s is not None and not tel.board_t_s > prev_board_t_s:
+        back_s = prev_board_t_s - tel.board_t_s
+        return (
+            f"board time went back {back_s:.6f} s" if back_s > 0 else "board time did not advance"
+        )
+    return ""
+
+
 class TrackingLoop:
     """Owns the control state between ticks; the math it calls is pure."""
 
@@ -92,6 +122,7 @@ class TrackingLoop:
         self._truth = truth
         self.phase = Phase.WAITING
         self.stop_reason: str | None = None
+        self.stop_detail = ""  # what exactly, for a stop that needs explaining
         self._t0 = 0.0
         self._outer: OuterCommand = STOP_COMMAND
         self._pose: PoseMeasurement | None = None
@@ -103,6 +134,9 @@ class TrackingLoop:
         self._ref_stop_s = time_to_stop(path.length_m, cfg.reference)
         self._seen_armed = False
         self._board_armed = True
+        self._max_wheel_radps = wheel_speed_limit_radps(cfg)
+        self._last_rx_t: float | None = None  # host time of the last sample looked at
+        self._board_t_s: float | None = None  # board time of the last sample believed
 
     # --- lifecycle -----------------------------------------------------------------------
     def start(self, t_s: float) -> None:
@@ -113,11 +147,12 @@ class TrackingLoop:
         self.link.arm()
         self.phase = Phase.TRACKING
 
-    def stop(self, reason: str) -> None:
+    def stop(self, reason: str, detail: str = "") -> None:
         """Zero torque and disarm; the first reason given is the one kept."""
         self.link.stop()
         if self.phase is not Phase.STOPPED:
             self.stop_reason = reason
+            self.stop_detail = detail
         self.phase = Phase.STOPPED
         # keep the last errors in the log; only the command goes to zero
         self._outer = OuterCommand(self._outer.errors, Twist(0.0, 0.0), Twist(0.0, 0.0))
@@ -149,7 +184,13 @@ class TrackingLoop:
 
     # --- telemetry rate ------------------------------------------------------------------
     def on_telemetry(self, tel: Telemetry | None, t_s: float) -> Torques:
-        """A wheel-speed sample (or its absence) at t_s: run eq. 25/12 and send the torque."""
+        """A wheel-speed sample (or its absence) at t_s: run eq. 25/12 and send the torque.
+
+        An implausible sample is not believed (nothing of it reaches the state or the log)
+        and stops the run: ``telemetry_implausible``.
+        """
+        if tel is not None:
+            tel = self._plausible(tel)
         if tel is not None:
             self._last_tel_t = tel.received_t_s
             self._seen_armed |= tel.armed
@@ -168,6 +209,19 @@ class TrackingLoop:
         self._log(t_s, u, tau, tel)
         return tau
 
+    def _plausible(self, tel: Telemetry) -> Telemetry | None:
+        """``tel`` if it may be believed; else None, after stopping the run."""
+        # the same sample may be handed in again (no newer one yet): its time is no step
+        new = tel.received_t_s != self._last_rx_t
+        self._last_rx_t = tel.received_t_s
+        problem = telemetry_problem(tel, self._board_t_s if new else None, self._max_wheel_radps)
+        if problem:
+            if self.running:
+                self.stop("telemetry_implausible", problem)
+            return None
+        self._board_t_s = tel.board_t_s
+        return tel
+
     # --- safety --------------------------------------------------------------------------
     def supervise(self, t_s: float) -> None:
         """Stop on stale inputs, lost marker or the end of the path (DESIGN.md, Safety)."""
@@ -180,7 +234,13 @@ class TrackingLoop:
         elif t_s - self._last_frame_t > s.camera_stall_periods / self.cfg.rates.camera_hz:
             self.stop("camera_stalled")
         elif t_s - self._last_tel_t > s.telemetry_stale_s:
-            self.stop("telemetry_stale")
+            heard = self._board_t_s is not None
+            self.stop(
+                "telemetry_stale",
+                f"no telemetry for {(t_s - self._last_tel_t) * 1e3:.0f} ms"
+                if heard
+                else "no telemetry the loop could believe since arming",
+            )
         elif self._seen_armed and not self._board_armed:
             # the board disarmed itself (watchdog, fault, reset): it will not re-arm on its
             # own, and tracking on as if it had would log commands no motor obeys

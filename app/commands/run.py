@@ -19,13 +19,13 @@ from wmrtrack.app.camera_view import CameraView
 from wmrtrack.app.config import Config, add_config_arguments, load_config
 from wmrtrack.app.errors import UserError
 from wmrtrack.app.live import LiveRunner
+from wmrtrack.app.loop import SAFETY_STOPS
 from wmrtrack.app.perception import Perception
 from wmrtrack.app.runlog import RunLogWriter, TeeLog, read_run_log
 from wmrtrack.app.summary import control_summary
 from wmrtrack.vision.path_line import PathDetectionError
 
 FIND_MARKER_TIMEOUT_S = 5.0
-SAFETY_STOPS = {"marker_lost", "telemetry_stale", "camera_stalled", "board_disarmed"}
 EXIT_SAFETY_STOP = 5
 SIGNAL_EXIT = {"interrupted": 130, "terminated": 143}  # 128 + SIGINT / SIGTERM, as shells do
 
@@ -239,6 +239,7 @@ def run(args: argparse.Namespace) -> int:
             "reconnects": health.reconnects,
         },
         "stop_reason": reason,
+        "stop_detail": runner.loop.stop_detail or None,
     }
     if recorder is not None:
         summary["recording"] = {"folder": str(args.record), **recorder.stats().__dict__}
@@ -247,7 +248,8 @@ def run(args: argparse.Namespace) -> int:
         print(report.text_summary(summary))
         print(f"wrote {out}; open the recording with:  rerun {out / 'recording.rrd'}")
     if reason in SAFETY_STOPS:
-        print(f"wmrtrack run: safety stop: {reason}", file=sys.stderr)
+        detail = f" ({runner.loop.stop_detail})" if runner.loop.stop_detail else ""
+        print(f"wmrtrack run: safety stop: {reason}{detail}", file=sys.stderr)
         return EXIT_SAFETY_STOP
     return SIGNAL_EXIT.get(reason, 0)
 
