@@ -76,7 +76,13 @@ def time_reaching(cols: dict[str, np.ndarray], s_m: float) -> float:
 def control_summary(
     cols: dict[str, np.ndarray], path: ReferencePath, profile: SpeedProfile, d_m: float
 ) -> dict[str, Any]:
-    """The control figures of summary.json (scored on the true pose where the log has it)."""
+    """The control figures of summary.json (scored on the true pose where the log has it).
+
+    A log without a single tick (a run stopped before any telemetry arrived) has no figures:
+    every one is null.
+    """
+    if not len(cols["t_s"]):
+        return _no_figures(path, d_m)
     # times from the first tick: the log's clock may be simulated, wall or replayed
     cols = {**cols, "t_s": cols["t_s"] - cols["t_s"][0]}
     t = cols["t_s"]
@@ -136,6 +142,25 @@ def control_summary(
         "omega_max_radps": _scaled(_max_abs(cols["omega_radps"]), 1.0),
         "tau_max_nm": _scaled(_max_abs(tau), 1.0),
         "v_max_dev_from_vr_after_settle": None if v_dev is None else round(v_dev, 5),
+    }
+
+
+def _no_figures(path: ReferencePath, d_m: float) -> dict[str, Any]:
+    """control_summary's keys for a run that logged nothing: null where there is no data."""
+    return {
+        "scored_on": None,
+        "settle_s": None,
+        "errors_after_settle": dict.fromkeys(
+            ("e1_rms_mm", "e2_rms_mm", "e3_rms_deg", "e1_max_mm", "e2_max_mm", "e3_max_deg")
+        ),
+        "e3_steady_on_arc_deg": None,
+        "e3_expected_on_arc_deg": _expected_arc_e3(path, d_m),  # of the path, not the run
+        "cross_track_rms_mm": None,
+        "cross_track_max_mm": None,
+        "v_max_mps": None,
+        "omega_max_radps": None,
+        "tau_max_nm": None,
+        "v_max_dev_from_vr_after_settle": None,
     }
 
 
