@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+EXIT_SAFETY_STOP = 5  # a run (live or simulated) that a safety stop ended
+
 
 class UserError(Exception):
     """A mistake in the command line, a file or the setup, with the exit code to use.

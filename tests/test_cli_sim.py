@@ -161,3 +161,25 @@ def test_viewer_that_cannot_open_costs_only_a_warning(tmp_path: Path) -> None:
     assert "Traceback" not in proc.stderr
     assert json.loads((tmp_path / "summary.json").read_text())["sim_time_s"] >= 0.5
     assert (tmp_path / "recording.rrd").stat().st_size > 1000
+
+
+def test_sim_exits_5_on_a_safety_stop(tmp_path: Path) -> None:
+    """Scripts, sweeps and benchmarks see a run that did not finish: exit 5, like `run`."""
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "wmrtrack.app.cli",
+            "sim",
+            *("--camera", "none", "--seconds", "2", "--quiet", "--no-plots"),
+            # telemetry every 5 ms can never be fresher than 1 ms: a safety stop at once
+            *("--out", str(tmp_path), "--set", "safety.telemetry_stale_s=0.001"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["stop_reason"] == "telemetry_stale"
+    assert proc.returncode == 5, proc.stderr
+    assert "safety stop: telemetry_stale" in proc.stderr

@@ -47,6 +47,7 @@ class PathDetectionError(ValueError):
 # sensor noise of a webcam (2–3 grey levels), so a black or nearly black image has no tape
 MIN_TAPE_STEP_GREY = 12.0
 
+
 @dataclass(frozen=True)
 class TapeSpec:
     """What the tape looks like.

@@ -18,7 +18,7 @@ from pathlib import Path
 from wmrtrack.app import report
 from wmrtrack.app.camera_view import CameraView
 from wmrtrack.app.config import Config, add_config_arguments, load_config
-from wmrtrack.app.errors import UserError
+from wmrtrack.app.errors import EXIT_SAFETY_STOP, UserError
 from wmrtrack.app.live import LiveRunner
 from wmrtrack.app.loop import SAFETY_STOPS
 from wmrtrack.app.perception import Perception
@@ -27,7 +27,6 @@ from wmrtrack.app.summary import control_summary
 from wmrtrack.vision.path_line import PathDetectionError
 
 FIND_MARKER_TIMEOUT_S = 5.0
-EXIT_SAFETY_STOP = 5
 SIGNAL_EXIT = {"interrupted": 130, "terminated": 143}  # 128 + SIGINT / SIGTERM, as shells do
 
 

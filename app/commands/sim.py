@@ -11,9 +11,9 @@ from pathlib import Path
 import numpy as np
 
 from wmrtrack.app import report
-from wmrtrack.app.commands.run import EXIT_SAFETY_STOP, SAFETY_STOPS
 from wmrtrack.app.config import add_config_arguments, load_config
-from wmrtrack.app.errors import UserError
+from wmrtrack.app.errors import EXIT_SAFETY_STOP, UserError
+from wmrtrack.app.loop import SAFETY_STOPS
 from wmrtrack.app.runlog import RunLogWriter, TeeLog, read_run_log
 from wmrtrack.app.sim.loop import run_sim
 from wmrtrack.app.sim.scenario import load_scenario
