@@ -49,6 +49,8 @@ _V4L2_AUTO_EXPOSURE_AUTO = 3.0
 _MAX_CONSECUTIVE_GRAB_FAILURES = 3
 # stall allowance when neither the settings nor the device tell the frame rate [s]
 _UNKNOWN_RATE_STALL_S = 0.5
+# a buffer timestamp older than this at grab time is not on our clock [s]
+_MAX_BUFFER_AGE_S = 1.0
 # how often a waiting read() re-checks for a stall [s]
 _POLL_S = 0.01
 
@@ -168,6 +170,9 @@ class LiveCamera:
         Allowance for the first frame (cameras take a while to start streaming).
     capture_factory
         ``(source, api) -> capture``; cv2.VideoCapture by default, a fake in tests.
+    latency_s
+        Exposure → grab latency [s] assumed when the capture gives no buffer timestamp: a
+        frame's ``t_s`` is then its grab time minus this.
     paced
         Deliver no faster than the capture's frame rate (``settings.fps``, else the rate it
         reports) on ``clock``: what a video file standing in for a camera needs, since it
@@ -183,7 +188,14 @@ class LiveCamera:
         first_frame_timeout_s: float = 3.0,
         capture_factory: CaptureFactory = _open_cv2_capture,
         paced: bool | None = None,
+        latency_s: float = 0.0,
     ) -> None:
+        if not (math.isfinite(latency_s) and 0.0 <= latency_s < _MAX_BUFFER_AGE_S):
+            raise ValueError(f"camera latency must be in [0, {_MAX_BUFFER_AGE_S:g}) s")
+        self.latency_s = latency_s
+        # how t_s was obtained: the driver's buffer timestamp, or the grab time − latency_s
+        self.timestamp_source = "grab time - latency_s"
+        self.buffer_timestamps = 0
         self.settings = settings
         self.clock = clock
         self.first_frame_timeout_s = first_frame_timeout_s
@@ -293,7 +305,8 @@ class LiveCamera:
                     next_due = max(next_due + self._pace_period_s, self.clock())
                 try:
                     grabbed = self._cap.grab()
-                    t_s = self.clock()  # capture stamp: before the decode, not after
+                    t_grab = self.clock()  # before the decode, not after
+                    t_s = self._capture_time(t_grab) if grabbed else t_grab
                     ok, image = self._cap.retrieve() if grabbed else (False, None)
                 except (cv2.error, OSError) as exc:
                     self._fail(f"{self._name} failed: {exc}")
@@ -308,14 +321,34 @@ class LiveCamera:
                 with self._cond:
                     if not self._latest_read:
                         self.frames_dropped += 1
-                    self._latest = Frame(image=image, t_s=t_s, index=self.frames_grabbed)
+                    self._latest = Frame(
+                        image=image, t_s=t_s, index=self.frames_grabbed, t_grab_s=t_grab
+                    )
                     self._latest_read = False
                     self.frames_grabbed += 1
-                    self._last_frame_t_s = t_s
+                    self._last_frame_t_s = t_grab
                     self._cond.notify_all()
         finally:
             # the thread owns the capture: releasing it while grab() runs elsewhere can crash
             self._cap.release()
+
+    def _capture_time(self, t_grab: float) -> float:
+        """When the frame was exposed, on ``clock``.
+
+        V4L2 stamps each buffer when the driver received it (for UVC cameras: the frame's
+        first USB packet, right after the exposure) on CLOCK_MONOTONIC — the clock of
+        ``time.monotonic`` — and OpenCV's V4L2 backend hands it out as CAP_PROP_POS_MSEC.
+        It is used when it is plausible on our clock (in the last second before the grab);
+        anything else (other backends, a file's position, another clock) falls back to the
+        grab time minus the configured latency.
+        """
+        if self._api == cv2.CAP_V4L2 and self.clock is time.monotonic:
+            buffer_t = self._cap.get(cv2.CAP_PROP_POS_MSEC) * 1e-3
+            if math.isfinite(buffer_t) and 0.0 <= t_grab - buffer_t < _MAX_BUFFER_AGE_S:
+                self.buffer_timestamps += 1
+                self.timestamp_source = "V4L2 buffer timestamp (CLOCK_MONOTONIC)"
+                return buffer_t
+        return t_grab - self.latency_s
 
     def _fail(self, reason: str) -> None:
         with self._cond:

@@ -6,6 +6,7 @@ file, emulated board) implement these; the application loop sees nothing else.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -16,13 +17,17 @@ import numpy as np
 class Frame:
     """One camera image with its capture time [s] and running index.
 
-    ``truth`` carries the renderer's exact ground truth for synthetic frames (None for real).
+    ``t_s`` is the exposure time on the loop's clock (DESIGN.md: a pose is dated at the
+    exposure, never at arrival); ``t_grab_s`` when the program got the frame (NaN when the
+    source does not say). ``truth`` carries the renderer's exact ground truth for synthetic
+    frames (None for real).
     """
 
     image: np.ndarray
     t_s: float
     index: int
     truth: Any = field(default=None, compare=False)
+    t_grab_s: float = math.nan
 
 
 class FrameSource(Protocol):

@@ -334,3 +334,57 @@ def test_a_real_camera_delivers_fresh_frames_at_its_rate() -> None:
         fps = 1.0 / float(np.median(intervals_s))
         assert cam.failure is None
         assert 0.5 * 30.0 < fps < 1.5 * 30.0, cam.warnings
+
+
+class BufferStampedCapture(FakeCapture):
+    """A V4L2 capture whose CAP_PROP_POS_MSEC is each buffer's timestamp, ``age_s`` before
+    the grab returns (on CLOCK_MONOTONIC, as the V4L2 backend reports it)."""
+
+    def __init__(self, age_s: float | None, **kw) -> None:
+        super().__init__(**kw)
+        self.age_s = age_s
+
+    def grab(self) -> bool:
+        ok = super().grab()
+        if self.age_s is None:
+            self.props[cv2.CAP_PROP_POS_MSEC] = 33.3 * self.count  # a file's position, not a time
+        else:
+            self.props[cv2.CAP_PROP_POS_MSEC] = (time.monotonic() - self.age_s) * 1e3
+        return ok
+
+
+def test_a_v4l2_buffer_timestamp_dates_the_frame(make_camera) -> None:
+    fake = BufferStampedCapture(0.08, period_s=0.01)
+    cam = make_camera(fake, stall_timeout_s=1.0, latency_s=0.5)  # the latency is not used
+    frames = [cam.read(timeout_s=1.0) for _ in range(4)]
+    for f in frames:
+        assert f is not None
+        assert f.t_grab_s - f.t_s == pytest.approx(0.08, abs=0.005)
+        assert abs(f.t_grab_s - fake.grab_times[f.index]) < 0.01
+    assert "V4L2" in cam.timestamp_source and cam.buffer_timestamps >= 4
+
+
+def test_without_a_plausible_buffer_timestamp_the_latency_is_subtracted(make_camera) -> None:
+    cam = make_camera(BufferStampedCapture(None, period_s=0.01), stall_timeout_s=1.0, latency_s=0.1)
+    frame = cam.read(timeout_s=1.0)
+    assert frame is not None
+    assert frame.t_grab_s - frame.t_s == pytest.approx(0.1, abs=1e-9)
+    assert cam.timestamp_source == "grab time - latency_s" and cam.buffer_timestamps == 0
+
+
+def test_latency_out_of_range_is_refused(make_camera) -> None:
+    with pytest.raises(ValueError, match="latency"):
+        make_camera(FakeCapture(), latency_s=-0.01)
+
+
+@pytest.mark.hardware
+def test_a_real_v4l2_camera_stamps_its_buffers() -> None:
+    """On a real camera: the buffer timestamps are on our clock, a few frames before the grab."""
+    if not Path("/dev/video0").exists():
+        pytest.skip("no camera at /dev/video0")
+    with LiveCamera(CameraSettings("/dev/video0")) as cam:
+        frames = [cam.read(timeout_s=3.0) for _ in range(10)]
+    frames = [f for f in frames if f is not None]
+    assert frames and "V4L2" in cam.timestamp_source
+    ages = [f.t_grab_s - f.t_s for f in frames]
+    assert all(0.0 <= a < 0.5 for a in ages), ages
