@@ -12,19 +12,6 @@ from typing import Any
 
 import numpy as np
 
-from wmrtrack.app.errors import UserError
-
-
-def prepare_out_dir(out: Path) -> Path:
-    out = Path(out)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UserError(f"cannot create output folder {out}: {exc.strerror}") from None
-    if not out.is_dir():
-        raise UserError(f"output path is not a folder: {out}")
-    return out
-
 
 def _clean(v: Any) -> Any:
     if isinstance(v, dict):

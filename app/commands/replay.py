@@ -10,6 +10,7 @@ from pathlib import Path
 from wmrtrack.app import report
 from wmrtrack.app.config import add_config_arguments, load_config
 from wmrtrack.app.errors import UserError
+from wmrtrack.app.outputs import OutputFolder
 from wmrtrack.app.perception import Perception
 from wmrtrack.app.recording import RecordingError, RecordingReader
 from wmrtrack.app.replay import (
@@ -42,7 +43,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def _replay_video(args: argparse.Namespace) -> int:
+def _replay_video(args: argparse.Namespace, folder: OutputFolder) -> int:
     """A bare video: no log, no recorded config; --calib is required."""
     from wmrtrack.drivers.camera import CameraError
     from wmrtrack.drivers.video_file import VideoFileSource
@@ -57,7 +58,7 @@ def _replay_video(args: argparse.Namespace) -> int:
         frames = VideoFileSource(args.source, fps=cfg.rates.camera_hz)
     except (CalibrationError, CameraError) as exc:
         raise UserError(str(exc)) from None
-    out = report.prepare_out_dir(args.out or Path("out") / f"replay-{args.source.stem}")
+    out = folder.path
     log = RunLogWriter(out / "log.csv")
     wall0 = time.perf_counter()
     try:
@@ -82,7 +83,7 @@ def _replay_video(args: argparse.Namespace) -> int:
     if not args.quiet:
         print(
             f"replayed {result.frames} frames of {args.source} in {wall:.2f} s; "
-            f"stop: {result.stop_reason}; wrote {out}"
+            f"stop: {result.stop_reason}; wrote {folder.shown}"
         )
     return 0
 
@@ -105,8 +106,21 @@ class _FrameProgress:
 
 def run(args: argparse.Namespace) -> int:
     src = args.source
-    if src.is_file():
-        return _replay_video(args)
+    name = src.stem if src.is_file() else src.resolve().name
+    inputs = [
+        (src, "the recording being replayed" if src.is_dir() else "the video being replayed"),
+        (args.calib, "the --calib file"),
+        (args.config, "the --config file"),
+    ]
+    # the outputs appear in OUT only once the replay is complete (see app/outputs.py)
+    with OutputFolder(args.out or Path("out") / f"replay-{name}", "replay", inputs=inputs) as f:
+        if src.is_file():
+            return _replay_video(args, f)
+        return _replay_recording(args, f)
+
+
+def _replay_recording(args: argparse.Namespace, folder: OutputFolder) -> int:
+    src = args.source
     try:
         reader = RecordingReader(src)
     except RecordingError as exc:
@@ -117,7 +131,7 @@ def run(args: argparse.Namespace) -> int:
         camera = load_calibration(calib_path).camera_model()
     except CalibrationError as exc:
         raise UserError(str(exc)) from None
-    out = report.prepare_out_dir(args.out or Path("out") / f"replay-{src.resolve().name}")
+    out = folder.path
     log_path = out / "log.csv"
     if args.check and not reader.has_log:
         raise UserError(f"{src}: --check needs the recorded log.csv, and there is none")
@@ -160,7 +174,8 @@ def run(args: argparse.Namespace) -> int:
             f"replayed {result.frames} frames of {src} in {wall:.2f} s "
             f"({summary['frames_per_s']} frames/s); stop: {result.stop_reason}"
         )
-        print(f"wrote {out / 'summary.json'}, {log_path}, {out / 'recording.rrd'}")
+        shown = folder.shown
+        print(f"wrote {shown / 'summary.json'}, {shown / 'log.csv'}, {shown / 'recording.rrd'}")
     if problems:
         for p in problems:
             print(f"replay --check: {p}", file=sys.stderr)

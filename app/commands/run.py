@@ -19,6 +19,7 @@ from wmrtrack.app.camera_view import CameraView
 from wmrtrack.app.config import Config, add_config_arguments, load_config
 from wmrtrack.app.errors import UserError
 from wmrtrack.app.live import LiveRunner
+from wmrtrack.app.outputs import OutputFolder
 from wmrtrack.app.perception import Perception
 from wmrtrack.app.runlog import RunLogWriter, TeeLog, read_run_log
 from wmrtrack.app.summary import control_summary
@@ -144,6 +145,19 @@ def _find_marker(frames, perception: Perception):
 
 
 def run(args: argparse.Namespace) -> int:
+    inputs = [
+        (args.record, "the --record folder"),
+        (args.calib, "the --calib file"),
+        (args.config, "the --config file"),
+        (args.survey, "the --survey image"),
+    ]
+    # a live run cannot be repeated: once the robot drives, even a failed run publishes
+    # its partial outputs (log.csv is written as it goes); see app/outputs.py
+    with OutputFolder(args.out, "run", inputs=inputs) as folder:
+        return _run(args, folder)
+
+
+def _run(args: argparse.Namespace, folder: OutputFolder) -> int:
     from wmrtrack.app import viz
     from wmrtrack.app.session import open_recorder, record_setup
 
@@ -151,7 +165,7 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--seconds must be > 0, got {args.seconds}")
     cfg = load_config(args.config, args.overrides)
     camera = _camera_model(args, cfg)
-    out = report.prepare_out_dir(args.out)
+    out = folder.path
     with contextlib.ExitStack() as stack:
         link, versions = _open_link(args.port, cfg, stack)
         frames, scene, truth = _frame_source(args, cfg, camera, stack)
@@ -205,6 +219,7 @@ def run(args: argparse.Namespace) -> int:
                 file=sys.stderr,
             )
         wall0 = time.monotonic()
+        folder.keep_partial = True
         reason = runner.run(args.seconds)
         wall = time.monotonic() - wall0
         health = link.health()
@@ -245,7 +260,8 @@ def run(args: argparse.Namespace) -> int:
     report.write_outputs(out, summary, cols, path, cfg.robot.point_offset_m, rec=rec)
     if not args.quiet:
         print(report.text_summary(summary))
-        print(f"wrote {out}; open the recording with:  rerun {out / 'recording.rrd'}")
+        shown = folder.shown
+        print(f"wrote {shown}; open the recording with:  rerun {shown / 'recording.rrd'}")
     if reason in SAFETY_STOPS:
         print(f"wmrtrack run: safety stop: {reason}", file=sys.stderr)
         return EXIT_SAFETY_STOP

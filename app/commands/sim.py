@@ -12,6 +12,7 @@ import numpy as np
 from wmrtrack.app import report
 from wmrtrack.app.config import add_config_arguments, load_config
 from wmrtrack.app.errors import UserError
+from wmrtrack.app.outputs import OutputFolder
 from wmrtrack.app.runlog import RunLogWriter, TeeLog, read_run_log
 from wmrtrack.app.sim.loop import run_sim
 from wmrtrack.app.sim.scenario import load_scenario
@@ -123,26 +124,42 @@ def _latency(cols) -> dict:
 
 
 def run(args: argparse.Namespace) -> int:
-    from wmrtrack.app import viz
-
     if args.seconds is not None and not (math.isfinite(args.seconds) and args.seconds > 0):
         raise UserError(f"--seconds must be > 0, got {args.seconds}")
+    if args.record is not None and args.camera == "none":
+        raise UserError("--record needs a camera (there are no frames with --camera none)")
+    scenario_file = Path(args.scenario) if Path(args.scenario).is_file() else None
+    inputs = [
+        (args.record, "the --record folder"),
+        (args.config, "the --config file"),
+        (scenario_file, "the --scenario file"),
+    ]
+    with OutputFolder(args.out, "sim", inputs=inputs) as folder:
+        summary, outputs = _simulate(args, folder.path)
+    if not args.quiet:
+        print(report.text_summary(summary))
+        print("wrote " + ", ".join(str(folder.shown_path(p)) for p in outputs))
+        print(f"open the recording with:  rerun {folder.shown / 'recording.rrd'}")
+    return 0
+
+
+def _simulate(args: argparse.Namespace, out: Path) -> tuple[dict, list[Path]]:
+    """The run, writing everything into ``out`` (the output folder's temporary twin)."""
+    from wmrtrack.app import viz
+
     cfg = load_config(args.config, _overrides(args))
     scenario = load_scenario(args.scenario)
-    out = report.prepare_out_dir(args.out)
+    measure = path = start = stats = recorder = None
+    if args.record is not None:
+        from wmrtrack.app.session import open_recorder
+
+        recorder = open_recorder(args.record, cfg)
     rec = viz.open_recording(
         out / "recording.rrd",
         spawn=args.viewer,
         connect_url=args.connect,
         with_camera=args.camera != "none",
     )
-    measure = path = start = stats = recorder = None
-    if args.record is not None:
-        if args.camera == "none":
-            raise UserError("--record needs a camera (there are no frames with --camera none)")
-        from wmrtrack.app.session import open_recorder
-
-        recorder = open_recorder(args.record, cfg)
     if args.camera == "synthetic":
         start, stats, measure = _vision_setup(cfg, scenario, rec, recorder)
         path = start.path
@@ -186,8 +203,4 @@ def run(args: argparse.Namespace) -> int:
         plots=not args.no_plots,
         rec=rec,
     )
-    if not args.quiet:
-        print(report.text_summary(summary))
-        print("wrote " + ", ".join(str(p) for p in outputs))
-        print(f"open the recording with:  rerun {out / 'recording.rrd'}")
-    return 0
+    return summary, outputs
