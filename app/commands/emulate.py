@@ -15,7 +15,7 @@ from types import FrameType
 from wmrtrack.app.errors import UserError
 from wmrtrack.control.types import Pose
 from wmrtrack.drivers.protocol import fault_names
-from wmrtrack.drivers.sim.board_server import BoardServer
+from wmrtrack.drivers.sim.board_server import BoardServer, LinkPathError, check_link_path
 from wmrtrack.drivers.sim.emulated_board import BoardConfig
 from wmrtrack.drivers.sim.plant import PlantConfig, RobotPlant
 
@@ -60,10 +60,18 @@ def run(args: argparse.Namespace) -> int:
         start = load_scenario(args.scenario).start_pose(PlantConfig().params.point_offset_m)
     plant = RobotPlant(PlantConfig(), start)
     on_advance = None
+    if args.link:
+        try:
+            check_link_path(args.link)  # --link replaces only a stale symlink to a pty
+        except LinkPathError as exc:
+            raise UserError(f"--link {exc}") from None
     if args.pose_socket:
-        from wmrtrack.drivers.sim.pose_channel import PosePublisher
+        from wmrtrack.drivers.sim.pose_channel import PoseChannelError, PosePublisher
 
-        publisher = PosePublisher(args.pose_socket)
+        try:
+            publisher = PosePublisher(args.pose_socket)
+        except PoseChannelError as exc:
+            raise UserError(f"--pose-socket {exc}") from None
 
         def on_advance(t_s: float, p: RobotPlant) -> None:
             publisher.publish(t_s, p.pose, p.twist)
@@ -86,6 +94,9 @@ def run(args: argparse.Namespace) -> int:
     old = signal.signal(signal.SIGTERM, _on_signal)
     try:
         server.start()
+    except LinkPathError as exc:  # --link changed since the check above
+        signal.signal(signal.SIGTERM, old)
+        raise UserError(f"--link {exc}") from None
     except OSError as exc:
         raise UserError(f"cannot create the pseudo-terminal: {exc}", exit_code=4) from None
     try:

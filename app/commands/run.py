@@ -151,6 +151,13 @@ def run(args: argparse.Namespace) -> int:
         (args.config, "the --config file"),
         (args.survey, "the --survey image"),
     ]
+    if args.camera == "synthetic" and args.pose_socket:
+        from wmrtrack.drivers.sim.pose_channel import PoseChannelError, check_socket_path
+
+        try:
+            check_socket_path(args.pose_socket)  # the subscriber replaces only a socket
+        except PoseChannelError as exc:
+            raise UserError(f"--pose-socket {exc}") from None
     # a live run cannot be repeated: once the robot drives, even a failed run publishes
     # its partial outputs (log.csv is written as it goes); see app/outputs.py
     with OutputFolder(args.out, "run", inputs=inputs) as folder:

@@ -21,6 +21,28 @@ from wmrtrack.drivers.sim.emulated_board import BoardConfig, EmulatedBoard
 from wmrtrack.drivers.sim.plant import RobotPlant
 
 _MAX_WAIT_S = 0.002  # [s] the plant is integrated at least this often, even on a quiet line
+_PTY_PREFIXES = ("/dev/pts/", "/dev/ttys")  # where ptys live (Linux, macOS)
+
+
+class LinkPathError(ValueError):
+    """``link_path`` names something other than a symlink to a pty; it is never deleted."""
+
+
+def _is_pty_link(path: str) -> bool:
+    """A symlink to a pseudo-terminal: one an emulator made (this one, or an earlier one
+    that left it behind). Nothing else at ``link_path`` is ours to delete."""
+    return os.path.islink(path) and os.readlink(path).startswith(_PTY_PREFIXES)
+
+
+def check_link_path(path: str) -> None:
+    """Refuse a ``link_path`` the server could not create or would have to delete a file
+    for: only a missing name or a stale symlink to a pty may be (re)placed there."""
+    parent = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(parent):
+        raise LinkPathError(f"{path}: no folder {parent}")
+    if os.path.lexists(path) and not _is_pty_link(path):
+        what = "a folder" if os.path.isdir(path) else "a file, not a symlink to a pty"
+        raise LinkPathError(f"{path} exists and is {what}; it is not replaced")
 
 
 class BoardServer:
@@ -72,6 +94,9 @@ class BoardServer:
         return self.device_path
 
     def start(self) -> BoardServer:
+        """Serve; raises LinkPathError (before anything is opened) for a bad ``link_path``."""
+        if self._fixed_fds is None and self.link_path is not None:
+            check_link_path(self.link_path)
         if self._fixed_fds is not None:
             self._rfd, self._wfd = self._fixed_fds
         else:
@@ -171,15 +196,26 @@ class BoardServer:
         self._slave_fd = slave
         self.device_path = os.ttyname(slave)
         if self.link_path is not None:
-            with contextlib.suppress(FileNotFoundError):
-                os.unlink(self.link_path)
+            if _is_pty_link(self.link_path):  # stale, from an earlier emulator
+                with contextlib.suppress(FileNotFoundError):
+                    os.unlink(self.link_path)
+            # fails rather than replaces if anything else has appeared there meanwhile
             os.symlink(self.device_path, self.link_path)
 
     def _close_pty(self) -> None:
-        if self.link_path is not None:
+        if self.link_path is not None and self._is_our_link():
             with contextlib.suppress(FileNotFoundError):
                 os.unlink(self.link_path)
         for fd in {self._rfd, self._slave_fd} - {None}:
             with contextlib.suppress(OSError):
                 os.close(fd)
         self._rfd = self._wfd = self._slave_fd = None
+
+    def _is_our_link(self) -> bool:
+        """The symlink still points at our pty (a user may have replaced it meanwhile)."""
+        try:
+            return self.device_path is not None and (
+                os.readlink(self.link_path) == self.device_path
+            )
+        except OSError:
+            return False

@@ -12,6 +12,7 @@ from __future__ import annotations
 import contextlib
 import os
 import socket
+import stat
 import struct
 
 from wmrtrack.control.types import Pose, Twist
@@ -19,10 +20,29 @@ from wmrtrack.control.types import Pose, Twist
 _FORMAT = struct.Struct("<6d")  # t_s, x_m, y_m, heading_rad, v_mps, omega_radps
 
 
+class PoseChannelError(ValueError):
+    """The socket path names something that is not a socket; it is never deleted."""
+
+
+def check_socket_path(path: str) -> None:
+    """Refuse a path holding anything but a (stale) socket, or in a missing folder: the
+    subscriber deletes and re-binds a socket there, and nothing else may be deleted."""
+    parent = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(parent):
+        raise PoseChannelError(f"{path}: no folder {parent}")
+    try:
+        st = os.lstat(path)
+    except FileNotFoundError:
+        return
+    if not stat.S_ISSOCK(st.st_mode):
+        raise PoseChannelError(f"{path} exists and is not a socket; it is not replaced")
+
+
 class PosePublisher:
     """Sends (t, pose, twist) datagrams to ``path`` when someone listens there."""
 
     def __init__(self, path: str) -> None:
+        check_socket_path(path)  # a file there would swallow every pose, silently
         self.path = path
         self._sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
         self._sock.setblocking(False)
@@ -46,11 +66,14 @@ class PoseSubscriber:
     """Binds ``path`` and hands out the newest pose received."""
 
     def __init__(self, path: str) -> None:
+        """Raises PoseChannelError when ``path`` holds anything but a stale socket."""
+        check_socket_path(path)
         self.path = path
         with contextlib.suppress(FileNotFoundError):
-            os.unlink(path)
+            os.unlink(path)  # a socket left by an earlier subscriber
         self._sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
         self._sock.bind(path)
+        self._inode = os.lstat(path).st_ino
         self._sock.setblocking(False)
         self._latest: tuple[float, Pose, Twist] | None = None
 
@@ -66,5 +89,7 @@ class PoseSubscriber:
 
     def close(self) -> None:
         self._sock.close()
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(self.path)
+        # only the socket we bound: something else may have taken the name since
+        with contextlib.suppress(OSError):
+            if os.lstat(self.path).st_ino == self._inode:
+                os.unlink(self.path)
