@@ -65,6 +65,14 @@ def _real(path: Path | str) -> Path:
     return Path(os.path.realpath(os.path.abspath(path)))
 
 
+def _same_file(a: Path, b: Path) -> bool:
+    """One file under two names (a hard link)."""
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return False
+
+
 def _inside(inner: Path, outer: Path) -> bool:
     return inner == outer or outer in inner.parents
 
@@ -117,7 +125,7 @@ def check_clear_of_inputs(option: str, out: Path | str, inputs: Iterable[Input])
         if path is None:
             continue
         real_in = _real(path)
-        if real_out == real_in:
+        if real_out == real_in or _same_file(real_out, real_in):
             raise UserError(f"{option} {out} is {what}; it would be overwritten")
         if _inside(real_out, real_in):
             raise UserError(f"{option} {out} lies inside {what} {path}")
@@ -241,9 +249,9 @@ def check_output_file(option: str, path: Path | str, inputs: Iterable[Input] = (
     command's inputs or cannot be written (a missing folder, a folder in its place, a
     read-only or pseudo file system)."""
     p = Path(path)
-    check_clear_of_inputs(option, p, inputs)
     if p.is_dir():
         raise UserError(f"{option} {p} is a folder")
+    check_clear_of_inputs(option, p, inputs)
     parent = _real(p).parent
     if not parent.is_dir():
         raise UserError(f"{option} {p}: no folder {p.parent}")

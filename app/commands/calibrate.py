@@ -4,7 +4,7 @@
       --out intrinsics.yaml IMAGES...
   wmrtrack calibrate floor --intrinsics intrinsics.yaml --board charuco --squares-x 8 \\
       --squares-y 6 --square 0.15 --marker 0.11 --dict DICT_4X4_50 --out camera.yaml IMAGE
-  wmrtrack calibrate capture --camera 0|video.mp4|synthetic --out DIR --board ...
+  wmrtrack calibrate capture --camera 0|video.mp4|synthetic --out DIR [--append] --board ...
 
 Exit code 2 for bad input (unreadable images, mixed sizes, board not found, too few usable
 views, a file that is not a calibration); nothing is written then.
@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import datetime
 import math
+import re
 import sys
 from pathlib import Path
 
@@ -22,6 +23,7 @@ import cv2
 import numpy as np
 
 from wmrtrack.app.errors import UserError
+from wmrtrack.app.outputs import check_output_file
 from wmrtrack.calibration.boards import (
     BoardDetection,
     BoardError,
@@ -36,6 +38,7 @@ from wmrtrack.calibration.floor import floor_extrinsics
 from wmrtrack.calibration.intrinsics import calibrate_intrinsics, coverage_of
 
 MIN_COVERAGE = 7  # of the 3x3 image regions, below which the intrinsics are flagged
+VIEW_NAME = re.compile(r"view_(\d+)\.png")  # what `capture` writes: view_000.png, …
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -73,6 +76,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     pc.add_argument("--out", type=Path, required=True, help="directory for the views")
     pc.add_argument("--views", type=int, default=15, help="views to collect (default 15)")
     pc.add_argument("--max-frames", type=int, default=3000, help="give up after this many frames")
+    pc.add_argument(
+        "--append",
+        action="store_true",
+        help="add views to a folder of earlier ones (numbering continues after the last)",
+    )
     pc.set_defaults(step_func=run_capture)
 
 
@@ -121,8 +129,16 @@ def _now() -> str:
     return datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")
 
 
+def _save(path: Path, calib: Calibration) -> None:
+    try:
+        save_calibration(path, calib)
+    except (OSError, cv2.error) as exc:
+        raise UserError(f"--out {path}: cannot write: {getattr(exc, 'strerror', exc)}") from None
+
+
 def run_intrinsics(args: argparse.Namespace) -> int:
     board = board_from_args(args)
+    check_output_file("--out", args.out, [(p, f"an input view ({p})") for p in args.images])
     images, size = _read_images(args.images)
     detections: list[BoardDetection | None] = [detect_board(img, board) for img in images]
     missing = [str(p) for p, d in zip(args.images, detections, strict=True) if d is None]
@@ -150,7 +166,7 @@ def run_intrinsics(args: argparse.Namespace) -> int:
             f"{', '.join(missing_regions)} region(s): add views there",
             file=sys.stderr,
         )
-    save_calibration(
+    _save(
         args.out,
         Calibration(
             camera_matrix=k,
@@ -182,6 +198,8 @@ def _grab_live(device: str) -> np.ndarray:
 
 def run_floor(args: argparse.Namespace) -> int:
     board = board_from_args(args)
+    inputs = [(args.intrinsics, "the --intrinsics file"), (args.image, "the input image")]
+    check_output_file("--out", args.out, inputs)
     try:
         intr = load_calibration(args.intrinsics)
     except CalibrationError as exc:
@@ -210,7 +228,7 @@ def run_floor(args: argparse.Namespace) -> int:
         f"floor board: {len(detection.ids)} corners, reprojection RMS {result.rms_px:.3f} px; "
         f"camera {result.camera_height_m:.3f} m above the floor"
     )
-    save_calibration(
+    _save(
         args.out,
         Calibration(
             camera_matrix=intr.camera_matrix,
@@ -297,12 +315,33 @@ def _is_new_pose(det: BoardDetection, saved: list[BoardDetection], diag_px: floa
     return True
 
 
+def _first_view_number(out: Path, append: bool) -> int:
+    """The number of the first view to save: 0 in a new or empty folder, after the highest
+    earlier view with ``--append``; a folder of earlier views without it is refused."""
+    if not out.exists():
+        return 0
+    if not out.is_dir():
+        raise UserError(f"--out {out}: exists and is not a folder")
+    numbers = sorted(int(m[1]) for p in out.iterdir() if (m := VIEW_NAME.fullmatch(p.name)))
+    if not numbers:
+        return 0
+    if not append:
+        raise UserError(
+            f"--out {out} holds {len(numbers)} earlier view(s); add --append to add to them, "
+            "or pick a new folder"
+        )
+    return numbers[-1] + 1
+
+
 def run_capture(args: argparse.Namespace) -> int:
     board = board_from_args(args)
     if args.views < 1:
         raise UserError("--views must be at least 1")
-    if args.out.exists() and not args.out.is_dir():
-        raise UserError(f"{args.out}: exists and is not a directory")
+    first = _first_view_number(args.out, args.append)
+    try:
+        args.out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UserError(f"--out {args.out}: cannot create the folder: {exc.strerror}") from None
     read, close = _open_capture_source(args.camera, board, args.views)
     saved: list[BoardDetection] = []
     size = None
@@ -315,9 +354,8 @@ def run_capture(args: argparse.Namespace) -> int:
             det = detect_board(image, board)
             if det is None or not _is_new_pose(det, saved, math.hypot(*size)):
                 continue
-            args.out.mkdir(parents=True, exist_ok=True)
-            path = args.out / f"view_{len(saved):03d}.png"
-            if not cv2.imwrite(str(path), image):
+            path = args.out / f"view_{first + len(saved):03d}.png"
+            if path.exists() or not cv2.imwrite(str(path), image):
                 raise UserError(f"{path}: could not be written")
             saved.append(det)
             cov = coverage_of([d.image_points_px for d in saved], size)

@@ -16,6 +16,7 @@ import cv2
 import numpy as np
 
 from wmrtrack.app.errors import UserError
+from wmrtrack.app.outputs import check_output_file
 from wmrtrack.calibration.calib_file import load_calibration
 from wmrtrack.calibration.errors import CalibrationError
 from wmrtrack.calibration.marker_spec import MarkerError, MarkerSpec
@@ -134,7 +135,21 @@ def _draw_overlay(image: np.ndarray, camera, det: MarkerDetection | None, line: 
     return out
 
 
+def _check_overlay(args: argparse.Namespace) -> None:
+    """Before any work: the overlay is writable, has an image extension, and is no input."""
+    inputs = [
+        (args.image, "the input image"),
+        (args.calib, "the --calib file"),
+        (args.config, "the --config file"),
+    ]
+    check_output_file("--overlay", args.overlay, inputs)
+    if not cv2.haveImageWriter(str(args.overlay)):
+        raise UserError(f"--overlay {args.overlay}: not an image file name (.png, .jpg, …)")
+
+
 def run(args: argparse.Namespace) -> int:
+    if args.overlay is not None:
+        _check_overlay(args)
     marker_spec, tape, path_settings = _settings(args)
     try:
         camera = load_calibration(args.calib).camera_model()
@@ -173,10 +188,13 @@ def run(args: argparse.Namespace) -> int:
     if path_error is not None:
         result["path_error"] = path_error
     print(json.dumps(result))
-    if args.overlay is not None and not cv2.imwrite(
-        str(args.overlay), _draw_overlay(image, camera, det, line)
-    ):
-        raise UserError(f"{args.overlay}: cannot write the overlay image")
+    if args.overlay is not None:
+        try:
+            written = cv2.imwrite(str(args.overlay), _draw_overlay(image, camera, det, line))
+        except cv2.error:
+            written = False
+        if not written:
+            raise UserError(f"{args.overlay}: cannot write the overlay image")
     if det is None:
         print(
             f"wmrtrack detect: no marker {marker_spec.dictionary} id {marker_spec.marker_id} found",
