@@ -315,34 +315,45 @@ def _is_new_pose(det: BoardDetection, saved: list[BoardDetection], diag_px: floa
     return True
 
 
-def _first_view_number(out: Path, append: bool) -> int:
-    """The number of the first view to save: 0 in a new or empty folder, after the highest
-    earlier view with ``--append``; a folder of earlier views without it is refused."""
+def _earlier_views(out: Path, append: bool) -> list[tuple[int, Path]]:
+    """The views (number, path) already in ``out``; a folder holding some is refused
+    without ``--append``, so that a second capture never writes over the first."""
     if not out.exists():
-        return 0
+        return []
     if not out.is_dir():
         raise UserError(f"--out {out}: exists and is not a folder")
-    numbers = sorted(int(m[1]) for p in out.iterdir() if (m := VIEW_NAME.fullmatch(p.name)))
-    if not numbers:
-        return 0
-    if not append:
+    views = sorted((int(m[1]), p) for p in out.iterdir() if (m := VIEW_NAME.fullmatch(p.name)))
+    if views and not append:
         raise UserError(
-            f"--out {out} holds {len(numbers)} earlier view(s); add --append to add to them, "
+            f"--out {out} holds {len(views)} earlier view(s); add --append to add to them, "
             "or pick a new folder"
         )
-    return numbers[-1] + 1
+    return views
+
+
+def _detections_in(paths: list[Path], board: BoardSpec) -> list[BoardDetection]:
+    """The board in earlier views, so that --append skips poses the folder already has."""
+    found = []
+    for path in paths:
+        image = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+        det = None if image is None else detect_board(image, board)
+        if det is not None:
+            found.append(det)
+    return found
 
 
 def run_capture(args: argparse.Namespace) -> int:
     board = board_from_args(args)
     if args.views < 1:
         raise UserError("--views must be at least 1")
-    first = _first_view_number(args.out, args.append)
+    earlier = _earlier_views(args.out, args.append)
+    first = earlier[-1][0] + 1 if earlier else 0  # numbering continues after the highest
     try:
         args.out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise UserError(f"--out {args.out}: cannot create the folder: {exc.strerror}") from None
     read, close = _open_capture_source(args.camera, board, args.views)
+    known = _detections_in([p for _, p in earlier], board)
     saved: list[BoardDetection] = []
     size = None
     try:
@@ -352,13 +363,13 @@ def run_capture(args: argparse.Namespace) -> int:
                 break
             size = (image.shape[1], image.shape[0])
             det = detect_board(image, board)
-            if det is None or not _is_new_pose(det, saved, math.hypot(*size)):
+            if det is None or not _is_new_pose(det, known + saved, math.hypot(*size)):
                 continue
             path = args.out / f"view_{first + len(saved):03d}.png"
             if path.exists() or not cv2.imwrite(str(path), image):
                 raise UserError(f"{path}: could not be written")
             saved.append(det)
-            cov = coverage_of([d.image_points_px for d in saved], size)
+            cov = coverage_of([d.image_points_px for d in known + saved], size)
             print(
                 f"saved {path} ({len(saved)}/{args.views}); coverage {cov.fraction:.0%}"
                 + (f", missing {', '.join(cov.missing)}" if cov.missing else "")
