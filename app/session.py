@@ -18,15 +18,21 @@ from wmrtrack.calibration.camera import CameraModel
 CALIBRATION_FILE = "calibration.yaml"
 
 
-def open_recorder(folder: Path, cfg: Config) -> RecordingWriter:
-    """A new recording in ``folder``, which must be missing or empty: a recording writes
-    config.json, log.csv, calibration.yaml, … and would overwrite files of those names."""
+def check_record_folder(folder: Path) -> None:
+    """``--record`` must name a missing or empty folder: a recording writes config.json,
+    log.csv, calibration.yaml, … and would overwrite files of those names. Commands call
+    this before any work, and open_recorder again."""
     folder = Path(folder)
     if folder.exists() or folder.is_symlink():
         if not folder.is_dir():
             raise UserError(f"--record {folder} exists and is not a folder")
         if any(folder.iterdir()):
             raise UserError(f"--record {folder} is not empty; record into a new or empty folder")
+
+
+def open_recorder(folder: Path, cfg: Config) -> RecordingWriter:
+    """A new recording in ``folder`` (missing or empty, see check_record_folder)."""
+    check_record_folder(folder)
     try:
         rec = RecordingWriter(folder, cfg.record.image_format, jpeg_quality=cfg.record.jpeg_quality)
     except RecordingError as exc:

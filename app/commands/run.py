@@ -151,6 +151,10 @@ def run(args: argparse.Namespace) -> int:
         (args.config, "the --config file"),
         (args.survey, "the --survey image"),
     ]
+    if args.record is not None:
+        from wmrtrack.app.session import check_record_folder
+
+        check_record_folder(args.record)
     if args.camera == "synthetic" and args.pose_socket:
         from wmrtrack.drivers.sim.pose_channel import PoseChannelError, check_socket_path
 

@@ -128,6 +128,10 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--seconds must be > 0, got {args.seconds}")
     if args.record is not None and args.camera == "none":
         raise UserError("--record needs a camera (there are no frames with --camera none)")
+    if args.record is not None:
+        from wmrtrack.app.session import check_record_folder
+
+        check_record_folder(args.record)
     scenario_file = Path(args.scenario) if Path(args.scenario).is_file() else None
     inputs = [
         (args.record, "the --record folder"),
