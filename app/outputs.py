@@ -237,6 +237,7 @@ class OutputFolder:
                 with contextlib.suppress(OSError):
                     if not self.final.exists():
                         os.rename(old / "out", self.final)
+                    old.rmdir()  # only once the earlier output is back in place
                 raise UserError(
                     f"cannot replace {self.shown}: {exc.strerror}; this run's outputs are in {tmp}"
                 ) from None
