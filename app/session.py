@@ -18,9 +18,23 @@ from wmrtrack.calibration.camera import CameraModel
 CALIBRATION_FILE = "calibration.yaml"
 
 
+def check_record_folder(folder: Path) -> None:
+    """``--record`` must name a missing or empty folder: a recording writes config.json,
+    log.csv, calibration.yaml, … and would overwrite files of those names. Commands call
+    this before any work, and open_recorder again."""
+    folder = Path(folder)
+    if folder.exists() or folder.is_symlink():
+        if not folder.is_dir():
+            raise UserError(f"--record {folder} exists and is not a folder")
+        if any(folder.iterdir()):
+            raise UserError(f"--record {folder} is not empty; record into a new or empty folder")
+
+
 def open_recorder(folder: Path, cfg: Config, *, simulated_time: bool = False) -> RecordingWriter:
-    """The run's recorder. On simulated time it never drops a frame (the simulator waits for
-    the disk), so a sim recording always passes its own ``replay --check``."""
+    """A new recording in ``folder`` (missing or empty, see check_record_folder). On
+    simulated time it never drops a frame (the simulator waits for the disk), so a sim
+    recording always passes its own ``replay --check``."""
+    check_record_folder(folder)
     try:
         rec = RecordingWriter(
             folder,

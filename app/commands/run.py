@@ -21,6 +21,7 @@ from wmrtrack.app.config import Config, add_config_arguments, load_config
 from wmrtrack.app.errors import EXIT_SAFETY_STOP, UserError
 from wmrtrack.app.live import LiveRunner
 from wmrtrack.app.loop import SAFETY_STOPS
+from wmrtrack.app.outputs import OutputFolder
 from wmrtrack.app.perception import Perception
 from wmrtrack.app.runlog import RunLogWriter, TeeLog, read_run_log
 from wmrtrack.app.summary import control_summary
@@ -161,6 +162,30 @@ def _find_marker(frames, perception: Perception, image_size: tuple[int, int]):
 
 
 def run(args: argparse.Namespace) -> int:
+    inputs = [
+        (args.record, "the --record folder"),
+        (args.calib, "the --calib file"),
+        (args.config, "the --config file"),
+        (args.survey, "the --survey image"),
+    ]
+    if args.record is not None:
+        from wmrtrack.app.session import check_record_folder
+
+        check_record_folder(args.record)
+    if args.camera == "synthetic" and args.pose_socket:
+        from wmrtrack.drivers.sim.pose_channel import PoseChannelError, check_socket_path
+
+        try:
+            check_socket_path(args.pose_socket)  # the subscriber replaces only a socket
+        except PoseChannelError as exc:
+            raise UserError(f"--pose-socket {exc}") from None
+    # a live run cannot be repeated: once the robot drives, even a failed run publishes
+    # its partial outputs (log.csv is written as it goes); see app/outputs.py
+    with OutputFolder(args.out, "run", inputs=inputs) as folder:
+        return _run(args, folder)
+
+
+def _run(args: argparse.Namespace, folder: OutputFolder) -> int:
     from wmrtrack.app import viz
     from wmrtrack.app.session import open_recorder, record_setup, record_start
 
@@ -168,7 +193,7 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--seconds must be > 0, got {args.seconds}")
     cfg = load_config(args.config, args.overrides)
     camera = _camera_model(args, cfg)
-    out = report.prepare_out_dir(args.out)
+    out = folder.path
     with contextlib.ExitStack() as stack:
         link, versions = _open_link(args.port, cfg, stack)
         frames, scene, truth = _frame_source(args, cfg, camera, stack)
@@ -236,6 +261,7 @@ def run(args: argparse.Namespace) -> int:
                 file=sys.stderr,
             )
         wall0 = time.monotonic()
+        folder.keep_partial = True
         reason = runner.run(args.seconds)
         wall = time.monotonic() - wall0
         health = link.health()
@@ -277,7 +303,8 @@ def run(args: argparse.Namespace) -> int:
     report.write_outputs(out, summary, cols, path, cfg.robot.point_offset_m, rec=rec)
     if not args.quiet:
         print(report.text_summary(summary))
-        print(f"wrote {out}; open the recording with:  rerun {out / 'recording.rrd'}")
+        shown = folder.shown
+        print(f"wrote {shown}; open the recording with:  rerun {shown / 'recording.rrd'}")
     if reason in SAFETY_STOPS:
         detail = f" ({runner.loop.stop_detail})" if runner.loop.stop_detail else ""
         print(f"wmrtrack run: safety stop: {reason}{detail}", file=sys.stderr)
