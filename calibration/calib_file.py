@@ -9,6 +9,7 @@ touches files; every problem raises :class:`CalibrationError` naming the field.
 
 from __future__ import annotations
 
+import math
 import os
 import tempfile
 from dataclasses import dataclass
@@ -89,13 +90,31 @@ def save_calibration(path: str | Path, calib: Calibration) -> None:
         raise
 
 
+# Largest image side accepted [px]: beyond any camera sensor, and it keeps a corrupt size
+# from allocating a gigantic undistortion map.
+MAX_IMAGE_SIDE_PX = 100_000
+
+# What the OpenCV binding raises on a malformed node (a wrong `dt`, `rows × cols` not
+# matching `data`, a sequence where a map belongs) or on text it cannot decode.
+_PARSE_ERRORS = (cv2.error, SystemError, ValueError, TypeError, OverflowError, UnicodeError)
+
+
 def _matrix(fs: cv2.FileStorage, name: str, sizes: tuple[int, ...], required: bool):
     node = fs.getNode(name)
     if node.empty() or node.isNone():
         if required:
             raise CalibrationError(f"{name}: missing")
         return None
-    mat = node.mat()
+    if not node.isMap():
+        # node.mat() asserts on a sequence or a scalar; a matrix is a !!opencv-matrix map
+        raise CalibrationError(f"{name}: not a matrix (expected !!opencv-matrix with rows, cols)")
+    try:
+        mat = node.mat()
+    except _PARSE_ERRORS as exc:
+        why = _first_line(exc)
+        if "nelems" in why:
+            why = "rows × cols does not match the number of values in data"
+        raise CalibrationError(f"{name}: not a valid matrix ({why})") from None
     if mat is None:
         raise CalibrationError(f"{name}: not a matrix")
     mat = np.asarray(mat, dtype=np.float64)
@@ -108,19 +127,19 @@ def _matrix(fs: cv2.FileStorage, name: str, sizes: tuple[int, ...], required: bo
     return mat
 
 
-def _int(fs: cv2.FileStorage, name: str) -> int:
-    node = fs.getNode(name)
-    if node.empty() or node.isNone():
-        raise CalibrationError(f"{name}: missing")
-    if not (node.isInt() or node.isReal()):
-        raise CalibrationError(f"{name}: not a number")
-    value = node.real()
-    if value != int(value) or value <= 0:
-        raise CalibrationError(f"{name}: must be a positive integer, got {value:g}")
-    return int(value)
+def _first_line(exc: BaseException) -> str:
+    """cv2.error messages span lines and start with the OpenCV source location; the binding
+    hides the parser's message in the SystemError's cause."""
+    if isinstance(exc, SystemError) and exc.__cause__ is not None:
+        exc = exc.__cause__
+    text = str(exc).strip()
+    if "error: " in text:
+        text = text.split("error: ", 1)[1]
+    text = text.replace(" in function ", " in ")
+    return text.splitlines()[0] if text else type(exc).__name__
 
 
-def _optional_real(fs: cv2.FileStorage, name: str) -> float | None:
+def _number(fs: cv2.FileStorage, name: str) -> float | None:
     node = fs.getNode(name)
     if node.empty() or node.isNone():
         return None
@@ -129,9 +148,46 @@ def _optional_real(fs: cv2.FileStorage, name: str) -> float | None:
     return float(node.real())
 
 
+def _image_side(fs: cv2.FileStorage, name: str) -> int:
+    value = _number(fs, name)
+    if value is None:
+        raise CalibrationError(f"{name}: missing")
+    if not (math.isfinite(value) and value == int(value) and 1 <= value <= MAX_IMAGE_SIDE_PX):
+        raise CalibrationError(
+            f"{name}: must be an integer in [1, {MAX_IMAGE_SIDE_PX}] px, got {value:g}"
+        )
+    return int(value)
+
+
+def _optional_real(fs: cv2.FileStorage, name: str) -> float | None:
+    value = _number(fs, name)
+    if value is not None and not (math.isfinite(value) and value >= 0):
+        raise CalibrationError(f"{name}: must be a finite number ≥ 0, got {value:g}")
+    return value
+
+
+def _count(fs: cv2.FileStorage, name: str) -> int:
+    value = _number(fs, name)
+    if value is None:
+        return 0
+    if not (math.isfinite(value) and value == int(value) and 0 <= value <= 1_000_000):
+        raise CalibrationError(f"{name}: must be an integer ≥ 0, got {value:g}")
+    return int(value)
+
+
 def _optional_string(fs: cv2.FileStorage, name: str) -> str:
     node = fs.getNode(name)
     return node.string() if node.isString() else ""
+
+
+class _Field:
+    """The field being read, so that an unexpected parser error still names it."""
+
+    name = "(file)"
+
+    def __call__(self, name: str) -> str:
+        self.name = name
+        return name
 
 
 def load_calibration(
@@ -145,21 +201,34 @@ def load_calibration(
         Missing, unreadable or malformed file; the message names the file and the field.
     """
     path = Path(path)
-    if not path.is_file():
+    if not path.exists():
         raise CalibrationError(f"{path}: no such file")
+    if path.is_file() and path.stat().st_size == 0:
+        raise CalibrationError(f"{path}: not a calibration file (empty)")
+    if not path.is_file():
+        # a FIFO or a device would block the parser (or never end): refuse before opening
+        raise CalibrationError(f"{path}: not a regular file")
     try:
         fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ | cv2.FILE_STORAGE_FORMAT_YAML)
-    except (cv2.error, SystemError) as exc:  # the binding wraps parse errors in SystemError
-        raise CalibrationError(f"{path}: not a calibration file (unreadable YAML)") from exc
+    except _PARSE_ERRORS as exc:  # the binding wraps parse errors in SystemError
+        raise CalibrationError(
+            f"{path}: not a calibration file (unreadable YAML: {_first_line(exc)})"
+        ) from None
     if not fs.isOpened():
         raise CalibrationError(f"{path}: not a calibration file (cannot be parsed)")
+    at = _Field()
     try:
         try:
-            k = _matrix(fs, "camera_matrix", (9,), True).reshape(3, 3)
-            dist = _matrix(fs, "distortion_coefficients", (4, 5, 8), True).reshape(-1)
-            size = (_int(fs, "image_width"), _int(fs, "image_height"))
-            rvec = _matrix(fs, "floor_to_camera_rvec", (3,), False)
-            tvec = _matrix(fs, "floor_to_camera_tvec", (3,), False)
+            if not fs.root().isMap():
+                # a top-level sequence or scalar: getNode() would assert
+                raise CalibrationError(
+                    "not a calibration file (expected a map of fields such as camera_matrix)"
+                )
+            k = _matrix(fs, at("camera_matrix"), (9,), True).reshape(3, 3)
+            dist = _matrix(fs, at("distortion_coefficients"), (4, 5, 8), True).reshape(-1)
+            size = (_image_side(fs, at("image_width")), _image_side(fs, at("image_height")))
+            rvec = _matrix(fs, at("floor_to_camera_rvec"), (3,), False)
+            tvec = _matrix(fs, at("floor_to_camera_tvec"), (3,), False)
             if (rvec is None) != (tvec is None):
                 missing = "floor_to_camera_tvec" if tvec is None else "floor_to_camera_rvec"
                 raise CalibrationError(f"{missing}: missing (the other half of the pose is there)")
@@ -169,18 +238,27 @@ def load_calibration(
                 image_size=size,
                 rvec=None if rvec is None else rvec.reshape(3),
                 tvec=None if tvec is None else tvec.reshape(3),
-                rms_px=_optional_real(fs, "rms_px"),
-                floor_rms_px=_optional_real(fs, "floor_rms_px"),
-                board=_optional_string(fs, "board"),
-                n_views=int(_optional_real(fs, "n_views") or 0),
-                calibration_time=_optional_string(fs, "calibration_time"),
+                rms_px=_optional_real(fs, at("rms_px")),
+                floor_rms_px=_optional_real(fs, at("floor_rms_px")),
+                board=_optional_string(fs, at("board")),
+                n_views=_count(fs, at("n_views")),
+                calibration_time=_optional_string(fs, at("calibration_time")),
             )
+        except CalibrationError:
+            raise
+        except _PARSE_ERRORS as exc:
+            raise CalibrationError(f"{at.name}: unreadable ({_first_line(exc)})") from None
         finally:
             fs.release()
         try:
             calib.intrinsics_model()  # validates K (positive focal lengths, last row)
         except CameraModelError as exc:
             raise CalibrationError(f"camera_matrix: {exc}") from exc
+        if calib.has_floor:
+            try:
+                calib.camera_model()
+            except CameraModelError as exc:
+                raise CalibrationError(f"floor_to_camera_rvec/tvec: {exc}") from exc
     except CalibrationError as exc:
         raise CalibrationError(f"{path}: {exc}") from None
     if expected_image_size is not None and tuple(expected_image_size) != calib.image_size:
