@@ -1,6 +1,9 @@
 """Configuration: one TOML file loaded once into frozen dataclasses and passed in explicitly.
 
 Unknown sections or keys are an error (a typo must not silently fall back to a default).
+Every numeric key has a documented range (:data:`RANGES`), checked once at load time for
+every command and `config show`; a value outside it, NaN or infinite, is an error naming the
+key, its range and where the value came from. Nothing is clipped silently.
 """
 
 from __future__ import annotations
@@ -21,6 +24,139 @@ from wmrtrack.vision.path_line import PathSettings, TapeSpec
 
 DATA_DIR = Path(__file__).resolve().parents[1] / "data"
 DEFAULT_CONFIG = DATA_DIR / "default.toml"
+
+
+@dataclass(frozen=True)
+class Range:
+    """The allowed values of one numeric config key: ``lo`` … ``hi`` in ``unit``.
+
+    ``open_lo`` / ``open_hi`` exclude the bound itself (``(0, 10]``: 0 is not allowed).
+    """
+
+    lo: float
+    hi: float
+    unit: str = ""
+    open_lo: bool = False
+    open_hi: bool = False
+
+    def __contains__(self, value: object) -> bool:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            return False
+        if not math.isfinite(value):
+            return False
+        above = value > self.lo if self.open_lo else value >= self.lo
+        below = value < self.hi if self.open_hi else value <= self.hi
+        return above and below
+
+    def __str__(self) -> str:
+        def fmt(v: float) -> str:
+            return f"{v:g}" if isinstance(v, float) else str(v)
+
+        left, right = "(" if self.open_lo else "[", ")" if self.open_hi else "]"
+        text = f"{left}{fmt(self.lo)}, {fmt(self.hi)}{right}"
+        return f"{text} {self.unit}" if self.unit else text
+
+
+def _pos(hi: float, unit: str = "") -> Range:
+    """(0, hi]: a positive quantity with an upper bound that still makes physical sense."""
+    return Range(0.0, hi, unit, open_lo=True)
+
+
+# The documented range of every numeric key (for tuples: of each element). The upper
+# bounds are far beyond this robot's numbers yet keep a typo (1e6 for 1e-6) from making a
+# command run for hours or allocate gigabytes; tests/test_config.py checks every numeric
+# field has an entry.
+RANGES: dict[str, Range] = {
+    # robot (Table 1)
+    "robot.half_axle_m": _pos(1.0, "m"),
+    "robot.point_offset_m": Range(0.0, 1.0, "m"),
+    "robot.com_offset_m": Range(-1.0, 1.0, "m"),
+    "robot.wheel_radius_m": _pos(0.5, "m"),
+    "robot.body_mass_kg": _pos(1000.0, "kg"),
+    "robot.wheel_mass_kg": _pos(100.0, "kg"),
+    "robot.wheel_inertia_axle_kgm2": _pos(10.0, "kg·m²"),
+    "robot.body_inertia_kgm2": _pos(1000.0, "kg·m²"),
+    "robot.wheel_inertia_diam_kgm2": _pos(10.0, "kg·m²"),
+    # gains (eq. 23, 25)
+    "gains.k1": _pos(1e3, "1/s"),
+    "gains.k2": _pos(1e6, "1/m²"),
+    "gains.k3": _pos(1e3, "1/s"),
+    "gains.k4": _pos(1e4, "1/s"),
+    # limits
+    "limits.v_max_mps": _pos(10.0, "m/s"),
+    "limits.omega_max_radps": _pos(100.0, "rad/s"),
+    "limits.torque_max_nm": _pos(100.0, "N·m"),
+    # reference
+    "reference.speed_mps": _pos(5.0, "m/s"),
+    "reference.decel_mps2": _pos(50.0, "m/s²"),
+    # rates: the sim steps at these, so a huge rate is a run that never ends
+    "rates.camera_hz": Range(1.0, 1000.0, "Hz"),
+    "rates.telemetry_hz": Range(1.0, 2000.0, "Hz"),
+    "rates.latency_frames": Range(0, 100, "frames"),
+    "rates.plant_hz": Range(10.0, 10_000.0, "Hz"),
+    # safety
+    "safety.marker_timeout_s": _pos(10.0, "s"),
+    "safety.telemetry_stale_s": _pos(10.0, "s"),
+    "safety.camera_stall_periods": Range(1.0, 100.0, "periods"),
+    "safety.settle_at_end_s": _pos(60.0, "s"),
+    "safety.end_speed_mps": _pos(1.0, "m/s"),
+    "safety.max_wheel_speed_radps": _pos(1000.0, "rad/s"),
+    # sim
+    "sim.seed": Range(0, 2**32 - 1),
+    "sim.pose_noise_m": Range(0.0, 1.0, "m"),
+    "sim.heading_noise_rad": Range(0.0, math.pi, "rad"),
+    "sim.mass_factor": Range(0.01, 100.0),
+    "sim.inertia_factor": Range(0.01, 100.0),
+    "sim.viscous_v_nspm": Range(0.0, 1000.0, "N·s/m"),
+    "sim.viscous_omega_nmsprad": Range(0.0, 1000.0, "N·m·s/rad"),
+    "sim.disturbance_force_n": Range(-1000.0, 1000.0, "N"),
+    "sim.disturbance_moment_nm": Range(-1000.0, 1000.0, "N·m"),
+    "sim.motor_torque_max_nm": _pos(100.0, "N·m"),
+    "sim.telemetry_noise_radps": Range(0.0, 100.0, "rad/s"),
+    # marker
+    "marker.marker_id": Range(0, 999),
+    "marker.size_m": _pos(1.0, "m"),
+    "marker.height_m": Range(0.0, 2.0, "m"),
+    "marker.offset_m": Range(-1.0, 1.0, "m"),
+    "marker.yaw_rad": Range(-math.pi, math.pi, "rad"),
+    # tape
+    "tape.width_m": _pos(0.5, "m"),
+    "tape.color_bgr": Range(0, 255),
+    "tape.contrast": Range(0.0, 1.0, open_lo=True, open_hi=True),
+    # path detection
+    "path_detection.step_m": _pos(0.1, "m"),
+    "path_detection.smooth_m": Range(0.0, 0.1, "m"),
+    "path_detection.max_gap_m": _pos(5.0, "m"),
+    "path_detection.min_fragment_m": _pos(5.0, "m"),
+    "path_detection.max_turn_into_gap_deg": Range(0.0, 180.0, "deg"),
+    "path_detection.topology_scale": _pos(1.0),
+    # live camera
+    "camera.width": Range(16, 16384, "px"),
+    "camera.height": Range(16, 16384, "px"),
+    "camera.fps": Range(1.0, 1000.0, "Hz"),
+    "camera.exposure": Range(-1e6, 1e6, "camera units"),
+    "camera.stall_timeout_s": _pos(10.0, "s"),
+    # synthetic camera
+    "synthetic.width": Range(16, 8192, "px"),
+    "synthetic.height": Range(16, 8192, "px"),
+    "synthetic.fps": Range(1.0, 1000.0, "Hz"),
+    "synthetic.position_m": Range(-100.0, 100.0, "m"),
+    "synthetic.tilt_deg": Range(0.0, 89.0, "deg"),
+    "synthetic.yaw_deg": Range(-360.0, 360.0, "deg"),
+    "synthetic.focal_px": _pos(1e5, "px"),
+    "synthetic.distortion": Range(-10.0, 10.0),
+    "synthetic.noise_sigma": Range(0.0, 255.0, "grey levels"),
+    "synthetic.blur_px": Range(0.0, 50.0, "px"),
+    "synthetic.jpeg_quality": Range(0, 100),
+    # outputs
+    "record.jpeg_quality": Range(0, 100),
+    "viewer.image_every_n_frames": Range(1, 1000, "frames"),
+    "viewer.image_scale": _pos(1.0),
+    "viewer.jpeg_quality": Range(1, 100),
+}
+
+# tuple keys whose length may differ from the default's
+TUPLE_LENGTHS: dict[str, tuple[int, ...]] = {"synthetic.distortion": (4, 5, 8)}
 
 
 @dataclass(frozen=True)
@@ -138,46 +274,141 @@ class Config:
     viewer: Viewer = field(default_factory=Viewer)
 
 
-def _build(cls: type, values: Any, where: str) -> Any:
+Origins = dict[str, str]  # dotted key -> where its value came from (file, --set, ...)
+
+
+def _origin(origins: Origins, key: str) -> str:
+    """The layer that set ``key`` (or the nearest table above it), as a message prefix."""
+    parts = key.split(".")
+    for n in range(len(parts), 0, -1):
+        where = origins.get(".".join(parts[:n]))
+        if where:
+            return f"{where}: "
+    return ""
+
+
+def _is_number(value: object) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool)
+
+
+def _check_range(key: str, value: object, origins: Origins) -> None:
+    rng = RANGES.get(key)
+    values = value if isinstance(value, tuple) else (value,)
+    for v in values:
+        if not _is_number(v):
+            continue
+        if rng is None:
+            if not math.isfinite(v):
+                raise UserError(f"{_origin(origins, key)}{key} must be finite, got {v!r}")
+            continue
+        if v not in rng:
+            raise UserError(
+                f"{_origin(origins, key)}{key} = {v!r} is out of range {rng}"
+                + (" (each element)" if isinstance(value, tuple) else "")
+            )
+
+
+def _field_types(cls: type) -> dict[str, str]:
+    return {f.name: str(f.type) for f in dataclasses.fields(cls)}
+
+
+def _coerce(sub: str, value: Any, default: Any, annotation: str, origins: Origins) -> Any:
+    """``value`` as the field's type (ints for floats, lists for tuples), or a UserError."""
+    where = _origin(origins, sub)
+    if default is None:
+        # optional fields: the annotation says what may stand there instead of nothing
+        if value is None:
+            return None  # a recording's config.json writes an absent value as null
+        if "tuple" in annotation:
+            n = annotation.count("int") + annotation.count("float")
+            ints = "int" in annotation
+            if not (
+                isinstance(value, list | tuple)
+                and len(value) == n
+                and all(isinstance(v, int) if ints else _is_number(v) for v in value)
+                and not any(isinstance(v, bool) for v in value)
+            ):
+                kind = "integers" if ints else "numbers"
+                raise UserError(f"{where}{sub}: expected a list of {n} {kind}, got {value!r}")
+            return tuple(value)
+        if "float" in annotation:
+            if not _is_number(value):
+                raise UserError(f"{where}{sub}: expected float, got {value!r}")
+            return float(value)
+        return value
+    if isinstance(default, float) and _is_number(value):
+        return float(value)
+    if isinstance(default, tuple):
+        lengths = TUPLE_LENGTHS.get(sub, (len(default),))
+        if not (isinstance(value, list | tuple) and len(value) in lengths):
+            want = " or ".join(map(str, lengths))
+            raise UserError(f"{where}{sub}: expected a list of {want} numbers, got {value!r}")
+        kind = type(default[0]) if default else float
+        items = []
+        for v in value:
+            if not _is_number(v) or (kind is int and not isinstance(v, int)):
+                raise UserError(f"{where}{sub}: expected {kind.__name__} elements, got {value!r}")
+            items.append(kind(v))
+        return tuple(items)
+    if type(value) is not type(default):
+        raise UserError(f"{where}{sub}: expected {type(default).__name__}, got {value!r}")
+    return value
+
+
+def _build(cls: type, values: Any, where: str, origins: Origins | None = None) -> Any:
     """Instantiate dataclass ``cls`` from a dict, recursing into nested dataclasses.
 
-    Every config dataclass has defaults, so the default instance gives each field's type.
+    Every config dataclass has defaults, so the default instance gives each field's type;
+    each numeric value is checked against :data:`RANGES` before the dataclass sees it.
     """
+    origins = origins or {}
     if not isinstance(values, dict):
-        raise UserError(f"{where}: expected a table, got {values!r}")
+        raise UserError(
+            f"{_origin(origins, where)}{where or 'config'}: expected a table, got {values!r}"
+        )
     defaults = cls()
-    known = [f.name for f in dataclasses.fields(cls)]
+    types = _field_types(cls)
+    known = list(types)
     unknown = sorted(set(values) - set(known))
     if unknown:
+        key = f"{where}.{unknown[0]}" if where else unknown[0]
         raise UserError(
-            f"{where or 'config'}: unknown key {unknown[0]!r} (known: {', '.join(known)})"
+            f"{_origin(origins, key)}{where or 'config'}: unknown key {unknown[0]!r} "
+            f"(known: {', '.join(known)})"
         )
     kwargs: dict[str, Any] = {}
     for name, value in values.items():
         default = getattr(defaults, name)
         sub = f"{where}.{name}" if where else name
         if dataclasses.is_dataclass(default):
-            kwargs[name] = _build(type(default), value, sub)
+            kwargs[name] = _build(type(default), value, sub, origins)
             continue
-        if isinstance(default, float) and isinstance(value, int) and not isinstance(value, bool):
-            value = float(value)
-        if isinstance(value, list) and (default is None or isinstance(default, tuple)):
-            value = tuple(
-                float(v) if isinstance(v, int) and not isinstance(v, bool) else v for v in value
-            )
-        if default is not None and type(value) is not type(default):
-            raise UserError(f"{sub}: expected {type(default).__name__}, got {value!r}")
+        value = _coerce(sub, value, default, types[name], origins)
+        _check_range(sub, value, origins)
         kwargs[name] = value
     try:
         return cls(**kwargs)
     except ValueError as exc:
-        raise UserError(f"{where or 'config'}: {exc}") from None
+        raise UserError(f"{_origin(origins, where)}{where or 'config'}: {exc}") from None
 
 
-def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+def _merge(
+    base: dict[str, Any],
+    over: dict[str, Any],
+    origins: Origins | None = None,
+    source: str = "",
+    prefix: str = "",
+) -> dict[str, Any]:
+    """``over`` layered on ``base``; each leaf key ``over`` sets is recorded in ``origins``."""
     out = dict(base)
     for k, v in over.items():
-        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+        key = f"{prefix}.{k}" if prefix else str(k)
+        if isinstance(v, dict) and isinstance(out.get(k), dict):
+            out[k] = _merge(out[k], v, origins, source, key)
+            continue
+        out[k] = v
+        if origins is not None:
+            origins[key] = source
     return out
 
 
@@ -215,15 +446,28 @@ def load_config(
     path: Path | None = None,
     overrides: list[str] | None = None,
     base: dict[str, Any] | None = None,
+    base_name: str = "",
 ) -> Config:
-    """The default config (or ``base``, e.g. a recording's), then ``path`` on top of it,
-    then each ``section.key=value``."""
-    data = read_toml(DEFAULT_CONFIG) if base is None else base
+    """The default config (or ``base``, e.g. a recording's, read from ``base_name``), then
+    ``path`` on top of it, then each ``section.key=value``.
+
+    Raises
+    ------
+    UserError
+        A file that is not TOML, an unknown key, a wrong type, a value out of its range in
+        :data:`RANGES`; the message names the key and the file or ``--set`` it came from.
+    """
+    origins: Origins = {}
+    data = read_toml(DEFAULT_CONFIG) if base is None else {}
+    if base is not None:
+        if not isinstance(base, dict):
+            raise UserError(f"{base_name or 'config'}: expected a table, got {type(base).__name__}")
+        data = _merge(data, base, origins, base_name)
     if path is not None:
-        data = _merge(data, read_toml(Path(path)))
+        data = _merge(data, read_toml(Path(path)), origins, str(path))
     for text in overrides or []:
-        data = _merge(data, parse_override(text))
-    return _build(Config, data, "")
+        data = _merge(data, parse_override(text), origins, "--set")
+    return _build(Config, data, "", origins)
 
 
 def add_config_arguments(parser, over: str = "data/default.toml") -> None:

@@ -95,7 +95,7 @@ def test_seconds_cuts_the_run(tmp_path: Path) -> None:
         (["--scenario", "no-such-scenario"], "unknown scenario"),
         (["--scenario", "missing.toml"], "scenario file not found"),
         (["--set", "gains.k9=1"], "unknown key 'k9'"),
-        (["--set", "gains.k1=-1"], "gain k1 must be a positive"),
+        (["--set", "gains.k1=-1"], "gains.k1 = -1.0 is out of range (0, 1000] 1/s"),
         (["--set", "gains.k1=fast"], "gains.k1: expected float"),
         (["--seconds", "-3"], "--seconds must be > 0"),
     ],
@@ -112,7 +112,7 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path: Path, args: list[str], messa
     [
         ("[gains\nk1 = 1", "not valid TOML"),
         ("[nonsense]\nx = 1\n", "unknown key 'nonsense'"),
-        ("[rates]\ncamera_hz = 0.0\n", "camera_hz must be > 0"),
+        ("[rates]\ncamera_hz = 0.0\n", "rates.camera_hz = 0.0 is out of range [1, 1000] Hz"),
     ],
 )
 def test_malformed_config_file(tmp_path: Path, content: str, message: str) -> None:
