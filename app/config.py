@@ -413,6 +413,12 @@ def _merge(
 
 
 def read_toml(path: Path) -> dict[str, Any]:
+    """A TOML file as a dict; a UserError for anything else (missing, a folder or a FIFO,
+    not UTF-8, not TOML)."""
+    path = Path(path)
+    if path.exists() and not path.is_file():
+        # opening a FIFO would block until a writer comes: refuse anything but a file
+        raise UserError(f"{path}: not a regular file")
     try:
         with open(path, "rb") as fh:
             return tomllib.load(fh)
@@ -420,6 +426,10 @@ def read_toml(path: Path) -> dict[str, Any]:
         raise UserError(f"config file not found: {path}") from None
     except tomllib.TOMLDecodeError as exc:
         raise UserError(f"{path}: not valid TOML: {exc}") from None
+    except UnicodeDecodeError as exc:
+        raise UserError(f"{path}: not valid TOML: not UTF-8 at byte {exc.start}") from None
+    except RecursionError:
+        raise UserError(f"{path}: not valid TOML: nested too deeply") from None
     except OSError as exc:
         raise UserError(f"{path}: cannot read: {exc.strerror}") from None
 
@@ -431,7 +441,7 @@ def parse_override(text: str) -> dict[str, Any]:
     key, raw = text.split("=", 1)
     try:
         value = tomllib.loads(f"v = {raw}")["v"]
-    except tomllib.TOMLDecodeError:
+    except (tomllib.TOMLDecodeError, RecursionError):
         value = raw  # a bare word is a string
     out: dict[str, Any] = {}
     node = out
