@@ -32,8 +32,16 @@ def version() -> str:
         return "unknown (not installed)"
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """Usage errors on one line, like every other error of the command (exit 2)."""
+
+    def error(self, message: str):  # type: ignore[override]
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    # sub-command parsers are made with the parent's class, so every level is one-line
+    parser = OneLineParser(
         prog="wmrtrack",
         description="Camera-in-the-loop path tracking for a two-wheeled mobile robot.",
     )

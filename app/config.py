@@ -8,9 +8,11 @@ key, its range and where the value came from. Nothing is clipped silently.
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import math
 import tomllib
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -55,6 +57,27 @@ class Range:
         left, right = "(" if self.open_lo else "[", ")" if self.open_hi else "]"
         text = f"{left}{fmt(self.lo)}, {fmt(self.hi)}{right}"
         return f"{text} {self.unit}" if self.unit else text
+
+
+def ranged(rng: Range, kind: type = float) -> Callable[[str], Any]:
+    """An argparse ``type=``: the option's text as ``kind``, refused outside ``rng``.
+
+    Every numeric command-line option has a range, like every config key: ``--seconds inf``
+    or ``--rate-hz 1e-9`` would otherwise run forever.
+    """
+
+    def parse(text: str) -> Any:
+        try:
+            value = kind(text)
+        except ValueError:
+            noun = "an integer" if kind is int else "a number"
+            raise argparse.ArgumentTypeError(f"expected {noun}, got {text!r}") from None
+        if value not in rng:
+            raise argparse.ArgumentTypeError(f"{text} is out of range {rng}")
+        return value
+
+    parse.__name__ = kind.__name__
+    return parse
 
 
 def _pos(hi: float, unit: str = "") -> Range:

@@ -2,7 +2,13 @@
 
 Pure: takes the corners already found in each image (see :func:`detect_board`), returns K,
 distortion, the RMS and per-view reprojection errors, which views were rejected as
-outliers, and how well the views covered the image.
+outliers or as repeats of another view, and how well the views covered the image.
+
+Degenerate sets are refused rather than calibrated: the same view given several times
+counts once (a repeated view adds no constraint on K, yet would shrink the estimated
+uncertainty as if it did), and a result whose focal length is not pinned down by the
+views (standard deviation above :data:`MAX_FOCAL_SD` of the focal length, as with one view or
+boards that all face the camera the same way) raises instead of being written.
 """
 
 from __future__ import annotations
@@ -15,6 +21,11 @@ import numpy as np
 
 from wmrtrack.calibration.boards import BoardDetection
 from wmrtrack.calibration.errors import CalibrationError
+
+# two views whose common corners lie on average closer than this are the same view [px]
+DUPLICATE_VIEW_PX = 1.0
+# largest accepted standard deviation of fx, fy as a fraction of the focal length
+MAX_FOCAL_SD = 0.02
 
 _REGION_NAMES = (
     ("top-left", "top", "top-right"),
@@ -47,6 +58,8 @@ class IntrinsicsResult:
     per_view_rms_px: dict[int, float]  # view index -> RMS [px], for every used view
     rejected_views: tuple[int, ...]  # outliers, by view index
     coverage: Coverage
+    duplicate_views: tuple[int, ...] = ()  # repeats of an earlier view, by view index
+    focal_sd_px: tuple[float, float] = (0.0, 0.0)  # standard deviation of (fx, fy)
 
 
 def coverage_of(points_px: Sequence[np.ndarray], image_size: tuple[int, int]) -> Coverage:
@@ -60,13 +73,23 @@ def coverage_of(points_px: Sequence[np.ndarray], image_size: tuple[int, int]) ->
     return Coverage(covered)
 
 
+def _same_view(a: BoardDetection, b: BoardDetection) -> bool:
+    """True if ``a`` and ``b`` show the board in the same place (common corners within
+    :data:`DUPLICATE_VIEW_PX`): one view given twice, or a board that did not move."""
+    common, ia, ib = np.intersect1d(a.ids, b.ids, return_indices=True)
+    if len(common) < 4:
+        return False
+    d = np.linalg.norm(a.image_points_px[ia] - b.image_points_px[ib], axis=1)
+    return float(np.median(d)) < DUPLICATE_VIEW_PX
+
+
 def _calibrate(
     views: list[BoardDetection], image_size: tuple[int, int], flags: int
-) -> tuple[float, np.ndarray, np.ndarray, list[float]]:
+) -> tuple[float, np.ndarray, np.ndarray, list[float], np.ndarray]:
     obj = [v.object_points_m.astype(np.float32) for v in views]
     img = [v.image_points_px.astype(np.float32).reshape(-1, 1, 2) for v in views]
     criteria = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 200, 1e-12)
-    rms, k, dist, rvecs, tvecs = cv2.calibrateCamera(
+    rms, k, dist, rvecs, tvecs, sd_intrinsics, _, _ = cv2.calibrateCameraExtended(
         obj, img, image_size, None, None, flags=flags, criteria=criteria
     )
     per_view = []
@@ -74,7 +97,7 @@ def _calibrate(
         proj, _ = cv2.projectPoints(v.object_points_m, r, t, k, dist)
         err = proj.reshape(-1, 2) - v.image_points_px
         per_view.append(float(np.sqrt(np.mean(np.sum(err * err, axis=1)))))
-    return float(rms), k, dist.reshape(-1), per_view
+    return float(rms), k, dist.reshape(-1), per_view, sd_intrinsics.reshape(-1)[:2]
 
 
 def calibrate_intrinsics(
@@ -94,16 +117,27 @@ def calibrate_intrinsics(
     Raises
     ------
     CalibrationError
-        Fewer than ``min_views`` usable views.
+        Fewer than ``min_views`` (≥ 2) distinct usable views, or views that leave the focal
+        length undetermined.
     """
-    indexed = [(i, d) for i, d in enumerate(detections) if d is not None and len(d.ids) >= 6]
+    if min_views < 2:
+        raise CalibrationError(f"min_views must be at least 2, got {min_views}")
+    usable = [(i, d) for i, d in enumerate(detections) if d is not None and len(d.ids) >= 6]
+    indexed: list[tuple[int, BoardDetection]] = []
+    duplicates: list[int] = []
+    for i, d in usable:
+        if any(_same_view(d, other) for _, other in indexed):
+            duplicates.append(i)
+        else:
+            indexed.append((i, d))
     if len(indexed) < min_views:
+        repeats = f" ({len(duplicates)} repeat an earlier view)" if duplicates else ""
         raise CalibrationError(
-            f"only {len(indexed)} usable view(s), at least {min_views} are needed"
+            f"only {len(indexed)} distinct usable view(s){repeats}, at least {min_views} are needed"
         )
     flags = cv2.CALIB_RATIONAL_MODEL if rational else 0
     views = [d for _, d in indexed]
-    rms, k, dist, per_view = _calibrate(views, image_size, flags)
+    rms, k, dist, per_view, sd = _calibrate(views, image_size, flags)
     median = float(np.median(per_view))
     limit = max(outlier_factor * median, outlier_floor_px)
     keep = [j for j, e in enumerate(per_view) if e <= limit]
@@ -116,7 +150,14 @@ def calibrate_intrinsics(
             )
         indexed = [indexed[j] for j in keep]
         views = [d for _, d in indexed]
-        rms, k, dist, per_view = _calibrate(views, image_size, flags)
+        rms, k, dist, per_view, sd = _calibrate(views, image_size, flags)
+    focal = np.array([k[0, 0], k[1, 1]])
+    if not (np.all(np.isfinite(sd)) and np.all(sd <= MAX_FOCAL_SD * focal)):
+        raise CalibrationError(
+            f"the views do not determine the focal length (fx {focal[0]:.0f} ± {sd[0]:.3g} px, "
+            f"fy {focal[1]:.0f} ± {sd[1]:.3g} px; at most ±{MAX_FOCAL_SD:.0%} is accepted): "
+            "add views with the board tilted in different directions"
+        )
     return IntrinsicsResult(
         camera_matrix=k,
         dist_coeffs=dist,
@@ -125,4 +166,6 @@ def calibrate_intrinsics(
         per_view_rms_px={i: e for (i, _), e in zip(indexed, per_view, strict=True)},
         rejected_views=rejected,
         coverage=coverage_of([d.image_points_px for d in views], image_size),
+        duplicate_views=tuple(duplicates),
+        focal_sd_px=(float(sd[0]), float(sd[1])),
     )

@@ -97,7 +97,7 @@ def test_seconds_cuts_the_run(tmp_path: Path) -> None:
         (["--set", "gains.k9=1"], "unknown key 'k9'"),
         (["--set", "gains.k1=-1"], "gains.k1 = -1.0 is out of range (0, 1000] 1/s"),
         (["--set", "gains.k1=fast"], "gains.k1: expected float"),
-        (["--seconds", "-3"], "--seconds must be > 0"),
+        (["--seconds", "-3"], "argument --seconds: -3 is out of range (0, 3600] s"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(tmp_path: Path, args: list[str], message: str) -> None:

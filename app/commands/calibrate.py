@@ -21,6 +21,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from wmrtrack.app.config import Range, ranged
 from wmrtrack.app.errors import UserError
 from wmrtrack.calibration.boards import (
     BoardDetection,
@@ -36,6 +37,10 @@ from wmrtrack.calibration.floor import floor_extrinsics
 from wmrtrack.calibration.intrinsics import calibrate_intrinsics, coverage_of
 
 MIN_COVERAGE = 7  # of the 3x3 image regions, below which the intrinsics are flagged
+# option ranges; two distinct views are the fewest that determine K (zero skew)
+MIN_VIEWS_RANGE = Range(2, 1000, "views")
+VIEWS_RANGE = Range(1, 1000, "views")
+MAX_FRAMES_RANGE = Range(1, 10_000_000, "frames")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -52,7 +57,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     _board_args(pi)
     pi.add_argument("--out", type=Path, required=True, help="calibration file to write")
     pi.add_argument("--rational", action="store_true", help="8-coefficient rational model")
-    pi.add_argument("--min-views", type=int, default=8, help="usable views needed (default 8)")
+    pi.add_argument(
+        "--min-views",
+        type=ranged(MIN_VIEWS_RANGE, int),
+        default=8,
+        help=f"distinct usable views needed, {MIN_VIEWS_RANGE} (default 8)",
+    )
     pi.add_argument("images", type=Path, nargs="+", metavar="IMAGES")
     pi.set_defaults(step_func=run_intrinsics)
 
@@ -71,8 +81,18 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--camera", required=True, help="device index, video file, or 'synthetic' (renderer)"
     )
     pc.add_argument("--out", type=Path, required=True, help="directory for the views")
-    pc.add_argument("--views", type=int, default=15, help="views to collect (default 15)")
-    pc.add_argument("--max-frames", type=int, default=3000, help="give up after this many frames")
+    pc.add_argument(
+        "--views",
+        type=ranged(VIEWS_RANGE, int),
+        default=15,
+        help=f"views to collect, {VIEWS_RANGE} (default 15)",
+    )
+    pc.add_argument(
+        "--max-frames",
+        type=ranged(MAX_FRAMES_RANGE, int),
+        default=3000,
+        help=f"give up after this many frames, {MAX_FRAMES_RANGE}",
+    )
     pc.set_defaults(step_func=run_capture)
 
 
@@ -133,7 +153,10 @@ def run_intrinsics(args: argparse.Namespace) -> int:
             detections, size, rational=args.rational, min_views=args.min_views
         )
     except CalibrationError as exc:
-        raise UserError(f"{exc} (board: {board.name})") from exc
+        # name the option: the user can add views, or knowingly accept fewer
+        raise UserError(f"{exc} (--min-views {args.min_views}; board: {board.name})") from exc
+    for i in result.duplicate_views:
+        print(f"  {args.images[i]}: repeats an earlier view, not used")
     for i, err in result.per_view_rms_px.items():
         print(f"  {args.images[i]}: {err:.3f} px")
     for i in result.rejected_views:
@@ -299,8 +322,6 @@ def _is_new_pose(det: BoardDetection, saved: list[BoardDetection], diag_px: floa
 
 def run_capture(args: argparse.Namespace) -> int:
     board = board_from_args(args)
-    if args.views < 1:
-        raise UserError("--views must be at least 1")
     if args.out.exists() and not args.out.is_dir():
         raise UserError(f"{args.out}: exists and is not a directory")
     read, close = _open_capture_source(args.camera, board, args.views)

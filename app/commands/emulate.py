@@ -12,12 +12,15 @@ import sys
 import threading
 from types import FrameType
 
+from wmrtrack.app.config import RANGES, Range, ranged
 from wmrtrack.app.errors import UserError
 from wmrtrack.control.types import Pose
 from wmrtrack.drivers.protocol import fault_names
 from wmrtrack.drivers.sim.board_server import BoardServer
 from wmrtrack.drivers.sim.emulated_board import BoardConfig
 from wmrtrack.drivers.sim.plant import PlantConfig, RobotPlant
+
+WATCHDOG_MS_RANGE = Range(1.0, 10_000.0, "ms")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -28,11 +31,33 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     where.add_argument("--stdio", action="store_true", help="on stdin/stdout instead of a pty")
     e.add_argument("--link", metavar="PATH", help="also keep a symlink to the pty at PATH")
-    e.add_argument("--seed", type=int, default=0, help="seed of the telemetry noise")
-    e.add_argument("--noise-radps", type=float, default=0.0, help="wheel-speed noise std-dev")
-    e.add_argument("--telemetry-hz", type=float, default=200.0, help="telemetry rate [Hz]")
-    e.add_argument("--watchdog-ms", type=float, default=100.0, help="torque watchdog [ms]")
-    e.add_argument("--torque-limit-nm", type=float, default=5.0, help="torque clamp per wheel")
+    e.add_argument(
+        "--seed", type=ranged(RANGES["sim.seed"], int), default=0, help="seed of the noise"
+    )
+    e.add_argument(
+        "--noise-radps",
+        type=ranged(RANGES["sim.telemetry_noise_radps"]),
+        default=0.0,
+        help=f"wheel-speed noise std-dev, {RANGES['sim.telemetry_noise_radps']}",
+    )
+    e.add_argument(
+        "--telemetry-hz",
+        type=ranged(RANGES["rates.telemetry_hz"]),
+        default=200.0,
+        help=f"telemetry rate, {RANGES['rates.telemetry_hz']}",
+    )
+    e.add_argument(
+        "--watchdog-ms",
+        type=ranged(WATCHDOG_MS_RANGE),
+        default=100.0,
+        help=f"torque watchdog, {WATCHDOG_MS_RANGE}",
+    )
+    e.add_argument(
+        "--torque-limit-nm",
+        type=ranged(RANGES["sim.motor_torque_max_nm"]),
+        default=5.0,
+        help=f"torque clamp per wheel, {RANGES['sim.motor_torque_max_nm']}",
+    )
     e.add_argument("--scenario", help="start the robot where this scenario starts it")
     e.add_argument(
         "--pose-socket",
@@ -44,8 +69,6 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    if not (args.telemetry_hz > 0 and args.watchdog_ms > 0 and args.torque_limit_nm > 0):
-        raise UserError("--telemetry-hz, --watchdog-ms and --torque-limit-nm must be > 0")
     if args.stdio and args.link:
         raise UserError("--link needs a pty; drop --stdio")
     config = BoardConfig(

@@ -10,24 +10,43 @@ import argparse
 import os
 import time
 
+from wmrtrack.app.config import Range, ranged
 from wmrtrack.app.errors import UserError
 from wmrtrack.drivers.link_host import percentile
 from wmrtrack.drivers.protocol import fault_names
 from wmrtrack.drivers.serial_link import LinkUnavailable, SerialLink
 
+# ranges of the options: a measurement that ends, at a rate the link can carry
+SECONDS_RANGE = Range(0.0, 3600.0, "s", open_lo=True)
+RATE_RANGE = Range(1.0, 2000.0, "Hz")
+BAUD_RANGE = Range(300, 20_000_000, "baud")
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     c = sub.add_parser("link-check", help="talk to a board: versions, RTT, telemetry rate")
     c.add_argument("--port", required=True, help="serial port, e.g. /dev/serial/by-id/usb-...")
-    c.add_argument("--baud", type=int, default=921_600, help="baud rate (ignored by USB CDC)")
-    c.add_argument("--seconds", type=float, default=2.0, help="how long to measure")
-    c.add_argument("--rate-hz", type=float, default=200.0, help="heartbeat rate while measuring")
+    c.add_argument(
+        "--baud",
+        type=ranged(BAUD_RANGE, int),
+        default=921_600,
+        help=f"baud rate (ignored by USB CDC), {BAUD_RANGE}",
+    )
+    c.add_argument(
+        "--seconds",
+        type=ranged(SECONDS_RANGE),
+        default=2.0,
+        help=f"how long to measure, {SECONDS_RANGE}",
+    )
+    c.add_argument(
+        "--rate-hz",
+        type=ranged(RATE_RANGE),
+        default=200.0,
+        help=f"heartbeat rate while measuring, {RATE_RANGE}",
+    )
     c.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    if not args.seconds > 0 or not args.rate_hz > 0:
-        raise UserError("--seconds and --rate-hz must be > 0")
     if not os.path.exists(args.port):
         raise UserError(f"no such port: {args.port}", exit_code=4)
     link = SerialLink(args.port, baudrate=args.baud)

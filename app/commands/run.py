@@ -16,7 +16,7 @@ from pathlib import Path
 
 from wmrtrack.app import report
 from wmrtrack.app.camera_view import CameraView
-from wmrtrack.app.config import Config, add_config_arguments, load_config
+from wmrtrack.app.config import Config, Range, add_config_arguments, load_config, ranged
 from wmrtrack.app.errors import UserError
 from wmrtrack.app.live import LiveRunner
 from wmrtrack.app.perception import Perception
@@ -25,6 +25,7 @@ from wmrtrack.app.summary import control_summary
 from wmrtrack.vision.path_line import PathDetectionError
 
 FIND_MARKER_TIMEOUT_S = 5.0
+SECONDS_RANGE = Range(0.0, 86_400.0, "s", open_lo=True)  # a day: a run that ends
 SAFETY_STOPS = {"marker_lost", "telemetry_stale", "camera_stalled", "board_disarmed"}
 EXIT_SAFETY_STOP = 5
 SIGNAL_EXIT = {"interrupted": 130, "terminated": 143}  # 128 + SIGINT / SIGTERM, as shells do
@@ -57,7 +58,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--record", type=Path, metavar="DIR", help="record the run for replay")
     p.add_argument("--out", type=Path, default=Path("out/run"), help="output folder")
-    p.add_argument("--seconds", type=float, help="stop after this long")
+    p.add_argument(
+        "--seconds", type=ranged(SECONDS_RANGE), help=f"stop after this long, {SECONDS_RANGE}"
+    )
     p.add_argument("--viewer", action="store_true", help="stream to a spawned rerun viewer")
     p.add_argument("--connect", metavar="URL", help="stream to a running rerun viewer")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")

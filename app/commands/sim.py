@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from wmrtrack.app import report
-from wmrtrack.app.config import add_config_arguments, load_config
+from wmrtrack.app.config import RANGES, Range, add_config_arguments, load_config, ranged
 from wmrtrack.app.errors import UserError
 from wmrtrack.app.runlog import RunLogWriter, TeeLog, read_run_log
 from wmrtrack.app.sim.loop import run_sim
@@ -18,6 +18,10 @@ from wmrtrack.app.sim.scenario import load_scenario
 from wmrtrack.app.summary import control_summary
 
 CAMERAS = ("synthetic", "none")
+# option ranges: the config's for the same quantity, in the option's unit
+SECONDS_RANGE = Range(0.0, 3600.0, "s", open_lo=True)
+POSE_NOISE_MM_RANGE = Range(0.0, 1000.0 * RANGES["sim.pose_noise_m"].hi, "mm")
+HEADING_NOISE_DEG_RANGE = Range(0.0, 180.0, "deg")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -32,18 +36,44 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--out", type=Path, default=Path("out/sim"), help="output folder")
     add_config_arguments(p)
-    p.add_argument("--seconds", type=float, help="simulated duration (default: the scenario's)")
-    p.add_argument("--seed", type=int, help="random seed (default: config sim.seed)")
+    p.add_argument(
+        "--seconds",
+        type=ranged(SECONDS_RANGE),
+        help=f"simulated duration {SECONDS_RANGE} (default: the scenario's)",
+    )
+    p.add_argument(
+        "--seed", type=ranged(RANGES["sim.seed"], int), help="random seed (default: sim.seed)"
+    )
     p.add_argument(
         "--continuous",
         action="store_true",
         help="idealised run: both laws and the pose at 1 kHz (the paper's setting)",
     )
-    p.add_argument("--latency-frames", type=int, help="camera frames of measurement latency")
-    p.add_argument("--pose-noise-mm", type=float, help="pose noise std-dev [mm]")
-    p.add_argument("--heading-noise-deg", type=float, help="heading noise std-dev [deg]")
-    p.add_argument("--mass-factor", type=float, help="plant mass / model mass")
-    p.add_argument("--inertia-factor", type=float, help="plant inertia / model inertia")
+    p.add_argument(
+        "--latency-frames",
+        type=ranged(RANGES["rates.latency_frames"], int),
+        help=f"camera frames of measurement latency, {RANGES['rates.latency_frames']}",
+    )
+    p.add_argument(
+        "--pose-noise-mm",
+        type=ranged(POSE_NOISE_MM_RANGE),
+        help=f"pose noise std-dev, {POSE_NOISE_MM_RANGE}",
+    )
+    p.add_argument(
+        "--heading-noise-deg",
+        type=ranged(HEADING_NOISE_DEG_RANGE),
+        help=f"heading noise std-dev, {HEADING_NOISE_DEG_RANGE}",
+    )
+    p.add_argument(
+        "--mass-factor",
+        type=ranged(RANGES["sim.mass_factor"]),
+        help=f"plant mass / model mass, {RANGES['sim.mass_factor']}",
+    )
+    p.add_argument(
+        "--inertia-factor",
+        type=ranged(RANGES["sim.inertia_factor"]),
+        help=f"plant inertia / model inertia, {RANGES['sim.inertia_factor']}",
+    )
     p.add_argument("--no-plots", action="store_true", help="skip plots/ (faster)")
     p.add_argument(
         "--record",
@@ -125,8 +155,6 @@ def _latency(cols) -> dict:
 def run(args: argparse.Namespace) -> int:
     from wmrtrack.app import viz
 
-    if args.seconds is not None and not (math.isfinite(args.seconds) and args.seconds > 0):
-        raise UserError(f"--seconds must be > 0, got {args.seconds}")
     cfg = load_config(args.config, _overrides(args))
     scenario = load_scenario(args.scenario)
     out = report.prepare_out_dir(args.out)
