@@ -119,7 +119,8 @@ def run(args: argparse.Namespace) -> int:
                 file=sys.stderr,
                 flush=True,
             )
-        while not stop.wait(0.2):
+        # 50 ms: a signal or the end of --stdio input ends the command at once
+        while not stop.wait(0.05) and not server.input_closed.is_set():
             pass
     except KeyboardInterrupt:
         pass

@@ -61,6 +61,9 @@ class BoardServer:
         self._done = threading.Condition()
         self._stop = False
         self._thread: threading.Thread | None = None
+        # set when served on plain descriptors and the input ends (EOF): the host is gone
+        # for good, so the thread stops; `wmrtrack emulate --stdio` then ends at once
+        self.input_closed = threading.Event()
 
     @property
     def path(self) -> str:
@@ -130,6 +133,11 @@ class BoardServer:
                     data = os.read(rfd, 4096)
                 except OSError:
                     data = b""
+                if not data and self._fixed_fds is not None:
+                    # readable with nothing to read is end of input; select would report it
+                    # again at once, forever. (A pty reads b"" only while unplugged.)
+                    self.input_closed.set()
+                    return
                 if data:
                     self._transmit(board.receive(data, now))
             self._transmit(board.update(now))
