@@ -335,13 +335,22 @@ class RecordedFrames:
         self.stopped_early: str | None = None  # why the sequence ended before frames.csv did
 
     def read(self, timeout_s: float | None = None) -> Frame | None:
-        """The next recorded frame, or None at the end (``timeout_s`` is ignored)."""
+        """The next recorded frame, or None at the end (``timeout_s`` is ignored).
+
+        Raises
+        ------
+        RecordingError
+            A frame file that is not a regular file (a FIFO would block the decoder).
+        """
         del timeout_s
         row = next(self._rows, None)
         if row is None or self.stopped_early is not None:
             return None
         index, t_capture_s, _, file = row
-        image = cv2.imread(str(self._folder / file), cv2.IMREAD_UNCHANGED)
+        path = self._folder / file
+        if path.exists() and not path.is_file():
+            raise RecordingError(f"{path}: not a regular file (frames.csv names it as a frame)")
+        image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED) if path.exists() else None
         if image is None:
             # the writer died around this frame (or the file was removed): end here
             self.stopped_early = f"{file} is missing or not decodable"
@@ -357,13 +366,55 @@ class RecordedFrames:
         self._rows = iter(())
 
 
+def check_image(image: np.ndarray, path: Path | str) -> None:
+    """Refuse what vision cannot take: anything but 8-bit grey or 3-channel BGR (a
+    recording itself may hold any depth cv2 writes)."""
+    channels = 1 if image.ndim == 2 else image.shape[2] if image.ndim == 3 else 0
+    if image.dtype != np.uint8 or channels not in (1, 3):
+        raise RecordingError(
+            f"{path}: a {image.dtype} image with {channels} channel(s); "
+            "frames must be 8-bit grey or BGR"
+        )
+
+
+def check_image_size(image: np.ndarray, size: tuple[int, int], path: Path | str) -> None:
+    """Refuse a frame of another size than the calibration: the camera model would map its
+    pixels to the wrong floor points."""
+    h, w = image.shape[:2]
+    if (w, h) != tuple(size):
+        raise RecordingError(
+            f"{path}: the frame is {w}x{h} but the calibration is for {size[0]}x{size[1]} "
+            "(image_width/image_height)"
+        )
+
+
+# recording.json: the keys this reader relies on and their types
+_MARKER_TYPES: dict[str, type | tuple[type, ...]] = {
+    "format": str,
+    "version": int,
+    "closed": bool,
+    "image_format": str,
+}
+
+
+def _regular_file(path: Path) -> bool:
+    """True for a regular file, False if absent; a FIFO, folder or device is an error
+    (opening a FIFO would block until someone writes to it)."""
+    if not path.exists():
+        return False
+    if not path.is_file():
+        raise RecordingError(f"{path}: not a regular file")
+    return True
+
+
 class RecordingReader:
     """Reads a recording folder written by RecordingWriter, complete or cut short.
 
     Raises
     ------
     RecordingError
-        ``folder`` is not a recording.
+        ``folder`` is not a recording, or one of its files is damaged; the message names
+        the file and the field.
     """
 
     def __init__(self, folder: str | Path) -> None:
@@ -371,13 +422,15 @@ class RecordingReader:
         if not self.folder.is_dir():
             raise RecordingError(f"{self.folder} is not a recording: no such folder")
         csv_path = self.folder / FRAMES_CSV
-        has_marker = (self.folder / MARKER_FILE).is_file()
-        if not csv_path.is_file() and not has_marker:
+        has_csv = _regular_file(csv_path)
+        has_marker = _regular_file(self.folder / MARKER_FILE)
+        if not has_csv and not has_marker:
             raise RecordingError(f"{self.folder} is not a recording: no {FRAMES_CSV}")
         # a marker without frames.csv: killed right after creation, an empty recording
-        self._rows = _read_frame_rows(csv_path) if csv_path.is_file() else []
+        self._rows = _read_frame_rows(csv_path) if has_csv else []
         marker = self.read_json(MARKER_FILE)
-        self.marker: dict[str, Any] = marker if isinstance(marker, dict) else {}
+        self.marker: dict[str, Any] = {} if marker is None else _check_marker(marker, self.folder)
+        _regular_file(self.log_path)  # a FIFO log.csv would hang the replay later
 
     @property
     def complete(self) -> bool:
@@ -408,12 +461,27 @@ class RecordingReader:
         return self.log_path.is_file()
 
     def read_json(self, name: str) -> Any | None:
-        """The content of ``name``.json, or None if it is absent or unreadable."""
+        """The content of ``name``.json, or None if it is absent.
+
+        Raises
+        ------
+        RecordingError
+            The file is there but is not readable JSON (a damaged file is not silently
+            replaced by defaults).
+        """
         path = self.folder / (name if name.endswith(".json") else f"{name}.json")
+        if not _regular_file(path):
+            return None
         try:
             return json.loads(path.read_text(encoding="utf-8"))
-        except (OSError, ValueError):
-            return None
+        except UnicodeDecodeError as exc:
+            raise RecordingError(f"{path}: not UTF-8 (byte {exc.start})") from None
+        except RecursionError:
+            raise RecordingError(f"{path}: not valid JSON (nested too deeply)") from None
+        except ValueError as exc:
+            raise RecordingError(f"{path}: not valid JSON ({exc})") from None
+        except OSError as exc:
+            raise RecordingError(f"{path}: cannot read: {exc.strerror}") from None
 
     def config(self) -> Any | None:
         """The effective config the app stored as config.json, if any."""
@@ -423,21 +491,69 @@ class RecordingReader:
         return self.read_json("versions")
 
 
+def _check_marker(marker: Any, folder: Path) -> dict[str, Any]:
+    path = folder / MARKER_FILE
+    if not isinstance(marker, dict):
+        raise RecordingError(f"{path}: expected a JSON object, got {type(marker).__name__}")
+    for key, kind in _MARKER_TYPES.items():
+        if key in marker and not isinstance(marker[key], kind):
+            raise RecordingError(f"{path}: {key}: expected {kind.__name__}, got {marker[key]!r}")
+    if marker.get("format") != FORMAT_NAME:
+        raise RecordingError(
+            f"{path}: format: expected {FORMAT_NAME!r}, got {marker.get('format')!r}"
+        )
+    if marker.get("version") != FORMAT_VERSION:
+        raise RecordingError(
+            f"{path}: version: this program reads version {FORMAT_VERSION}, "
+            f"got {marker.get('version')!r}"
+        )
+    if marker.get("image_format", "png") not in ("png", "jpg"):
+        raise RecordingError(f"{path}: image_format: expected 'png' or 'jpg'")
+    return marker
+
+
+def _frame_row(line: list[str]) -> tuple[int, float, float, str]:
+    """One frames.csv row; ValueError naming the field when it is damaged."""
+    if len(line) != len(FRAME_FIELDS):
+        raise ValueError(f"{len(line)} fields instead of {len(FRAME_FIELDS)}")
+    index, t_capture, t_processed, file = line
+    try:
+        row = (int(index), float(t_capture), float(t_processed), file)
+    except ValueError:
+        raise ValueError("index, t_capture_s or t_processed_s is not a number") from None
+    if not (math.isfinite(row[1]) and math.isfinite(row[2])):
+        raise ValueError("t_capture_s and t_processed_s must be finite")
+    f = Path(file)
+    if not file or f.is_absolute() or ".." in f.parts or "\x00" in file:
+        raise ValueError(f"file: {file!r} is not a path inside the recording")
+    return row
+
+
 def _read_frame_rows(path: Path) -> list[tuple[int, float, float, str]]:
-    text = path.read_text(encoding="utf-8")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise RecordingError(f"{path}: not UTF-8 text (byte {exc.start})") from None
+    except OSError as exc:
+        raise RecordingError(f"{path}: cannot read: {exc.strerror}") from None
     if text and not text.endswith("\n"):
         text = text[: text.rfind("\n") + 1]  # the writer died mid-row: drop the torn row
-    lines = list(csv.reader(text.splitlines()))
+    try:
+        lines = list(csv.reader(text.splitlines()))
+    except csv.Error as exc:
+        raise RecordingError(f"{path}: not CSV ({exc})") from None
     if not lines or tuple(lines[0]) != FRAME_FIELDS:
-        raise RecordingError(f"{path} is not a recording's frame list (bad header)")
+        raise RecordingError(
+            f"{path} is not a recording's frame list "
+            f"(bad header; expected {','.join(FRAME_FIELDS)})"
+        )
     rows: list[tuple[int, float, float, str]] = []
-    for line in lines[1:]:
+    for n, line in enumerate(lines[1:], start=2):
         try:
-            index, t_capture_s, t_processed_s, file = line
-            row = (int(index), float(t_capture_s), float(t_processed_s), file)
-        except ValueError:
-            break  # a damaged row: everything after it is suspect
-        if not math.isfinite(row[1]) or Path(file).is_absolute() or ".." in Path(file).parts:
-            break
-        rows.append(row)
+            rows.append(_frame_row(line))
+        except ValueError as exc:
+            if n == len(lines):
+                break  # a bad last row: the writer was killed writing it; drop it
+            # a bad row with good rows after it is damage, not a kill: say where
+            raise RecordingError(f"{path}: line {n}: {exc}") from None
     return rows

@@ -22,7 +22,13 @@ from wmrtrack.app.config import Config
 from wmrtrack.app.errors import UserError
 from wmrtrack.app.loop import TickRecord, TrackingLoop
 from wmrtrack.app.perception import Perception
-from wmrtrack.app.recording import RecordingReader
+from wmrtrack.app.recording import (
+    FRAMES_DIR,
+    RecordingError,
+    RecordingReader,
+    check_image,
+    check_image_size,
+)
 from wmrtrack.app.runlog import read_run_log
 from wmrtrack.control.path import ReferencePath
 from wmrtrack.drivers.interfaces import Frame, Telemetry
@@ -71,23 +77,72 @@ def _telemetry_events(log: dict[str, np.ndarray]) -> Iterator[tuple[float, int, 
         yield float(t), 1, tel
 
 
-def _frame_events(reader: RecordingReader) -> Iterator[tuple[float, int, Frame]]:
+def _frame_events(
+    reader: RecordingReader, size: tuple[int, int]
+) -> Iterator[tuple[float, int, Frame]]:
     times = reader.frame_times()
     for frame, t_proc in zip(reader.frames(), times.t_processed_s, strict=False):
+        where = f"{reader.folder / FRAMES_DIR} frame {frame.index}"
+        check_image(frame.image, where)
+        check_image_size(frame.image, size, where)
         yield float(t_proc), 0, frame
+
+
+@dataclass(frozen=True)
+class RunInfo:
+    """run.json: when the run started and where the robot stood when the path was found."""
+
+    t_start_s: float | None = None
+    start_near_xy_m: tuple[float, float] | None = None
+
+
+def read_run_info(reader: RecordingReader) -> RunInfo:
+    """run.json, checked: absent is fine, wrong types are a RecordingError naming the key."""
+    raw = reader.read_json(RUN_FILE)
+    path = reader.folder / f"{RUN_FILE}.json"
+    if raw is None:
+        return RunInfo()
+    if not isinstance(raw, dict):
+        raise RecordingError(f"{path}: expected a JSON object, got {type(raw).__name__}")
+
+    def finite(v: object) -> bool:
+        return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+
+    t0 = raw.get("t_start_s")
+    if t0 is not None and not finite(t0):
+        raise RecordingError(f"{path}: t_start_s: expected a finite number, got {t0!r}")
+    near = raw.get("start_near_xy_m")
+    if near is not None and not (
+        isinstance(near, list) and len(near) == 2 and all(finite(v) for v in near)
+    ):
+        raise RecordingError(f"{path}: start_near_xy_m: expected [x, y] in metres, got {near!r}")
+    return RunInfo(
+        None if t0 is None else float(t0),
+        None if near is None else (float(near[0]), float(near[1])),
+    )
 
 
 def survey_path(reader: RecordingReader, perception: Perception, near_xy_m) -> PathLine:
     """The path from the recording's survey image (or, without one, its first frame)."""
     image, in_view = None, False
+    size = perception.camera.image_size
     for name in (SURVEY_IMAGE, SURVEY_IMAGE.replace(".png", ".jpg")):
-        if (reader.folder / name).is_file():
-            image = cv2.imread(str(reader.folder / name), cv2.IMREAD_COLOR)
+        survey = reader.folder / name
+        if survey.exists():
+            if not survey.is_file():
+                raise RecordingError(f"{survey}: not a regular file")
+            image = cv2.imread(str(survey), cv2.IMREAD_COLOR)
+            if image is None:
+                raise RecordingError(f"{survey}: not a readable image")
+            check_image_size(image, size, survey)
             break
     if image is None:
         first = reader.frames().read()
         if first is None:
             raise UserError(f"{reader.folder}: the recording holds no frames")
+        where = f"{reader.folder / FRAMES_DIR} frame {first.index}"
+        check_image(first.image, where)
+        check_image_size(first.image, size, where)
         image, in_view = first.image, True
     try:
         return perception.find_path(image, near_xy_m, robot_in_view=in_view)
@@ -103,17 +158,16 @@ def replay(
     progress: Callable[[int, int], None] | None = None,
 ) -> ReplayResult:
     """Re-run perception and control over a recording (see the module docstring)."""
-    run = reader.read_json(RUN_FILE) or {}
-    near = run.get("start_near_xy_m")
-    line = survey_path(reader, perception, tuple(near) if near else None)
+    run = read_run_info(reader)
+    line = survey_path(reader, perception, run.start_near_xy_m)
     path = perception.reference_path(line)
     loop = TrackingLoop(cfg, path, ReplayLink(), sink=sink)
     log = read_run_log(reader.log_path) if reader.has_log else None
-    frames = _frame_events(reader)
+    frames = _frame_events(reader, perception.camera.image_size)
     first = next(frames, None)
     if first is None:
         raise UserError(f"{reader.folder}: the recording holds no frames")
-    t_start = float(run.get("t_start_s", first[0]))
+    t_start = run.t_start_s if run.t_start_s is not None else first[0]
     events = [iter([first]), frames]
     if log is not None and len(log["t_s"]):
         events.append(_telemetry_events(log))
@@ -154,6 +208,8 @@ def replay_video(
     first = frames.read()
     if first is None:
         raise UserError("the video holds no frames")
+    check_image(first.image, "the video")
+    check_image_size(first.image, perception.camera.image_size, "the video")
     robot = perception.locate(first).detection
     if robot is None:
         raise UserError(
@@ -173,6 +229,10 @@ def replay_video(
         n += 1
         loop.on_frame(perception.locate(frame).measurement, frame.t_s)
         nxt = frames.read()
+        if nxt is not None:
+            check_image_size(
+                nxt.image, perception.camera.image_size, f"the video frame {nxt.index}"
+            )
         t_end = nxt.t_s if nxt is not None else frame.t_s + 1.0 / cfg.rates.camera_hz
         while t_tel < t_end and loop.running:
             w = wheel_speeds_from_twist(loop.command, cfg.robot)

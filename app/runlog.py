@@ -65,19 +65,84 @@ def robot_track(
     return x, y, h, x + d_m * np.cos(h), y + d_m * np.sin(h), True
 
 
+class RunLogError(ValueError):
+    """A run log that cannot be read back; the message names the file, line and column."""
+
+
+# columns a log must have to be replayed or scored; others missing read as NaN (a log of
+# an older version, or one with columns added since)
+REQUIRED_COLUMNS = ("t_s",)
+
+
 def read_run_log(path: Path) -> dict[str, np.ndarray]:
-    """Read a run log back as columns; a torn last line (killed writer) is dropped."""
-    text = Path(path).read_text(encoding="utf-8")
+    """Read a run log back as columns; a torn last line (killed writer) is dropped.
+
+    Raises
+    ------
+    RunLogError
+        Not a regular file, not UTF-8, empty, no ``t_s`` column, a damaged row (before the
+        last), a value that is not a number, or tick times that are not finite.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise RunLogError(f"{path}: {'not a regular file' if path.exists() else 'no such file'}")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise RunLogError(f"{path}: not UTF-8 text (byte {exc.start})") from None
+    except OSError as exc:
+        raise RunLogError(f"{path}: cannot read: {exc.strerror}") from None
     if text and not text.endswith("\n"):
         text = text[: text.rfind("\n") + 1]  # the writer died mid-row: drop the torn row
-    rows = list(csv.reader(text.splitlines()))
+    try:
+        rows = list(csv.reader(text.splitlines()))
+    except csv.Error as exc:
+        raise RunLogError(f"{path}: not CSV ({exc})") from None
+    if not rows:
+        raise RunLogError(f"{path}: empty (no header)")
     header, body = rows[0], rows[1:]
+    missing = [c for c in REQUIRED_COLUMNS if c not in header]
+    if missing or len(set(header)) != len(header):
+        raise RunLogError(
+            f"{path}: not a run log (header lacks {', '.join(missing)})"
+            if missing
+            else f"{path}: not a run log (repeated column names in the header)"
+        )
+    for n, r in enumerate(body, start=2):
+        if len(r) != len(header) and n < len(rows):
+            # a short or long row with rows after it is damage, not a killed writer
+            raise RunLogError(f"{path}: line {n}: {len(r)} fields instead of {len(header)}")
     body = [r for r in body if len(r) == len(header)]
     cols: dict[str, np.ndarray] = {}
     for i, name in enumerate(header):
         raw = [r[i] for r in body]
-        cols[name] = np.array(raw, dtype=object) if name == "phase" else np.array(raw, dtype=float)
+        if name == "phase":
+            cols[name] = np.array(raw, dtype=object)
+            continue
+        try:
+            cols[name] = np.array(raw, dtype=float)
+        except ValueError:
+            n, bad = next((n, v) for n, v in enumerate(raw, start=2) if not _is_float(v))
+            raise RunLogError(f"{path}: line {n}: {name}: not a number: {bad[:40]!r}") from None
+    if not np.all(np.isfinite(cols["t_s"])):
+        n = int(np.argmin(np.isfinite(cols["t_s"]))) + 2
+        raise RunLogError(f"{path}: line {n}: t_s: not a finite time")
+    for name in FIELDS:  # absent columns read as "not measured"
+        if name not in cols:
+            cols[name] = np.full(
+                len(body),
+                "" if name == "phase" else np.nan,
+                dtype=object if name == "phase" else float,
+            )
     return cols
+
+
+def _is_float(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
 
 
 class TeeLog:

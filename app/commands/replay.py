@@ -19,7 +19,7 @@ from wmrtrack.app.replay import (
     replay,
     replay_video,
 )
-from wmrtrack.app.runlog import RunLogWriter, read_run_log
+from wmrtrack.app.runlog import RunLogError, RunLogWriter, read_run_log
 from wmrtrack.app.session import CALIBRATION_FILE
 from wmrtrack.app.summary import control_summary
 from wmrtrack.calibration.calib_file import load_calibration
@@ -104,6 +104,14 @@ class _FrameProgress:
 
 
 def run(args: argparse.Namespace) -> int:
+    # a damaged recording or log is the user's input: one line, exit 2, naming the file
+    try:
+        return _run(args)
+    except (RecordingError, RunLogError, CalibrationError) as exc:
+        raise UserError(str(exc)) from None
+
+
+def _run(args: argparse.Namespace) -> int:
     src = args.source
     if src.is_file():
         return _replay_video(args)
@@ -111,7 +119,9 @@ def run(args: argparse.Namespace) -> int:
         reader = RecordingReader(src)
     except RecordingError as exc:
         raise UserError(str(exc)) from None
-    cfg = load_config(args.config, args.overrides, base=reader.config())
+    cfg = load_config(
+        args.config, args.overrides, base=reader.config(), base_name=str(src / "config.json")
+    )
     calib_path = args.calib or src / CALIBRATION_FILE
     try:
         camera = load_calibration(calib_path).camera_model()
