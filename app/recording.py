@@ -327,12 +327,19 @@ class RecordingWriter:
 
 
 class RecordedFrames:
-    """FrameSource over a recording's frames, in order; ends at the first unreadable one."""
+    """FrameSource over a recording's frames, in order.
+
+    The writer renames each image into place before listing it, so a listed frame that is
+    missing or undecodable is damage, not a kill: the last listed frame is forgiven (the
+    sequence ends before it, as with a torn frames.csv row), any earlier one raises.
+    """
 
     def __init__(self, folder: Path, rows: list[tuple[int, float, float, str]]) -> None:
         self._folder = folder
-        self._rows = iter(rows)
+        self._rows = list(rows)
+        self._next = 0
         self.stopped_early: str | None = None  # why the sequence ended before frames.csv did
+        self.last_file: Path | None = None  # the file of the frame read last
 
     def read(self, timeout_s: float | None = None) -> Frame | None:
         """The next recorded frame, or None at the end (``timeout_s`` is ignored).
@@ -340,22 +347,28 @@ class RecordedFrames:
         Raises
         ------
         RecordingError
-            A frame file that is not a regular file (a FIFO would block the decoder).
+            A frame file that is not a regular file (a FIFO would block the decoder), or a
+            missing or undecodable frame with more frames listed after it.
         """
         del timeout_s
-        row = next(self._rows, None)
-        if row is None or self.stopped_early is not None:
+        if self._next >= len(self._rows) or self.stopped_early is not None:
             return None
-        index, t_capture_s, _, file = row
+        index, t_capture_s, _, file = self._rows[self._next]
+        self._next += 1
         path = self._folder / file
         if path.exists() and not path.is_file():
             raise RecordingError(f"{path}: not a regular file (frames.csv names it as a frame)")
         image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED) if path.exists() else None
         if image is None:
-            # the writer died around this frame (or the file was removed): end here
-            self.stopped_early = f"{file} is missing or not decodable"
-            self._rows = iter(())
+            why = "missing" if not path.exists() else "not a decodable image"
+            if self._next < len(self._rows):
+                raise RecordingError(
+                    f"{path}: {why} (frames.csv lists {len(self._rows) - self._next} "
+                    "frame(s) after it)"
+                )
+            self.stopped_early = f"{file} is {why}"
             return None
+        self.last_file = path
         return Frame(image=image, t_s=t_capture_s, index=index)
 
     def __iter__(self) -> Iterator[Frame]:
@@ -363,7 +376,7 @@ class RecordedFrames:
             yield frame
 
     def close(self) -> None:
-        self._rows = iter(())
+        self._next = len(self._rows)
 
 
 def check_image(image: np.ndarray, path: Path | str) -> None:

@@ -23,7 +23,6 @@ from wmrtrack.app.errors import UserError
 from wmrtrack.app.loop import TickRecord, TrackingLoop
 from wmrtrack.app.perception import Perception
 from wmrtrack.app.recording import (
-    FRAMES_DIR,
     RecordingError,
     RecordingReader,
     check_image,
@@ -81,10 +80,10 @@ def _frame_events(
     reader: RecordingReader, size: tuple[int, int]
 ) -> Iterator[tuple[float, int, Frame]]:
     times = reader.frame_times()
-    for frame, t_proc in zip(reader.frames(), times.t_processed_s, strict=False):
-        where = f"{reader.folder / FRAMES_DIR} frame {frame.index}"
-        check_image(frame.image, where)
-        check_image_size(frame.image, size, where)
+    source = reader.frames()
+    for frame, t_proc in zip(source, times.t_processed_s, strict=False):
+        check_image(frame.image, source.last_file)
+        check_image_size(frame.image, size, source.last_file)
         yield float(t_proc), 0, frame
 
 
@@ -137,12 +136,12 @@ def survey_path(reader: RecordingReader, perception: Perception, near_xy_m) -> P
             check_image_size(image, size, survey)
             break
     if image is None:
-        first = reader.frames().read()
+        source = reader.frames()
+        first = source.read()
         if first is None:
             raise UserError(f"{reader.folder}: the recording holds no frames")
-        where = f"{reader.folder / FRAMES_DIR} frame {first.index}"
-        check_image(first.image, where)
-        check_image_size(first.image, size, where)
+        check_image(first.image, source.last_file)
+        check_image_size(first.image, size, source.last_file)
         image, in_view = first.image, True
     try:
         return perception.find_path(image, near_xy_m, robot_in_view=in_view)

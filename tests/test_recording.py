@@ -193,15 +193,25 @@ def _garble(folder: Path, k: int) -> None:
 
 
 @pytest.mark.parametrize("damage", [_delete, _garble], ids=["missing", "undecodable"])
-@pytest.mark.parametrize("k", [0, 3, 7])
-def test_a_damaged_frame_ends_the_sequence_there_without_raising(tmp_path, damage, k) -> None:
+def test_a_damaged_last_frame_ends_the_sequence_there_without_raising(tmp_path, damage) -> None:
+    folder = _frames_rec(tmp_path)
+    damage(folder, 7)
+    source = RecordingReader(folder).frames()
+    frames = list(source)
+    assert [f.index for f in frames] == list(range(10, 17))
+    assert source.stopped_early is not None and "000007.png" in source.stopped_early
+    assert source.read() is None
+
+
+@pytest.mark.parametrize("damage", [_delete, _garble], ids=["missing", "undecodable"])
+@pytest.mark.parametrize("k", [0, 3])
+def test_a_damaged_frame_before_the_last_is_an_error_naming_it(tmp_path, damage, k) -> None:
+    # the writer lists a frame only once its file is in place: this is damage, not a kill
     folder = _frames_rec(tmp_path)
     damage(folder, k)
     source = RecordingReader(folder).frames()
-    frames = list(source)
-    assert [f.index for f in frames] == list(range(10, 10 + k))
-    assert source.stopped_early is not None and f"{k:06d}.png" in source.stopped_early
-    assert source.read() is None
+    with pytest.raises(RecordingError, match=f"{k:06d}.png"):
+        list(source)
 
 
 @pytest.mark.parametrize("tail", ["18,13.1", "18", "x,y,z,w\n", "18,nan,1.0,frames/x.png\n"])
