@@ -59,6 +59,13 @@ class Range:
         return f"{text} {self.unit}" if self.unit else text
 
 
+def short_repr(value: object, limit: int = 60) -> str:
+    """``repr(value)`` cut to ``limit`` characters: a message stays one readable line even
+    when a file holds a huge or nested value."""
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 1] + "…"
+
+
 def ranged(rng: Range, kind: type = float) -> Callable[[str], Any]:
     """An argparse ``type=``: the option's text as ``kind``, refused outside ``rng``.
 
@@ -322,11 +329,11 @@ def _check_range(key: str, value: object, origins: Origins) -> None:
             continue
         if rng is None:
             if not math.isfinite(v):
-                raise UserError(f"{_origin(origins, key)}{key} must be finite, got {v!r}")
+                raise UserError(f"{_origin(origins, key)}{key} must be finite, got {short_repr(v)}")
             continue
         if v not in rng:
             raise UserError(
-                f"{_origin(origins, key)}{key} = {v!r} is out of range {rng}"
+                f"{_origin(origins, key)}{key} = {short_repr(v)} is out of range {rng}"
                 + (" (each element)" if isinstance(value, tuple) else "")
             )
 
@@ -352,11 +359,13 @@ def _coerce(sub: str, value: Any, default: Any, annotation: str, origins: Origin
                 and not any(isinstance(v, bool) for v in value)
             ):
                 kind = "integers" if ints else "numbers"
-                raise UserError(f"{where}{sub}: expected a list of {n} {kind}, got {value!r}")
+                raise UserError(
+                    f"{where}{sub}: expected a list of {n} {kind}, got {short_repr(value)}"
+                )
             return tuple(value)
         if "float" in annotation:
             if not _is_number(value):
-                raise UserError(f"{where}{sub}: expected float, got {value!r}")
+                raise UserError(f"{where}{sub}: expected float, got {short_repr(value)}")
             return float(value)
         return value
     if isinstance(default, float) and _is_number(value):
@@ -365,16 +374,20 @@ def _coerce(sub: str, value: Any, default: Any, annotation: str, origins: Origin
         lengths = TUPLE_LENGTHS.get(sub, (len(default),))
         if not (isinstance(value, list | tuple) and len(value) in lengths):
             want = " or ".join(map(str, lengths))
-            raise UserError(f"{where}{sub}: expected a list of {want} numbers, got {value!r}")
+            raise UserError(
+                f"{where}{sub}: expected a list of {want} numbers, got {short_repr(value)}"
+            )
         kind = type(default[0]) if default else float
         items = []
         for v in value:
             if not _is_number(v) or (kind is int and not isinstance(v, int)):
-                raise UserError(f"{where}{sub}: expected {kind.__name__} elements, got {value!r}")
+                raise UserError(
+                    f"{where}{sub}: expected {kind.__name__} elements, got {short_repr(value)}"
+                )
             items.append(kind(v))
         return tuple(items)
     if type(value) is not type(default):
-        raise UserError(f"{where}{sub}: expected {type(default).__name__}, got {value!r}")
+        raise UserError(f"{where}{sub}: expected {type(default).__name__}, got {short_repr(value)}")
     return value
 
 
@@ -387,7 +400,8 @@ def _build(cls: type, values: Any, where: str, origins: Origins | None = None) -
     origins = origins or {}
     if not isinstance(values, dict):
         raise UserError(
-            f"{_origin(origins, where)}{where or 'config'}: expected a table, got {values!r}"
+            f"{_origin(origins, where)}{where or 'config'}: "
+            f"expected a table, got {short_repr(values)}"
         )
     defaults = cls()
     types = _field_types(cls)

@@ -43,6 +43,7 @@ from typing import Any, Literal
 import cv2
 import numpy as np
 
+from wmrtrack.app.config import short_repr
 from wmrtrack.drivers.interfaces import Frame
 
 FORMAT_NAME = "wmrtrack-recording"
@@ -510,15 +511,17 @@ def _check_marker(marker: Any, folder: Path) -> dict[str, Any]:
         raise RecordingError(f"{path}: expected a JSON object, got {type(marker).__name__}")
     for key, kind in _MARKER_TYPES.items():
         if key in marker and not isinstance(marker[key], kind):
-            raise RecordingError(f"{path}: {key}: expected {kind.__name__}, got {marker[key]!r}")
+            raise RecordingError(
+                f"{path}: {key}: expected {kind.__name__}, got {short_repr(marker[key])}"
+            )
     if marker.get("format") != FORMAT_NAME:
         raise RecordingError(
-            f"{path}: format: expected {FORMAT_NAME!r}, got {marker.get('format')!r}"
+            f"{path}: format: expected {FORMAT_NAME!r}, got {short_repr(marker.get('format'))}"
         )
     if marker.get("version") != FORMAT_VERSION:
         raise RecordingError(
             f"{path}: version: this program reads version {FORMAT_VERSION}, "
-            f"got {marker.get('version')!r}"
+            f"got {short_repr(marker.get('version'))}"
         )
     if marker.get("image_format", "png") not in ("png", "jpg"):
         raise RecordingError(f"{path}: image_format: expected 'png' or 'jpg'")
@@ -538,7 +541,7 @@ def _frame_row(line: list[str]) -> tuple[int, float, float, str]:
         raise ValueError("t_capture_s and t_processed_s must be finite")
     f = Path(file)
     if not file or f.is_absolute() or ".." in f.parts or "\x00" in file:
-        raise ValueError(f"file: {file!r} is not a path inside the recording")
+        raise ValueError(f"file: {short_repr(file)} is not a path inside the recording")
     return row
 
 

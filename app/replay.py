@@ -18,7 +18,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from wmrtrack.app.config import Config
+from wmrtrack.app.config import Config, short_repr
 from wmrtrack.app.errors import UserError
 from wmrtrack.app.loop import TickRecord, TrackingLoop
 from wmrtrack.app.perception import Perception
@@ -76,9 +76,11 @@ def _telemetry_events(log: dict[str, np.ndarray]) -> Iterator[tuple[float, int, 
         yield float(t), 1, tel
 
 
-def _frame_events(
+def frame_events(
     reader: RecordingReader, size: tuple[int, int]
 ) -> Iterator[tuple[float, int, Frame]]:
+    """(t_processed_s, 0, frame) per recorded frame, each checked against the calibration's
+    image ``size``; RecordingError for a damaged frame or one vision cannot take."""
     times = reader.frame_times()
     source = reader.frames()
     for frame, t_proc in zip(source, times.t_processed_s, strict=False):
@@ -109,12 +111,14 @@ def read_run_info(reader: RecordingReader) -> RunInfo:
 
     t0 = raw.get("t_start_s")
     if t0 is not None and not finite(t0):
-        raise RecordingError(f"{path}: t_start_s: expected a finite number, got {t0!r}")
+        raise RecordingError(f"{path}: t_start_s: expected a finite number, got {short_repr(t0)}")
     near = raw.get("start_near_xy_m")
     if near is not None and not (
         isinstance(near, list) and len(near) == 2 and all(finite(v) for v in near)
     ):
-        raise RecordingError(f"{path}: start_near_xy_m: expected [x, y] in metres, got {near!r}")
+        raise RecordingError(
+            f"{path}: start_near_xy_m: expected [x, y] in metres, got {short_repr(near)}"
+        )
     return RunInfo(
         None if t0 is None else float(t0),
         None if near is None else (float(near[0]), float(near[1])),
@@ -162,7 +166,7 @@ def replay(
     path = perception.reference_path(line)
     loop = TrackingLoop(cfg, path, ReplayLink(), sink=sink)
     log = read_run_log(reader.log_path) if reader.has_log else None
-    frames = _frame_events(reader, perception.camera.image_size)
+    frames = frame_events(reader, perception.camera.image_size)
     first = next(frames, None)
     if first is None:
         raise UserError(f"{reader.folder}: the recording holds no frames")

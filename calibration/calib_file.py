@@ -99,29 +99,50 @@ MAX_IMAGE_SIDE_PX = 100_000
 _PARSE_ERRORS = (cv2.error, SystemError, ValueError, TypeError, OverflowError, UnicodeError)
 
 
+# element types of an !!opencv-matrix this reader accepts (double, float, int)
+_MATRIX_DTYPES = ("d", "f", "i")
+
+
 def _matrix(fs: cv2.FileStorage, name: str, sizes: tuple[int, ...], required: bool):
+    """An ``!!opencv-matrix`` read element by element.
+
+    Not ``FileNode.mat()``: on a damaged node (``rows: abc``, a huge ``rows``) it tries to
+    allocate tens of gigabytes or aborts the whole process, which no ``except`` can catch.
+    """
     node = fs.getNode(name)
     if node.empty() or node.isNone():
         if required:
             raise CalibrationError(f"{name}: missing")
         return None
-    if not node.isMap():
-        # node.mat() asserts on a sequence or a scalar; a matrix is a !!opencv-matrix map
+    if not node.isMap() or not {"rows", "cols", "dt", "data"} <= set(node.keys()):
         raise CalibrationError(f"{name}: not a matrix (expected !!opencv-matrix with rows, cols)")
-    try:
-        mat = node.mat()
-    except _PARSE_ERRORS as exc:
-        why = _first_line(exc)
-        if "nelems" in why:
-            why = "rows × cols does not match the number of values in data"
-        raise CalibrationError(f"{name}: not a valid matrix ({why})") from None
-    if mat is None:
-        raise CalibrationError(f"{name}: not a matrix")
-    mat = np.asarray(mat, dtype=np.float64)
-    if mat.size not in sizes:
+    shape = []
+    for key in ("rows", "cols"):
+        v = node.getNode(key)
+        value = v.real() if (v.isInt() or v.isReal()) else math.nan
+        if not (math.isfinite(value) and value == int(value) and 1 <= value <= max(sizes)):
+            raise CalibrationError(f"{name}: {key} must be an integer in [1, {max(sizes)}]")
+        shape.append(int(value))
+    dt = node.getNode("dt")
+    if not (dt.isString() and dt.string() in _MATRIX_DTYPES):
+        raise CalibrationError(f"{name}: dt must be one of {', '.join(_MATRIX_DTYPES)}")
+    data = node.getNode("data")
+    n = shape[0] * shape[1]
+    if not data.isSeq() or data.size() != n:
+        count = data.size() if data.isSeq() else "no list of"
         raise CalibrationError(
-            f"{name}: has {mat.size} values, expected {' or '.join(map(str, sizes))}"
+            f"{name}: rows × cols = {shape[0]} × {shape[1]} does not match the {count} "
+            "values in data"
         )
+    if n not in sizes:
+        raise CalibrationError(f"{name}: has {n} values, expected {' or '.join(map(str, sizes))}")
+    values = []
+    for i in range(n):
+        item = data.at(i)
+        if not (item.isInt() or item.isReal()):
+            raise CalibrationError(f"{name}: data[{i}] is not a number")
+        values.append(item.real())
+    mat = np.array(values, dtype=np.float64).reshape(shape)
     if not np.isfinite(mat).all():
         raise CalibrationError(f"{name}: contains non-finite values")
     return mat

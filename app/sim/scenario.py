@@ -7,7 +7,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from wmrtrack.app.config import DATA_DIR, Range, read_toml
+from wmrtrack.app.config import DATA_DIR, Range, read_toml, short_repr
 from wmrtrack.app.errors import UserError
 from wmrtrack.control.laws import pose_from_tracking_point
 from wmrtrack.control.path import Arc, Line, PathError, ReferencePath
@@ -51,15 +51,15 @@ TABLE_KEYS = {
 
 def _number(raw: Any, where: str, rng: Range) -> float:
     if isinstance(raw, bool) or not isinstance(raw, int | float):
-        raise UserError(f"{where}: expected a number, got {raw!r}")
+        raise UserError(f"{where}: expected a number, got {short_repr(raw)}")
     if raw not in rng:
-        raise UserError(f"{where} = {raw!r} is out of range {rng}")
+        raise UserError(f"{where} = {short_repr(raw)} is out of range {rng}")
     return float(raw)
 
 
 def _table(raw: Any, where: str, known: set[str]) -> dict[str, Any]:
     if not isinstance(raw, dict):
-        raise UserError(f"{where}: expected a table, got {raw!r}")
+        raise UserError(f"{where}: expected a table, got {short_repr(raw)}")
     unknown = sorted(set(raw) - known)
     if unknown:
         raise UserError(f"{where}: unknown key {unknown[0]!r} (known: {', '.join(sorted(known))})")
@@ -98,7 +98,7 @@ def _length_m(seg: Line | Arc) -> float:
 
 def _pair(raw: Any, where: str) -> tuple[float, float]:
     if not (isinstance(raw, list) and len(raw) == 2):
-        raise UserError(f"{where}: expected [x, y] in metres, got {raw!r}")
+        raise UserError(f"{where}: expected [x, y] in metres, got {short_repr(raw)}")
     return (
         _number(raw[0], f"{where}[0]", RANGES["xy_m"]),
         _number(raw[1], f"{where}[1]", RANGES["xy_m"]),
@@ -142,7 +142,7 @@ def load_scenario(name_or_file: str) -> Scenario:
     duration = _number(data.get("duration_s", 20.0), f"{path}: duration_s", RANGES["duration_s"])
     name = data.get("name", path.stem)
     if not isinstance(name, str):
-        raise UserError(f"{path}: name: expected a string, got {name!r}")
+        raise UserError(f"{path}: name: expected a string, got {short_repr(name)}")
     point = _pair(
         _required(start, "point_xy_m", f"{path}: robot_start"), f"{path}: robot_start.point_xy_m"
     )
