@@ -22,6 +22,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from wmrtrack.app.config import Range, ranged
 from wmrtrack.app.errors import UserError
 from wmrtrack.app.outputs import check_output_file
 from wmrtrack.calibration.boards import (
@@ -39,6 +40,10 @@ from wmrtrack.calibration.intrinsics import calibrate_intrinsics, coverage_of
 
 MIN_COVERAGE = 7  # of the 3x3 image regions, below which the intrinsics are flagged
 VIEW_NAME = re.compile(r"view_(\d+)\.png")  # what `capture` writes: view_000.png, …
+# option ranges; two distinct views are the fewest that determine K (zero skew)
+MIN_VIEWS_RANGE = Range(2, 1000, "views")
+VIEWS_RANGE = Range(1, 1000, "views")
+MAX_FRAMES_RANGE = Range(1, 10_000_000, "frames")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -55,7 +60,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     _board_args(pi)
     pi.add_argument("--out", type=Path, required=True, help="calibration file to write")
     pi.add_argument("--rational", action="store_true", help="8-coefficient rational model")
-    pi.add_argument("--min-views", type=int, default=8, help="usable views needed (default 8)")
+    pi.add_argument(
+        "--min-views",
+        type=ranged(MIN_VIEWS_RANGE, int),
+        default=8,
+        help=f"distinct usable views needed, {MIN_VIEWS_RANGE} (default 8)",
+    )
     pi.add_argument("images", type=Path, nargs="+", metavar="IMAGES")
     pi.set_defaults(step_func=run_intrinsics)
 
@@ -74,8 +84,18 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--camera", required=True, help="device index, video file, or 'synthetic' (renderer)"
     )
     pc.add_argument("--out", type=Path, required=True, help="directory for the views")
-    pc.add_argument("--views", type=int, default=15, help="views to collect (default 15)")
-    pc.add_argument("--max-frames", type=int, default=3000, help="give up after this many frames")
+    pc.add_argument(
+        "--views",
+        type=ranged(VIEWS_RANGE, int),
+        default=15,
+        help=f"views to collect, {VIEWS_RANGE} (default 15)",
+    )
+    pc.add_argument(
+        "--max-frames",
+        type=ranged(MAX_FRAMES_RANGE, int),
+        default=3000,
+        help=f"give up after this many frames, {MAX_FRAMES_RANGE}",
+    )
     pc.add_argument(
         "--append",
         action="store_true",
@@ -149,7 +169,10 @@ def run_intrinsics(args: argparse.Namespace) -> int:
             detections, size, rational=args.rational, min_views=args.min_views
         )
     except CalibrationError as exc:
-        raise UserError(f"{exc} (board: {board.name})") from exc
+        # name the option: the user can add views, or knowingly accept fewer
+        raise UserError(f"{exc} (--min-views {args.min_views}; board: {board.name})") from exc
+    for i in result.duplicate_views:
+        print(f"  {args.images[i]}: repeats an earlier view, not used")
     for i, err in result.per_view_rms_px.items():
         print(f"  {args.images[i]}: {err:.3f} px")
     for i in result.rejected_views:
@@ -344,8 +367,6 @@ def _detections_in(paths: list[Path], board: BoardSpec) -> list[BoardDetection]:
 
 def run_capture(args: argparse.Namespace) -> int:
     board = board_from_args(args)
-    if args.views < 1:
-        raise UserError("--views must be at least 1")
     earlier = _earlier_views(args.out, args.append)
     first = earlier[-1][0] + 1 if earlier else 0  # numbering continues after the highest
     try:

@@ -21,7 +21,7 @@ from wmrtrack.app.replay import (
     replay,
     replay_video,
 )
-from wmrtrack.app.runlog import RunLogWriter, read_run_log
+from wmrtrack.app.runlog import RunLogError, RunLogWriter, read_run_log
 from wmrtrack.app.session import CALIBRATION_FILE
 from wmrtrack.app.summary import control_summary
 from wmrtrack.calibration.calib_file import load_calibration
@@ -115,6 +115,14 @@ class _FrameProgress:
 
 
 def run(args: argparse.Namespace) -> int:
+    # a damaged recording or log is the user's input: one line, exit 2, naming the file
+    try:
+        return _run(args)
+    except (RecordingError, RunLogError, CalibrationError) as exc:
+        raise UserError(str(exc)) from None
+
+
+def _run(args: argparse.Namespace) -> int:
     src = args.source
     name = src.stem if src.is_file() else src.resolve().name
     inputs = [
@@ -137,7 +145,9 @@ def _replay_recording(args: argparse.Namespace, folder: OutputFolder) -> int:
         reader = RecordingReader(src)
     except RecordingError as exc:
         raise UserError(str(exc)) from None
-    cfg = load_config(args.config, args.overrides, base=reader.config())
+    cfg = load_config(
+        args.config, args.overrides, base=reader.config(), base_name=str(src / "config.json")
+    )
     calib_path = args.calib or src / CALIBRATION_FILE
     try:
         camera = load_calibration(calib_path).camera_model()
