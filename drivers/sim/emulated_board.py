@@ -40,6 +40,7 @@ from wmrtrack.drivers.protocol import (
     decode_message,
     encode_message,
 )
+from wmrtrack.drivers.sim.encoders import EncoderReadout
 
 
 @dataclass(frozen=True)
@@ -53,6 +54,9 @@ class BoardConfig:
     hardware_torque_max_nm: float = 10.0  # [N·m] PARAM_SET may not raise the limit above this
     firmware_version: tuple[int, int, int] = (0, 1, 0)
     board_id: int = 0x574D5201
+    # 0: report the wheels' speeds as they are; N: count N edges a revolution and report
+    # counts per telemetry period, as a real board does (wheels need ``wheel_angles_rad``)
+    encoder_counts_per_rev: int = 0
 
 
 # PARAM_SET ranges (inclusive); outside them the board answers NACK BAD_VALUE
@@ -70,6 +74,9 @@ class Wheels(Protocol):
 
     @property
     def wheel_speeds(self) -> WheelSpeeds: ...
+
+    @property
+    def wheel_angles_rad(self) -> tuple[float, float]: ...
 
 
 class EmulatedBoard:
@@ -111,6 +118,8 @@ class EmulatedBoard:
         self._watchdog_deadline_s = math.inf
         self._session_deadline_s = math.inf
         self._telemetry_due_s = math.inf
+        n = self.config.encoder_counts_per_rev
+        self._encoders = EncoderReadout(n) if n > 0 else None
         self.wheels.apply_torque(self.tau)
 
     # ------------------------------------------------------------------ inputs
@@ -251,7 +260,10 @@ class EmulatedBoard:
     # ------------------------------------------------------------------ outputs
 
     def _telemetry(self, t_s: float) -> TelemetryMsg:
-        w = self.wheels.wheel_speeds
+        if self._encoders is not None:
+            w = self._encoders.read(self.wheels.wheel_angles_rad, t_s)
+        else:
+            w = self.wheels.wheel_speeds
         right, left = w.right_radps, w.left_radps
         if self._noise > 0.0:
             right += self._rng.gauss(0.0, self._noise)
