@@ -122,7 +122,6 @@ RANGES: dict[str, Range] = {
     # rates: the sim steps at these, so a huge rate is a run that never ends
     "rates.camera_hz": Range(1.0, 1000.0, "Hz"),
     "rates.telemetry_hz": Range(1.0, 2000.0, "Hz"),
-    "rates.latency_frames": Range(0, 100, "frames"),
     "rates.plant_hz": Range(10.0, 10_000.0, "Hz"),
     # safety
     "safety.marker_timeout_s": _pos(10.0, "s"),
@@ -130,7 +129,7 @@ RANGES: dict[str, Range] = {
     "safety.camera_stall_periods": Range(1.0, 100.0, "periods"),
     "safety.settle_at_end_s": _pos(60.0, "s"),
     "safety.end_speed_mps": _pos(1.0, "m/s"),
-    "safety.max_wheel_speed_radps": _pos(1000.0, "rad/s"),
+    "safety.max_wheel_speed_radps": Range(0.0, 1000.0, "rad/s"),  # 0: from the limits
     # sim
     "sim.seed": Range(0, 2**32 - 1),
     "sim.pose_noise_m": Range(0.0, 1.0, "m"),
@@ -143,6 +142,17 @@ RANGES: dict[str, Range] = {
     "sim.disturbance_moment_nm": Range(-1000.0, 1000.0, "N·m"),
     "sim.motor_torque_max_nm": _pos(100.0, "N·m"),
     "sim.telemetry_noise_radps": Range(0.0, 100.0, "rad/s"),
+    "sim.camera_latency_s": Range(0.0, 1.0, "s"),
+    "sim.frame_jitter_s": Range(0.0, 0.1, "s"),
+    "sim.frame_drop": Range(0.0, 0.9),
+    "sim.wheel_radius_error_right": Range(-0.5, 0.5),
+    "sim.wheel_radius_error_left": Range(-0.5, 0.5),
+    "sim.half_axle_error": Range(-0.5, 0.5),
+    "sim.wheel_slip_noise": Range(0.0, 0.5),
+    "sim.encoder_counts_per_rev": Range(0, 1_000_000, "counts"),
+    # delay compensation and wheel-speed estimation
+    "estimator.odometry_horizon_s": Range(0.1, 10.0, "s"),
+    "estimator.wheel_speed_cutoff_hz": Range(0.0, 1000.0, "Hz"),
     # marker
     "marker.marker_id": Range(0, 999),
     "marker.size_m": _pos(1.0, "m"),
@@ -166,6 +176,7 @@ RANGES: dict[str, Range] = {
     "camera.fps": Range(1.0, 1000.0, "Hz"),
     "camera.exposure": Range(-1e6, 1e6, "camera units"),
     "camera.stall_timeout_s": _pos(10.0, "s"),
+    "camera.latency_s": Range(0.0, 1.0, "s"),
     # synthetic camera
     "synthetic.width": Range(16, 8192, "px"),
     "synthetic.height": Range(16, 8192, "px"),
@@ -193,7 +204,6 @@ TUPLE_LENGTHS: dict[str, tuple[int, ...]] = {"synthetic.distortion": (4, 5, 8)}
 class Rates:
     camera_hz: float = 30.0
     telemetry_hz: float = 200.0
-    latency_frames: int = 0
     plant_hz: float = 1000.0
 
     def __post_init__(self) -> None:
@@ -201,8 +211,20 @@ class Rates:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be > 0, got {value!r}")
-        if self.latency_frames < 0:
-            raise ValueError(f"latency_frames must be ≥ 0, got {self.latency_frames}")
+
+
+@dataclass(frozen=True)
+class Estimator:
+    """How the loop estimates the present from late, coarse measurements."""
+
+    # carry each camera pose from its capture time to now by wheel odometry (eq. 6, 18)
+    delay_compensation: bool = True
+    # run the kinematic law on every wheel-speed sample (on a freshly carried pose) rather
+    # than once per frame; only with delay_compensation
+    outer_at_telemetry_rate: bool = True
+    odometry_horizon_s: float = 0.5  # [s] wheel odometry kept (at least)
+    # [Hz] bandwidth of the twist observer against encoder quantisation (app/wheel_speed.py); 0: raw
+    wheel_speed_cutoff_hz: float = 5.0
 
 
 # A wheel speed beyond the limits by this factor is no measurement the loop may believe
@@ -243,6 +265,18 @@ class SimSettings:
     motor_torque_max_nm: float = 5.0
     link: str = "protocol"  # "protocol": host ↔ emulated board codec; "direct": no protocol
     telemetry_noise_radps: float = 0.0
+    # the simulated camera's timing: what it really has (camera.latency_s is what the loop
+    # assumes, and follows this unless set)
+    camera_latency_s: float = 2.0 / 30.0  # [s] exposure → frame at the loop (2 frames)
+    frame_jitter_s: float = 0.003  # [s] ± uniform on that latency
+    frame_drop: float = 0.0  # probability that a frame never arrives
+    # the simulated robot's odometry: true wheel geometry off the model by these fractions,
+    # wheel slip, and the board's encoders (0: ideal speeds, no counting)
+    wheel_radius_error_right: float = 0.0
+    wheel_radius_error_left: float = 0.0
+    half_axle_error: float = 0.0
+    wheel_slip_noise: float = 0.0
+    encoder_counts_per_rev: int = 1024
 
     def __post_init__(self) -> None:
         if self.link not in ("protocol", "direct"):
@@ -259,6 +293,9 @@ class LiveCamera:
     fps: float = 30.0
     exposure: float | None = None  # camera units; absent = auto exposure
     stall_timeout_s: float = 0.1  # no frame for this long = stalled (≈ 3 frame periods)
+    # [s] exposure → grab latency the loop assumes (live and sim); absent: 2 frame periods
+    # live (a typical USB webcam), the simulated camera's own latency in sim
+    latency_s: float | None = None
 
 
 @dataclass(frozen=True)
@@ -305,6 +342,7 @@ class Config:
     rates: Rates = field(default_factory=Rates)
     safety: Safety = field(default_factory=Safety)
     sim: SimSettings = field(default_factory=SimSettings)
+    estimator: Estimator = field(default_factory=Estimator)
     marker: MarkerSpec = field(default_factory=MarkerSpec)
     tape: TapeSpec = field(default_factory=TapeSpec)
     path_detection: PathSettings = field(default_factory=PathSettings)
@@ -312,6 +350,20 @@ class Config:
     synthetic: SyntheticCamera = field(default_factory=SyntheticCamera)
     record: Recording = field(default_factory=Recording)
     viewer: Viewer = field(default_factory=Viewer)
+
+
+def assumed_latency_s(cfg: Config, simulated: bool) -> float:
+    """The camera latency [s] the loop assumes: ``camera.latency_s`` when set, else the
+    simulated camera's in sim and two frame periods live."""
+    if cfg.camera.latency_s is not None:
+        return cfg.camera.latency_s
+    return cfg.sim.camera_latency_s if simulated else 2.0 / cfg.rates.camera_hz
+
+
+def with_assumed_latency(cfg: Config, simulated: bool) -> Config:
+    """``cfg`` with ``camera.latency_s`` set to what the loop assumes (see above)."""
+    camera = dataclasses.replace(cfg.camera, latency_s=assumed_latency_s(cfg, simulated))
+    return dataclasses.replace(cfg, camera=camera)
 
 
 def wheel_speed_limit_radps(cfg: Config) -> float:

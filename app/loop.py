@@ -3,6 +3,18 @@ inner step per wheel-speed sample, and the safety supervisor around both.
 
 Read top to bottom, a tick is: measurement in → health checks → phase → control law →
 motor link → log. Time is always passed in (simulated, wall or logged).
+
+Camera latency (DESIGN.md, "Time and latency"): a pose is dated at its exposure and reaches
+the loop tens of milliseconds later. With ``estimator.delay_compensation`` the loop keeps
+the wheels' odometry of the last ``estimator.odometry_horizon_s`` and carries the latest
+pose from its capture time to the present (control/odometry.py) before the kinematic law
+sees it; with ``estimator.outer_at_telemetry_rate`` that law runs on every wheel-speed
+sample on the freshly carried pose, else once per frame. Without compensation the law acts
+on the pose as measured, against the reference at the pose's capture time.
+
+The run begins when the first pose arrives (R starts moving then); until then the board is
+armed and held still. ``marker_lost`` means no pose has *arrived* for
+``safety.marker_timeout_s``: the pose in use may be up to latency + timeout old.
 """
 
 from __future__ import annotations
@@ -13,7 +25,10 @@ from dataclasses import dataclass
 from enum import Enum
 
 from wmrtrack.app.config import Config, wheel_speed_limit_radps
+from wmrtrack.app.odometry_buffer import OdometryBuffer
+from wmrtrack.app.wheel_speed import TwistObserver
 from wmrtrack.control.laws import tracking_point, twist_from_wheel_speeds
+from wmrtrack.control.odometry import OdometryError
 from wmrtrack.control.path import ReferencePath
 from wmrtrack.control.reference import reference_at, time_to_stop
 from wmrtrack.control.tracker import STOP_COMMAND, OuterCommand, inner_step, outer_step
@@ -25,12 +40,20 @@ END_TURN_RATE_RADPS = 0.05  # [rad/s] at the path end the robot counts as still 
 # the stop reasons that are the supervisor protecting the robot (a command exits 5 on them),
 # as opposed to the run ending (path_end, duration) or being ended (signals, exceptions)
 SAFETY_STOPS = frozenset(
-    {"marker_lost", "telemetry_stale", "telemetry_implausible", "camera_stalled", "board_disarmed"}
+    {
+        "marker_lost",
+        "telemetry_stale",
+        "telemetry_implausible",
+        "camera_stalled",
+        "board_disarmed",
+        "odometry_error",
+    }
 )
 
 
 class Phase(Enum):
     WAITING = "waiting"  # not armed yet
+    ACQUIRING = "acquiring"  # armed and held still until the first pose arrives
     TRACKING = "tracking"
     ENDING = "ending"  # reference stopped at the path end, robot settling
     STOPPED = "stopped"
@@ -137,15 +160,30 @@ class TrackingLoop:
         self._max_wheel_radps = wheel_speed_limit_radps(cfg)
         self._last_rx_t: float | None = None  # host time of the last sample looked at
         self._board_t_s: float | None = None  # board time of the last sample believed
+        est = cfg.estimator
+        self.latency_s = cfg.camera.latency_s or 0.0  # what the loop assumes (for timeouts)
+        self._compensate = est.delay_compensation
+        self._outer_each_tick = est.delay_compensation and est.outer_at_telemetry_rate
+        # a gap in the odometry longer than the stale limit (plus a period) is a lost record
+        max_gap_s = cfg.safety.telemetry_stale_s + 1.0 / cfg.rates.telemetry_hz
+        horizon_s = max(
+            est.odometry_horizon_s, 2.0 * (self.latency_s + cfg.safety.marker_timeout_s)
+        )
+        self._odometry = OdometryBuffer(horizon_s, max_gap_s)
+        self._observer = TwistObserver(cfg.robot, est.wheel_speed_cutoff_hz)
+        self._applied = Torques(0.0, 0.0)  # on the wheels since the last tick
+        self._t_start = 0.0
+        self._last_pose_arrival_t = 0.0
 
     # --- lifecycle -----------------------------------------------------------------------
     def start(self, t_s: float) -> None:
-        """Arm the link and let the reference point start moving at t_s."""
-        self._t0 = t_s
+        """Arm the link at t_s; R starts moving when the first pose arrives."""
+        self._t_start = self._t0 = t_s
         self._last_frame_t = t_s
         self._last_tel_t = t_s
+        self._odometry.hold_still_before(t_s)  # a robot that was not armed did not move
         self.link.arm()
-        self.phase = Phase.TRACKING
+        self.phase = Phase.ACQUIRING
 
     def stop(self, reason: str, detail: str = "") -> None:
         """Zero torque and disarm; the first reason given is the one kept."""
@@ -159,7 +197,12 @@ class TrackingLoop:
 
     @property
     def running(self) -> bool:
-        return self.phase in (Phase.TRACKING, Phase.ENDING)
+        return self.phase in (Phase.ACQUIRING, Phase.TRACKING, Phase.ENDING)
+
+    @property
+    def t_start_s(self) -> float:
+        """When R started moving (the first pose's arrival); the arming time before that."""
+        return self._t0
 
     @property
     def command(self) -> Twist:
@@ -167,7 +210,10 @@ class TrackingLoop:
         return self._outer.command
 
     def reference(self, t_s: float) -> ReferenceState:
-        return reference_at(self.path, self.cfg.reference, t_s - self._t0)
+        """R at t_s; at the start of the path until the run begins."""
+        if self.phase in (Phase.WAITING, Phase.ACQUIRING):
+            return reference_at(self.path, self.cfg.reference, 0.0)
+        return reference_at(self.path, self.cfg.reference, max(0.0, t_s - self._t0))
 
     # --- camera rate ---------------------------------------------------------------------
     def on_frame(self, meas: PoseMeasurement | None, t_s: float) -> None:
@@ -177,10 +223,29 @@ class TrackingLoop:
             self.supervise(t_s)
             return
         self._pose = meas
-        ref = self.reference(meas.t_capture_s)
-        c = self.cfg
-        self._outer = outer_step(meas.pose, ref, self._twist, c.gains, c.limits, c.robot)
+        self._last_pose_arrival_t = t_s
+        if self.phase is Phase.ACQUIRING:
+            self.phase = Phase.TRACKING
+            self._t0 = t_s  # the run begins: R starts moving now
+        if not self._outer_each_tick:
+            self._outer_step(t_s)
         self.supervise(t_s)
+
+    def _outer_step(self, t_s: float) -> None:
+        """Eq. 19/23 on the latest pose: carried to t_s by odometry, or as measured."""
+        meas, c = self._pose, self.cfg
+        if meas is None or self.phase not in (Phase.TRACKING, Phase.ENDING):
+            return
+        if self._compensate:
+            try:
+                pose = self._odometry.predict(meas.pose, meas.t_capture_s, t_s)
+            except OdometryError as exc:
+                self.stop("odometry_error", str(exc))
+                return
+            ref = self.reference(t_s)
+        else:
+            pose, ref = meas.pose, self.reference(meas.t_capture_s)
+        self._outer = outer_step(pose, ref, self._twist, c.gains, c.limits, c.robot)
 
     # --- telemetry rate ------------------------------------------------------------------
     def on_telemetry(self, tel: Telemetry | None, t_s: float) -> Torques:
@@ -191,14 +256,24 @@ class TrackingLoop:
         """
         if tel is not None:
             tel = self._plausible(tel)
-        if tel is not None:
+        if tel is not None and tel.received_t_s != self._last_tel_t:
             self._last_tel_t = tel.received_t_s
             self._seen_armed |= tel.armed
             self._board_armed = tel.armed
-            self._twist = twist_from_wheel_speeds(
+            measured = twist_from_wheel_speeds(
                 WheelSpeeds(tel.right_radps, tel.left_radps), self.cfg.robot
             )
+            self._twist = self._observer.update(measured, tel.received_t_s, self._applied)
+            try:
+                self._odometry.add(tel.received_t_s, self._twist)
+            except OdometryError as exc:
+                self.stop("odometry_error", str(exc))
         self.supervise(t_s)
+        if self._outer_each_tick and self.running:
+            self._outer_step(t_s)
+        if self.phase is Phase.ACQUIRING:
+            # armed, no pose yet: hold the robot still (v_p = 0) with the same inner law
+            self._outer = STOP_COMMAND
         if self.running:
             u, tau = inner_step(
                 self._outer, self._twist, self.cfg.gains, self.cfg.limits, self.cfg.robot
@@ -206,6 +281,7 @@ class TrackingLoop:
             self.link.send_torque(tau.right_nm, tau.left_nm)
         else:
             u, tau = Twist(0.0, 0.0), Torques(0.0, 0.0)
+        self._applied = tau
         self._log(t_s, u, tau, tel)
         return tau
 
@@ -228,10 +304,20 @@ class TrackingLoop:
         if not self.running:
             return
         s = self.cfg.safety
-        pose_t = self._pose.t_capture_s if self._pose is not None else self._t0
-        if t_s - pose_t > s.marker_timeout_s:
+        stall_s = s.camera_stall_periods / self.cfg.rates.camera_hz
+        if self.phase is Phase.ACQUIRING:
+            # the first frame needs its latency to arrive; then the usual limits apply
+            waited = t_s - self._t_start - self.latency_s
+            if self._last_frame_t == self._t_start and waited > stall_s:
+                self.stop("camera_stalled", "no frame since arming")
+            elif waited > s.marker_timeout_s:
+                self.stop("marker_lost", "no pose since arming")
+            elif t_s - self._last_tel_t > s.telemetry_stale_s:
+                self.stop("telemetry_stale", "no telemetry the loop could believe since arming")
+            return
+        if t_s - self._last_pose_arrival_t > s.marker_timeout_s:
             self.stop("marker_lost")
-        elif t_s - self._last_frame_t > s.camera_stall_periods / self.cfg.rates.camera_hz:
+        elif t_s - self._last_frame_t > stall_s:
             self.stop("camera_stalled")
         elif t_s - self._last_tel_t > s.telemetry_stale_s:
             heard = self._board_t_s is not None

@@ -32,6 +32,12 @@ class OdometryBuffer:
     def oldest_t_s(self) -> float | None:
         return self._samples[0].t_s if self._samples else None
 
+    def hold_still_before(self, t_s: float) -> None:
+        """Start the record: the robot stood still over the whole horizon before ``t_s``
+        (it was not armed), so poses captured then are carried without motion."""
+        self._samples.clear()
+        self._samples.append(TwistSample(t_s - self.horizon_s, Twist(0.0, 0.0), reported=False))
+
     def add(self, t_s: float, twist: Twist) -> None:
         """Record the twist reported at ``t_s``; raises OdometryError if time went back."""
         if self._samples and t_s < self._samples[-1].t_s:

@@ -18,6 +18,24 @@ SETTLE_E2_M = 2e-3
 SETTLE_E3_RAD = math.radians(1.0)
 ARC_WARMUP_S = 2.0
 TURN_START_RADPS = 0.05  # [rad/s] the reference counts as turning above this ω_r
+CHATTER_WINDOW_S = 0.2  # [s] torque chatter: deviation from the moving mean over this
+
+
+def torque_chatter(t: np.ndarray, tau: np.ndarray, sel: np.ndarray) -> float | None:
+    """RMS deviation [N·m] of ``tau`` from its centred ``CHATTER_WINDOW_S`` moving mean over
+    the samples ``sel``: what is left once the torque the motion needs is taken out."""
+    if np.count_nonzero(sel) < 3 or len(t) < 3:
+        return None
+    dt = float(np.median(np.diff(t)))
+    n = max(3, round(CHATTER_WINDOW_S / dt) | 1)  # odd: centred
+    if len(tau) < n:
+        return None
+    mean = np.convolve(tau, np.ones(n) / n, mode="same")
+    half = n // 2
+    inner = np.zeros(len(tau), dtype=bool)
+    inner[half : len(tau) - half] = True  # where the window is whole
+    dev = (tau - mean)[sel & inner]
+    return float(np.sqrt(np.mean(dev * dev))) if len(dev) else None
 
 
 def true_error_columns(
@@ -123,6 +141,11 @@ def control_summary(
         else None
     )
     tau = np.maximum(np.abs(cols["tau_r_nm"]), np.abs(cols["tau_l_nm"]))
+    steady = after & moving
+    chatter = [torque_chatter(t, cols[c], steady) for c in ("tau_r_nm", "tau_l_nm")]
+    chatter_rms = (
+        float(np.sqrt(np.mean(np.square(chatter)))) if all(c is not None for c in chatter) else None
+    )
     return {
         "scored_on": "true pose" if has_truth else "measured pose",
         "settle_s": None if settle is None else round(settle, 4),
@@ -141,6 +164,8 @@ def control_summary(
         "v_max_mps": _scaled(_max_abs(cols["v_mps"]), 1.0),
         "omega_max_radps": _scaled(_max_abs(cols["omega_radps"]), 1.0),
         "tau_max_nm": _scaled(_max_abs(tau), 1.0),
+        "tau_max_after_settle_nm": _scaled(_max_abs(tau[steady]), 1.0),
+        "torque_chatter_nm_rms": _scaled(chatter_rms, 1.0),
         "v_max_dev_from_vr_after_settle": None if v_dev is None else round(v_dev, 5),
     }
 
@@ -160,6 +185,8 @@ def _no_figures(path: ReferencePath, d_m: float) -> dict[str, Any]:
         "v_max_mps": None,
         "omega_max_radps": None,
         "tau_max_nm": None,
+        "tau_max_after_settle_nm": None,
+        "torque_chatter_nm_rms": None,
         "v_max_dev_from_vr_after_settle": None,
     }
 

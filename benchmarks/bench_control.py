@@ -15,17 +15,17 @@ import numpy as np
 
 from wmrtrack.app.config import load_config
 from wmrtrack.app.runlog import records_to_columns
-from wmrtrack.app.sim.loop import run_sim
+from wmrtrack.app.sim.loop import CONTINUOUS, run_sim
 from wmrtrack.app.sim.scenario import load_scenario
 from wmrtrack.app.summary import control_summary, true_error_columns
 
 CASES = [
-    ("continuous 1 kHz (baseline)", ["rates.camera_hz=1000.0", "rates.telemetry_hz=1000.0"]),
+    ("continuous 1 kHz (baseline)", list(CONTINUOUS)),
     ("two-rate 30 Hz / 200 Hz", []),
     ("mass & inertia -20%", ["sim.mass_factor=0.8", "sim.inertia_factor=0.8"]),
     ("mass & inertia +20%", ["sim.mass_factor=1.2", "sim.inertia_factor=1.2"]),
-    ("1 frame latency", ["rates.latency_frames=1"]),
-    ("2 frames latency", ["rates.latency_frames=2"]),
+    ("1 frame latency", ["sim.camera_latency_s=0.0333333"]),
+    ("2 frames latency", ["sim.camera_latency_s=0.0666667"]),
     (
         "pose noise 0.5 mm / 0.2 deg",
         ["sim.pose_noise_m=0.0005", f"sim.heading_noise_rad={math.radians(0.2)}"],

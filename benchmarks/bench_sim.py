@@ -14,7 +14,7 @@ import statistics
 import time
 
 from wmrtrack.app.config import load_config
-from wmrtrack.app.sim.loop import plant_config, run_sim
+from wmrtrack.app.sim.loop import CONTINUOUS, plant_config, run_sim
 from wmrtrack.app.sim.scenario import load_scenario
 from wmrtrack.control.types import Torques
 from wmrtrack.drivers.sim.plant import RobotPlant
@@ -38,8 +38,8 @@ def main() -> None:
     rows = []
     for label, overrides in [
         ("two-rate (30 Hz / 200 Hz)", []),
-        ("continuous (1 kHz)", ["rates.camera_hz=1000.0", "rates.telemetry_hz=1000.0"]),
-        ("two-rate, 2 frames latency", ["rates.latency_frames=2"]),
+        ("continuous (1 kHz)", list(CONTINUOUS)),
+        ("two-rate, 2 frames latency", ["sim.camera_latency_s=0.0666667"]),
     ]:
         cfg = load_config(overrides=overrides)
         walls, bases, sim_t = [], [], 0.0

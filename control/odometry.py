@@ -21,10 +21,15 @@ _SMALL_TURN_RAD = 1e-6  # below this ω·dt the chord formula loses digits; use 
 
 @dataclass(frozen=True)
 class TwistSample:
-    """The robot's twist from one wheel-speed report, held from ``t_s`` to the next one."""
+    """The robot's twist from one wheel-speed report, held from ``t_s`` to the next one.
+
+    ``reported`` is False for a twist known without a report (a robot standing still
+    before it was armed): its hold is not a gap in the record.
+    """
 
     t_s: float
     twist: Twist
+    reported: bool = True
 
 
 class OdometryError(ValueError):
@@ -96,7 +101,7 @@ def propagate(
         s = samples[i]
         t_next = samples[i + 1].t_s if i + 1 < len(samples) else t_to_s
         t_end = min(t_next, t_to_s)
-        if t_end - s.t_s > max_gap_s:
+        if s.reported and t_end - s.t_s > max_gap_s:
             raise OdometryError(
                 f"gap of {(t_end - s.t_s) * 1e3:.0f} ms in the wheel record at {s.t_s:.4f} s "
                 f"(limit {max_gap_s * 1e3:.0f} ms)"

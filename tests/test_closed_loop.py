@@ -13,14 +13,13 @@ import pytest
 
 from wmrtrack.app.config import load_config
 from wmrtrack.app.runlog import records_to_columns
-from wmrtrack.app.sim.loop import run_sim
+from wmrtrack.app.sim.loop import CONTINUOUS, run_sim
 from wmrtrack.app.sim.scenario import load_scenario
 from wmrtrack.app.summary import control_summary, true_error_columns
 
 SCENARIO = load_scenario("paper")
 D = 0.08
 ARC_E3_DEG = math.degrees(math.asin(D / 0.27))
-CONTINUOUS = ["rates.camera_hz=1000.0", "rates.telemetry_hz=1000.0", "rates.plant_hz=1000.0"]
 
 
 def _run(overrides: list[str]):
@@ -32,7 +31,7 @@ def _run(overrides: list[str]):
 
 @pytest.fixture(scope="module")
 def continuous():
-    return _run(CONTINUOUS)
+    return _run(list(CONTINUOUS))
 
 
 @pytest.fixture(scope="module")
@@ -78,8 +77,8 @@ def test_robot_comes_to_rest_and_is_disarmed_at_the_path_end(two_rate) -> None:
     [
         ["sim.mass_factor=0.8", "sim.inertia_factor=0.8"],
         ["sim.mass_factor=1.2", "sim.inertia_factor=1.2"],
-        ["rates.latency_frames=1"],
-        ["rates.latency_frames=2"],
+        ["sim.camera_latency_s=0.0333333"],
+        ["sim.camera_latency_s=0.0666667"],
         ["sim.pose_noise_m=0.0005", f"sim.heading_noise_rad={math.radians(0.2)}"],
     ],
     ids=["mass-20%", "mass+20%", "latency1", "latency2", "noise"],

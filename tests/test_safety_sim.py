@@ -47,15 +47,17 @@ def test_marker_lost_stops_within_the_timeout() -> None:
     truth = noisy_truth(cfg, np.random.default_rng(0))
     hidden_from = 3.0
 
-    def measure(plant, t_s):
-        return None if t_s >= hidden_from else truth(plant, t_s)
+    def measure(plant, t_s, t_believed_s):
+        return None if t_s >= hidden_from else truth(plant, t_s, t_believed_s)
 
     rec = _Recorder(cfg)
     res = run_sim(cfg, SCENARIO, measure=measure, link_factory=rec)
     assert res.stop_reason == "marker_lost"
-    # the last frame seen was captured just before 3.0 s; timeout 0.2 s, + one telemetry tick
+    # the last frame seen was exposed just before 3.0 s and arrived the camera's latency
+    # (± jitter) later; marker_lost is 0.2 s without a pose arriving, + one telemetry tick
+    lat, jit = cfg.sim.camera_latency_s, cfg.sim.frame_jitter_s
     t_stop = next(r.t_s for r in res.records if r.phase == "stopped")
-    assert hidden_from - 1 / 30 + 0.2 <= t_stop <= hidden_from + 0.2 + 0.006
+    assert hidden_from - 1 / 30 + lat - jit + 0.2 <= t_stop <= hidden_from + lat + jit + 0.2 + 0.006
     _assert_stopped_safely(res, rec.link)
 
 
@@ -63,8 +65,8 @@ def test_marker_loss_does_not_resume_when_the_marker_returns() -> None:
     cfg = load_config()
     truth = noisy_truth(cfg, np.random.default_rng(0))
 
-    def measure(plant, t_s):
-        return None if 2.0 <= t_s < 2.5 else truth(plant, t_s)
+    def measure(plant, t_s, t_believed_s):
+        return None if 2.0 <= t_s < 2.5 else truth(plant, t_s, t_believed_s)
 
     rec = _Recorder(cfg)
     res = run_sim(cfg, SCENARIO, measure=measure, link_factory=rec, duration_s=4.0)
@@ -104,10 +106,10 @@ def test_exception_or_ctrl_c_zeroes_torque_and_disarms(exc: BaseException) -> No
     cfg = load_config()
     truth = noisy_truth(cfg, np.random.default_rng(0))
 
-    def measure(plant, t_s):
+    def measure(plant, t_s, t_believed_s):
         if t_s >= 1.0:
             raise exc
-        return truth(plant, t_s)
+        return truth(plant, t_s, t_believed_s)
 
     rec = _Recorder(cfg)
     with pytest.raises(type(exc)):
@@ -164,10 +166,11 @@ def test_non_finite_pose_never_reaches_the_motors() -> None:
     cfg = load_config()
     truth = noisy_truth(cfg, np.random.default_rng(0))
 
-    def measure(plant, t_s):
-        m = truth(plant, t_s)
+    def measure(plant, t_s, t_believed_s):
+        m = truth(plant, t_s, t_believed_s)
         if 1.0 <= t_s < 1.05:
-            return PoseMeasurement(m.pose.__class__(math.nan, m.pose.y_m, m.pose.heading_rad), t_s)
+            bad = m.pose.__class__(math.nan, m.pose.y_m, m.pose.heading_rad)
+            return PoseMeasurement(bad, t_believed_s)
         return m
 
     res = run_sim(cfg, SCENARIO, measure=measure, duration_s=2.0)

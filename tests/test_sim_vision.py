@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 from wmrtrack.app.cli import main
+from wmrtrack.app.config import load_config
 
 
 @pytest.fixture(scope="module")
@@ -41,7 +42,10 @@ def test_vision_figures_against_the_renderers_truth(summary: dict) -> None:
     assert v["marker_heading_error_deg"]["max"] <= 1.0
     assert v["path_error_mm"]["mean"] <= 1.0
     assert abs(v["path_error_mm"]["length_m"] / v["path_error_mm"]["true_length_m"] - 1) < 0.01
-    assert summary["latency"]["pose_age_max_ms"] <= 1000.0 / 30 + 1.0
+    # a pose is used until the next arrives: at most the latency + jitter + a frame + a tick
+    sim = load_config().sim
+    age_bound_ms = (sim.camera_latency_s + sim.frame_jitter_s + 1 / 30 + 1 / 200) * 1e3
+    assert summary["latency"]["pose_age_max_ms"] <= age_bound_ms
 
 
 def test_writes_one_score_row_per_frame(out: Path, summary: dict) -> None:

@@ -11,12 +11,19 @@ from pathlib import Path
 import numpy as np
 
 from wmrtrack.app import report
-from wmrtrack.app.config import RANGES, Range, add_config_arguments, load_config, ranged
+from wmrtrack.app.config import (
+    RANGES,
+    Range,
+    add_config_arguments,
+    assumed_latency_s,
+    load_config,
+    ranged,
+)
 from wmrtrack.app.errors import EXIT_SAFETY_STOP, UserError
 from wmrtrack.app.loop import SAFETY_STOPS
 from wmrtrack.app.outputs import OutputFolder
 from wmrtrack.app.runlog import RunLogWriter, TeeLog, read_run_log
-from wmrtrack.app.sim.loop import run_sim
+from wmrtrack.app.sim.loop import CONTINUOUS, run_sim
 from wmrtrack.app.sim.scenario import load_scenario
 from wmrtrack.app.summary import control_summary
 
@@ -25,6 +32,9 @@ CAMERAS = ("synthetic", "none")
 SECONDS_RANGE = Range(0.0, 3600.0, "s", open_lo=True)
 POSE_NOISE_MM_RANGE = Range(0.0, 1000.0 * RANGES["sim.pose_noise_m"].hi, "mm")
 HEADING_NOISE_DEG_RANGE = Range(0.0, 180.0, "deg")
+LATENCY_MS_RANGE = Range(0.0, 1000.0 * RANGES["sim.camera_latency_s"].hi, "ms")
+LATENCY_FRAMES_RANGE = Range(0, 30, "frames")
+JITTER_MS_RANGE = Range(0.0, 1000.0 * RANGES["sim.frame_jitter_s"].hi, "ms")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -52,10 +62,27 @@ def register(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="idealised run: both laws and the pose at 1 kHz (the paper's setting)",
     )
-    p.add_argument(
+    latency = p.add_mutually_exclusive_group()
+    latency.add_argument(
         "--latency-frames",
-        type=ranged(RANGES["rates.latency_frames"], int),
-        help=f"camera frames of measurement latency, {RANGES['rates.latency_frames']}",
+        type=ranged(LATENCY_FRAMES_RANGE, int),
+        help=f"the simulated camera's latency in frame periods, {LATENCY_FRAMES_RANGE} "
+        "(sets sim.camera_latency_s)",
+    )
+    latency.add_argument(
+        "--latency-ms",
+        type=ranged(LATENCY_MS_RANGE),
+        help=f"the simulated camera's latency, {LATENCY_MS_RANGE} (sets sim.camera_latency_s)",
+    )
+    p.add_argument(
+        "--frame-jitter-ms",
+        type=ranged(JITTER_MS_RANGE),
+        help=f"± uniform jitter of that latency, {JITTER_MS_RANGE} (sim.frame_jitter_s)",
+    )
+    p.add_argument(
+        "--frame-drop",
+        type=ranged(RANGES["sim.frame_drop"]),
+        help=f"probability that a frame never arrives, {RANGES['sim.frame_drop']}",
     )
     p.add_argument(
         "--pose-noise-mm",
@@ -90,14 +117,27 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+def _load(args: argparse.Namespace):
+    """The config with the options applied; --latency-frames counts the configured frames."""
+    cfg = load_config(args.config, _overrides(args))
+    if args.latency_frames is not None:
+        latency_s = args.latency_frames / cfg.rates.camera_hz
+        cfg = load_config(args.config, [*_overrides(args), f"sim.camera_latency_s={latency_s!r}"])
+    return cfg
+
+
 def _overrides(args: argparse.Namespace) -> list[str]:
     o = list(args.overrides)
     if args.seed is not None:
         o.append(f"sim.seed={args.seed}")
     if args.continuous:
-        o += ["rates.camera_hz=1000.0", "rates.telemetry_hz=1000.0", "rates.plant_hz=1000.0"]
-    if args.latency_frames is not None:
-        o.append(f"rates.latency_frames={args.latency_frames}")
+        o += list(CONTINUOUS)
+    if args.latency_ms is not None:
+        o.append(f"sim.camera_latency_s={args.latency_ms / 1e3!r}")
+    if args.frame_jitter_ms is not None:
+        o.append(f"sim.frame_jitter_s={args.frame_jitter_ms / 1e3!r}")
+    if args.frame_drop is not None:
+        o.append(f"sim.frame_drop={args.frame_drop!r}")
     if args.pose_noise_mm is not None:
         o.append(f"sim.pose_noise_m={args.pose_noise_mm / 1e3!r}")
     if args.heading_noise_deg is not None:
@@ -126,7 +166,7 @@ def _vision_setup(cfg, scenario, rec, recorder=None):
     scene = synthetic_scene(cfg, camera, scenario.path.points_m)
     perception = Perception(camera, cfg)
     start = detect_start(cfg, scenario, camera, scene, perception)
-    latency_s = cfg.rates.latency_frames / cfg.rates.camera_hz
+    latency_s = assumed_latency_s(cfg, simulated=True)  # frame.t_s + this = its arrival
     if recorder is not None:
         from wmrtrack.app.session import record_setup
 
@@ -185,7 +225,7 @@ def _simulate(args: argparse.Namespace, out: Path) -> tuple[dict, list[Path]]:
     """The run, writing everything into ``out`` (the output folder's temporary twin)."""
     from wmrtrack.app import viz
 
-    cfg = load_config(args.config, _overrides(args))
+    cfg = _load(args)
     scenario = load_scenario(args.scenario)
     measure = path = start = stats = recorder = None
     if args.record is not None:

@@ -183,13 +183,17 @@ def vision_measure(
     stats: FrameStats,
     on_frame: Callable[[Frame, FrameResult], None] | None = None,
 ) -> Callable[[RobotPlant, float], PoseMeasurement | None]:
-    """run_sim's measure hook: render the plant's true pose, run vision, score it."""
+    """run_sim's measure hook: render the plant's true pose, run vision, score it.
+
+    ``on_frame`` gets each frame when it is exposed; its ``t_s`` is the capture time the loop
+    will believe (arrival − assumed latency)."""
     index = [0]
 
-    def measure(plant: RobotPlant, t_s: float) -> PoseMeasurement | None:
+    def measure(plant: RobotPlant, t_s: float, t_believed_s: float) -> PoseMeasurement | None:
+        # drawn where the robot is at the exposure, dated as the loop will believe it was
         image, truth = scene.render(plant.pose, t_s, plant.twist)
         index[0] += 1
-        frame = Frame(image, t_s, index[0], truth)
+        frame = Frame(image, t_believed_s, index[0], truth)
         result = perception.locate(frame)
         stats.add(frame, result)
         if on_frame is not None:

@@ -3,13 +3,13 @@ at their own rates around one TrackingLoop. Deterministic for a given seed."""
 
 from __future__ import annotations
 
-from collections import deque
+import heapq
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
-from wmrtrack.app.config import Config
+from wmrtrack.app.config import Config, assumed_latency_s, with_assumed_latency
 from wmrtrack.app.loop import PoseMeasurement, TickRecord, TrackingLoop
 from wmrtrack.app.sim.scenario import Scenario
 from wmrtrack.control.path import ReferencePath
@@ -23,6 +23,18 @@ from wmrtrack.drivers.sim.sim_link import ProtocolSimLink
 
 SimLink = DirectSimLink | ProtocolSimLink
 
+# The paper's idealised setting (`sim --continuous`): both laws and the pose at 1 kHz, a
+# camera without latency or jitter, ideal wheel speeds (no encoder counting, no observer).
+CONTINUOUS = (
+    "rates.camera_hz=1000.0",
+    "rates.telemetry_hz=1000.0",
+    "rates.plant_hz=1000.0",
+    "sim.camera_latency_s=0.0",
+    "sim.frame_jitter_s=0.0",
+    "sim.encoder_counts_per_rev=0",
+    "estimator.wheel_speed_cutoff_hz=0.0",
+)
+
 EPS = 1e-9
 
 
@@ -34,7 +46,8 @@ class SimResult:
 
 
 def plant_config(cfg: Config) -> PlantConfig:
-    """The simulated robot: the configured model, scaled by the configured mismatch."""
+    """The simulated robot: the configured model, scaled by the configured mismatch, with
+    the configured odometry errors."""
     s = cfg.sim
     return PlantConfig(
         params=cfg.robot.scaled(s.mass_factor, s.inertia_factor),
@@ -44,6 +57,48 @@ def plant_config(cfg: Config) -> PlantConfig:
         disturbance_moment_nm=s.disturbance_moment_nm,
         motor_torque_max_nm=s.motor_torque_max_nm,
         step_s=1.0 / cfg.rates.plant_hz,
+        wheel_radius_error_right=s.wheel_radius_error_right,
+        wheel_radius_error_left=s.wheel_radius_error_left,
+        half_axle_error=s.half_axle_error,
+        wheel_slip_noise=s.wheel_slip_noise,
+        seed=s.seed,
+    )
+
+
+def board_config(cfg: Config) -> BoardConfig:
+    """The emulated board of the simulated robot."""
+    return BoardConfig(
+        torque_limit_nm=cfg.sim.motor_torque_max_nm,
+        telemetry_rate_hz=cfg.rates.telemetry_hz,
+        encoder_counts_per_rev=cfg.sim.encoder_counts_per_rev,
+    )
+
+
+@dataclass(frozen=True)
+class CameraTiming:
+    """When the simulated camera's frames reach the loop, and what the loop believes.
+
+    Frame k is exposed at k/camera_hz and arrives ``latency_s`` later, give or take a
+    uniform ``jitter_s``; with probability ``drop`` it never arrives. The loop dates each
+    frame as a live camera does: arrival minus the latency it *assumes*
+    (``assumed_latency_s``), which is wrong exactly when the assumption is.
+    """
+
+    period_s: float
+    latency_s: float
+    jitter_s: float
+    drop: float
+    assumed_latency_s: float
+
+
+def camera_timing(cfg: Config) -> CameraTiming:
+    s = cfg.sim
+    return CameraTiming(
+        1.0 / cfg.rates.camera_hz,
+        s.camera_latency_s,
+        s.frame_jitter_s,
+        s.frame_drop,
+        assumed_latency_s(cfg, simulated=True),
     )
 
 
@@ -51,10 +106,15 @@ def default_link(cfg: Config, plant: RobotPlant) -> SimLink:
     """The configured simulated motor link: through the STM32 protocol, or straight."""
     s = cfg.sim
     if s.link == "direct":
-        return DirectSimLink(plant, seed=s.seed, telemetry_noise_radps=s.telemetry_noise_radps)
+        return DirectSimLink(
+            plant,
+            seed=s.seed,
+            telemetry_noise_radps=s.telemetry_noise_radps,
+            encoder_counts_per_rev=s.encoder_counts_per_rev,
+        )
     return ProtocolSimLink(
         plant,
-        BoardConfig(torque_limit_nm=s.motor_torque_max_nm),
+        board_config(cfg),
         telemetry_rate_hz=cfg.rates.telemetry_hz,
         seed=s.seed,
         telemetry_noise_radps=s.telemetry_noise_radps,
@@ -62,13 +122,14 @@ def default_link(cfg: Config, plant: RobotPlant) -> SimLink:
     )
 
 
-MeasureFn = Callable[[RobotPlant, float], PoseMeasurement | None]
+# (plant, exposure time, the capture time the loop will believe) → the measured pose
+MeasureFn = Callable[[RobotPlant, float, float], PoseMeasurement | None]
 
 
 def noisy_truth(cfg: Config, rng: np.random.Generator) -> MeasureFn:
     """Camera 'none': the true pose plus Gaussian noise of the configured size."""
 
-    def measure(plant: RobotPlant, t_s: float) -> PoseMeasurement:
+    def measure(plant: RobotPlant, t_s: float, t_believed_s: float) -> PoseMeasurement:
         p = plant.pose
         s = cfg.sim
         n = rng.normal(0.0, 1.0, 3)
@@ -78,7 +139,7 @@ def noisy_truth(cfg: Config, rng: np.random.Generator) -> MeasureFn:
                 p.y_m + s.pose_noise_m * n[1],
                 p.heading_rad + s.heading_noise_rad * n[2],
             ),
-            t_s,
+            t_believed_s,
         )
 
     return measure
@@ -96,12 +157,13 @@ def run_sim(
 ) -> SimResult:
     """Run the scenario on simulated time.
 
-    Events: a camera frame every 1/camera_hz (its pose reaches the controller
-    ``latency_frames`` frames later), a telemetry sample every 1/telemetry_hz, the plant
+    Events: a camera frame exposed every 1/camera_hz, reaching the loop after the simulated
+    camera's latency (see CameraTiming), a telemetry sample every 1/telemetry_hz, the plant
     integrated in between. Ends when the loop stops (path end, a safety stop) or at
     ``duration_s``. ``path`` is what the controller follows (default: the scenario's true
     path; with a camera, the one vision detected).
     """
+    cfg = with_assumed_latency(cfg, simulated=True)
     rng = np.random.default_rng(cfg.sim.seed)
     plant = RobotPlant(plant_config(cfg), scenario.start_pose(cfg.robot.point_offset_m))
     link = link_factory(plant) if link_factory else default_link(cfg, plant)
@@ -119,19 +181,24 @@ def run_sim(
     expected = min(
         duration, time_to_stop(loop.path.length_m, cfg.reference) + cfg.safety.settle_at_end_s
     )
-    cam_dt, tel_dt = 1.0 / cfg.rates.camera_hz, 1.0 / cfg.rates.telemetry_hz
-    latency_s = cfg.rates.latency_frames * cam_dt
-    pending: deque[tuple[float, PoseMeasurement | None]] = deque()
+    timing = camera_timing(cfg)
+    frame_rng = np.random.default_rng([cfg.sim.seed, 1])  # apart from the pose noise's
+    cam_dt, tel_dt = timing.period_s, 1.0 / cfg.rates.telemetry_hz
+    pending: list[tuple[float, int, PoseMeasurement | None]] = []  # heap by arrival
     n_cam = n_tel = 0
     t = 0.0
     loop.start(0.0)
     try:
         while t <= duration + EPS and loop.running:
             if t >= n_cam * cam_dt - EPS:
-                pending.append((t + latency_s, measure(plant, t)))
+                jitter, dropped = frame_rng.uniform(-1.0, 1.0), frame_rng.random() < timing.drop
+                if not dropped:
+                    arrival = t + max(0.0, timing.latency_s + timing.jitter_s * jitter)
+                    believed = arrival - timing.assumed_latency_s
+                    heapq.heappush(pending, (arrival, n_cam, measure(plant, t, believed)))
                 n_cam += 1
             while pending and pending[0][0] <= t + EPS:
-                loop.on_frame(pending.popleft()[1], t)
+                loop.on_frame(heapq.heappop(pending)[2], t)
             if t >= n_tel * tel_dt - EPS:
                 loop.on_telemetry(link.telemetry(), t)
                 n_tel += 1
