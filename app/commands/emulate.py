@@ -7,18 +7,19 @@ It serves the board (or stdin/stdout) on wall time, so any serial client -- `wmr
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import signal
 import sys
 import threading
 from types import FrameType
 
-from wmrtrack.app.config import RANGES, Range, ranged
+from wmrtrack.app.config import RANGES, Range, add_config_arguments, load_config, ranged
 from wmrtrack.app.errors import UserError
+from wmrtrack.app.sim.loop import board_config, plant_config
 from wmrtrack.control.types import Pose
 from wmrtrack.drivers.protocol import fault_names
 from wmrtrack.drivers.sim.board_server import BoardServer, LinkPathError, check_link_path
-from wmrtrack.drivers.sim.emulated_board import BoardConfig
-from wmrtrack.drivers.sim.plant import PlantConfig, RobotPlant
+from wmrtrack.drivers.sim.plant import RobotPlant
 
 WATCHDOG_MS_RANGE = Range(1.0, 10_000.0, "ms")
 
@@ -31,20 +32,21 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     where.add_argument("--stdio", action="store_true", help="on stdin/stdout instead of a pty")
     e.add_argument("--link", metavar="PATH", help="also keep a symlink to the pty at PATH")
+    # the simulated robot and its board come from the config ([sim], [rates]) like `sim`'s;
+    # the options below override single values of it
+    add_config_arguments(e)
     e.add_argument(
-        "--seed", type=ranged(RANGES["sim.seed"], int), default=0, help="seed of the noise"
+        "--seed", type=ranged(RANGES["sim.seed"], int), help="seed of the noise (sim.seed)"
     )
     e.add_argument(
         "--noise-radps",
         type=ranged(RANGES["sim.telemetry_noise_radps"]),
-        default=0.0,
         help=f"wheel-speed noise std-dev, {RANGES['sim.telemetry_noise_radps']}",
     )
     e.add_argument(
         "--telemetry-hz",
         type=ranged(RANGES["rates.telemetry_hz"]),
-        default=200.0,
-        help=f"telemetry rate, {RANGES['rates.telemetry_hz']}",
+        help=f"telemetry rate, {RANGES['rates.telemetry_hz']} (rates.telemetry_hz)",
     )
     e.add_argument(
         "--watchdog-ms",
@@ -55,8 +57,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     e.add_argument(
         "--torque-limit-nm",
         type=ranged(RANGES["sim.motor_torque_max_nm"]),
-        default=5.0,
-        help=f"torque clamp per wheel, {RANGES['sim.motor_torque_max_nm']}",
+        help=f"torque clamp per wheel, {RANGES['sim.motor_torque_max_nm']} "
+        "(sim.motor_torque_max_nm)",
     )
     e.add_argument("--scenario", help="start the robot where this scenario starts it")
     e.add_argument(
@@ -71,17 +73,23 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     if args.stdio and args.link:
         raise UserError("--link needs a pty; drop --stdio")
-    config = BoardConfig(
-        torque_limit_nm=args.torque_limit_nm,
-        watchdog_s=args.watchdog_ms * 1e-3,
-        telemetry_rate_hz=args.telemetry_hz,
-    )
+    over = list(args.overrides)
+    if args.seed is not None:
+        over.append(f"sim.seed={args.seed}")
+    if args.noise_radps is not None:
+        over.append(f"sim.telemetry_noise_radps={args.noise_radps!r}")
+    if args.telemetry_hz is not None:
+        over.append(f"rates.telemetry_hz={args.telemetry_hz!r}")
+    if args.torque_limit_nm is not None:
+        over.append(f"sim.motor_torque_max_nm={args.torque_limit_nm!r}")
+    cfg = load_config(args.config, over)
+    config = dataclasses.replace(board_config(cfg), watchdog_s=args.watchdog_ms * 1e-3)
     start = Pose(0.0, 0.0, 0.0)
     if args.scenario:
         from wmrtrack.app.sim.scenario import load_scenario
 
-        start = load_scenario(args.scenario).start_pose(PlantConfig().params.point_offset_m)
-    plant = RobotPlant(PlantConfig(), start)
+        start = load_scenario(args.scenario).start_pose(cfg.robot.point_offset_m)
+    plant = RobotPlant(plant_config(cfg), start)
     on_advance = None
     if args.link:
         try:
@@ -105,8 +113,8 @@ def run(args: argparse.Namespace) -> int:
         config,
         link_path=args.link,
         fds=fds,
-        seed=args.seed,
-        telemetry_noise_radps=args.noise_radps,
+        seed=cfg.sim.seed,
+        telemetry_noise_radps=cfg.sim.telemetry_noise_radps,
         on_advance=on_advance,
     )
     stop = threading.Event()

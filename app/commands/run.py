@@ -17,7 +17,15 @@ from pathlib import Path
 
 from wmrtrack.app import report
 from wmrtrack.app.camera_view import CameraView
-from wmrtrack.app.config import Config, Range, add_config_arguments, load_config, ranged
+from wmrtrack.app.config import (
+    Config,
+    Range,
+    add_config_arguments,
+    assumed_latency_s,
+    load_config,
+    ranged,
+    with_assumed_latency,
+)
 from wmrtrack.app.errors import EXIT_SAFETY_STOP, UserError
 from wmrtrack.app.live import LiveRunner
 from wmrtrack.app.loop import SAFETY_STOPS
@@ -98,7 +106,18 @@ def _frame_source(args, cfg, camera, stack: contextlib.ExitStack):
         scene = synthetic_scene(cfg, camera, load_scenario(args.scenario).path.points_m)
         sub = PoseSubscriber(args.pose_socket)
         stack.callback(sub.close)
-        return PacedSyntheticCamera(scene, sub.latest, cfg.synthetic.fps), scene, sub
+        sim = cfg.sim
+        camera_ = PacedSyntheticCamera(
+            scene,
+            sub.at,
+            cfg.synthetic.fps,
+            latency_s=sim.camera_latency_s,
+            jitter_s=sim.frame_jitter_s,
+            drop=sim.frame_drop,
+            assumed_latency_s=assumed_latency_s(cfg, simulated=True),
+            seed=sim.seed,
+        )
+        return camera_, scene, sub
     from wmrtrack.drivers.camera import CameraError, CameraSettings, LiveCamera, is_video_file
 
     c = cfg.camera
@@ -115,7 +134,11 @@ def _frame_source(args, cfg, camera, stack: contextlib.ExitStack):
     else:
         raise UserError(f"--camera {args.camera}: no such video file (nor a camera index/device)")
     try:
-        cam = LiveCamera(settings, stall_timeout_s=c.stall_timeout_s)
+        cam = LiveCamera(
+            settings,
+            stall_timeout_s=c.stall_timeout_s,
+            latency_s=assumed_latency_s(cfg, simulated=False),
+        )
     except CameraError as exc:
         raise UserError(str(exc), exit_code=4) from None
     stack.callback(cam.close)
@@ -195,6 +218,8 @@ def _run(args: argparse.Namespace, folder: OutputFolder) -> int:
     if args.seconds is not None and not args.seconds > 0:
         raise UserError(f"--seconds must be > 0, got {args.seconds}")
     cfg = load_config(args.config, args.overrides)
+    # the latency the loop assumes: the synthetic camera's own, or a webcam's two frames
+    cfg = with_assumed_latency(cfg, simulated=args.camera == "synthetic")
     camera = _camera_model(args, cfg)
     out = folder.path
     with contextlib.ExitStack() as stack:

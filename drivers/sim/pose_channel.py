@@ -9,15 +9,18 @@ camera.
 
 from __future__ import annotations
 
+import bisect
 import contextlib
 import os
 import socket
 import stat
 import struct
+from collections import deque
 
 from wmrtrack.control.types import Pose, Twist
 
 _FORMAT = struct.Struct("<6d")  # t_s, x_m, y_m, heading_rad, v_mps, omega_radps
+_HISTORY_SAMPLES = 4000  # the emulator publishes every plant step (~1 ms): 4 s of past
 
 
 class PoseChannelError(ValueError):
@@ -76,6 +79,8 @@ class PoseSubscriber:
         self._inode = os.lstat(path).st_ino
         self._sock.setblocking(False)
         self._latest: tuple[float, Pose, Twist] | None = None
+        # what a camera with latency needs: where the robot was a while ago
+        self._history: deque[tuple[float, Pose, Twist]] = deque(maxlen=_HISTORY_SAMPLES)
 
     def latest(self) -> tuple[float, Pose, Twist] | None:
         while True:
@@ -86,6 +91,17 @@ class PoseSubscriber:
             if len(data) == _FORMAT.size:
                 t, x, y, h, v, w = _FORMAT.unpack(data)
                 self._latest = (t, Pose(x, y, h), Twist(v, w))
+                self._history.append(self._latest)
+
+    def at(self, t_s: float) -> tuple[float, Pose, Twist] | None:
+        """The newest state published at or before ``t_s`` (the oldest kept if all are
+        newer; None before the first)."""
+        self.latest()
+        if not self._history:
+            return None
+        times = [h[0] for h in self._history]
+        i = bisect.bisect_right(times, t_s) - 1
+        return self._history[max(i, 0)]
 
     def close(self) -> None:
         self._sock.close()
