@@ -15,6 +15,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from wmrtrack.app.config import RANGES, Range, ranged
 from wmrtrack.app.errors import UserError
 from wmrtrack.calibration.calib_file import load_calibration
 from wmrtrack.calibration.errors import CalibrationError
@@ -33,6 +34,9 @@ EXIT_NO_MARKER = 3
 ROBOT_RADIUS_M = 0.17  # [m] the body hidden from the tape search around the marker
 
 
+ROBOT_RADIUS_RANGE = Range(0.0, 1.0, "m")
+
+
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "detect",
@@ -44,12 +48,22 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--calib", type=Path, required=True, help="calibration file (with floor)")
     p.add_argument("--config", type=Path, help="TOML config ([marker], [tape] sections)")
     p.add_argument("--marker-dict", help="ArUco dictionary (default DICT_4X4_50)")
-    p.add_argument("--marker-id", type=int, help="marker id (default 0)")
-    p.add_argument("--marker-size", type=float, help="marker side [m] (default 0.08)")
-    p.add_argument("--marker-height", type=float, help="marker height [m] (default 0.15)")
+    p.add_argument(
+        "--marker-id", type=ranged(RANGES["marker.marker_id"], int), help="marker id (default 0)"
+    )
+    p.add_argument(
+        "--marker-size",
+        type=ranged(RANGES["marker.size_m"]),
+        help=f"marker side, {RANGES['marker.size_m']} (default 0.08)",
+    )
+    p.add_argument(
+        "--marker-height",
+        type=ranged(RANGES["marker.height_m"]),
+        help=f"marker height, {RANGES['marker.height_m']} (default 0.15)",
+    )
     p.add_argument(
         "--robot-radius",
-        type=float,
+        type=ranged(ROBOT_RADIUS_RANGE),
         default=ROBOT_RADIUS_M,
         help=f"radius hidden from the tape search around the robot [m] (default {ROBOT_RADIUS_M})",
     )
@@ -140,7 +154,8 @@ def run(args: argparse.Namespace) -> int:
         camera = load_calibration(args.calib).camera_model()
     except CalibrationError as exc:
         raise UserError(f"calibration: {exc}") from exc
-    image = cv2.imread(str(args.image), cv2.IMREAD_COLOR)
+    # a FIFO or a folder would block or confuse imread: only a regular file is an image
+    image = cv2.imread(str(args.image), cv2.IMREAD_COLOR) if args.image.is_file() else None
     if image is None:
         raise UserError(f"{args.image}: cannot read the image (missing or not an image)")
     h, w = image.shape[:2]
