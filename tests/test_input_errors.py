@@ -1,0 +1,472 @@
+"""Bad input through the commands a user types: exit 2 and one line naming the file and the
+field (or the key and its range) — never a traceback, never a hang, nothing written.
+
+Kinds: calibration files, recordings and bare videos, configs (one validation shared by
+every command), scenarios, numeric options, `emulate --stdio` at end of input, and
+degenerate calibrations.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from wmrtrack.app.cli import main
+from wmrtrack.app.config import DATA_DIR, RANGES, Config, SyntheticCamera
+
+EXAMPLE = DATA_DIR / "example-run"
+CALIBRATION = (EXAMPLE / "calibration.yaml").read_text()
+SCENARIO = (DATA_DIR / "scenarios" / "paper.toml").read_text()
+
+
+@contextlib.contextmanager
+def _no_hang(seconds: int = 60) -> Iterator[None]:
+    """A command that blocks (a FIFO opened) fails the test instead of hanging the suite."""
+
+    def _timeout(signum: int, frame: object) -> None:
+        raise TimeoutError(f"the command took more than {seconds} s")
+
+    old = signal.signal(signal.SIGALRM, _timeout)
+    signal.alarm(seconds)
+    try:
+        yield
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, old)
+
+
+def _refused(capsys, argv: list[str], *needles: str) -> str:
+    """Run the command in-process; assert exit 2 and one stderr line holding every needle."""
+    capsys.readouterr()
+    with _no_hang():
+        try:
+            code = main(argv)
+        except SystemExit as exc:  # argparse's usage errors exit from parse_args
+            code = exc.code
+    err = capsys.readouterr().err
+    lines = err.strip().splitlines()
+    assert code == 2, err
+    assert len(lines) == 1, err
+    assert "Traceback" not in err
+    for needle in needles:
+        assert needle in lines[0], lines[0]
+    return lines[0]
+
+
+# ------------------------------------------------------------------ calibration files
+
+
+def _replace(old: str, new: str) -> Callable[[str], str]:
+    def edit(text: str) -> str:
+        assert old in text
+        return text.replace(old, new, 1)
+
+    return edit
+
+
+CALIBRATION_CASES = {
+    "sequence-for-matrix": (
+        _replace("camera_matrix: !!opencv-matrix", "camera_matrix: [1, 2, 3]\nx: !!opencv-matrix"),
+        "camera_matrix: not a matrix",
+    ),
+    "scalar-for-matrix": (
+        _replace("camera_matrix: !!opencv-matrix", "camera_matrix: 5\nx: !!opencv-matrix"),
+        "camera_matrix: not a matrix",
+    ),
+    "rows-cols-mismatch": (
+        _replace("rows: 3\n   cols: 3", "rows: 2\n   cols: 3"),
+        "camera_matrix: rows × cols = 2 × 3 does not match the 9 values",
+    ),
+    "rows-not-a-number": (
+        _replace("rows: 3\n   cols: 3", "rows: abc\n   cols: 3"),
+        "camera_matrix: rows must be an integer",
+    ),
+    "bad-dt": (_replace("dt: d", "dt: q"), "camera_matrix: dt must be one of"),
+    "nan-width": (_replace("image_width: 1280", "image_width: .nan"), "image_width: must be"),
+    "zero-height": (_replace("image_height: 720", "image_height: 0"), "image_height: must be"),
+    "negative-width": (_replace("image_width: 1280", "image_width: -5"), "image_width: must be"),
+    "nan-in-matrix": (
+        _replace("1100., 0., 639.5", ".nan, 0., 639.5"),
+        "camera_matrix: contains non-finite values",
+    ),
+    "nan-in-pose": (
+        _replace("-0.65000000000000002", ".nan"),
+        "floor_to_camera_tvec: contains non-finite values",
+    ),
+    "json": (lambda _: '{"image_width": 1280, "image_height": 720}', "camera_matrix: missing"),
+    "truncated": (lambda text: text[:300], "not a calibration file (unreadable YAML"),
+    "empty": (lambda _: "", "not a calibration file (empty)"),
+    "top-level-list": (lambda _: "[1, 2, 3]\n", "not a calibration file"),
+}
+
+
+@pytest.mark.parametrize("case", CALIBRATION_CASES)
+def test_bad_calibration_files(case: str, tmp_path: Path, capsys) -> None:
+    edit, message = CALIBRATION_CASES[case]
+    calib = tmp_path / "calibration.yaml"
+    calib.write_text(edit(CALIBRATION))
+    image = tmp_path / "frame.jpg"
+    shutil.copyfile(EXAMPLE / "frames" / "000000.jpg", image)
+    _refused(capsys, ["detect", "--calib", str(calib), str(image)], str(calib), message)
+
+
+def test_binary_and_fifo_calibration_files(tmp_path: Path, capsys) -> None:
+    binary = tmp_path / "binary.yaml"
+    binary.write_bytes(bytes(range(256)) * 4)
+    fifo = tmp_path / "fifo.yaml"
+    os.mkfifo(fifo)
+    image = EXAMPLE / "frames" / "000000.jpg"
+    _refused(capsys, ["detect", "--calib", str(binary), str(image)], str(binary), "not a cal")
+    _refused(capsys, ["detect", "--calib", str(fifo), str(image)], "not a regular file")
+
+
+def test_a_bad_calibration_in_a_recording_is_refused_by_replay(tmp_path: Path, capsys) -> None:
+    rec = _copy_example(tmp_path)
+    (rec / "calibration.yaml").write_text(CALIBRATION_CASES["rows-cols-mismatch"][0](CALIBRATION))
+    _refused(capsys, _replay(rec, tmp_path), "calibration.yaml", "camera_matrix: rows × cols")
+
+
+# ------------------------------------------------------------------ recordings
+
+
+def _copy_example(tmp_path: Path) -> Path:
+    rec = tmp_path / "rec"
+    shutil.copytree(EXAMPLE, rec)
+    return rec
+
+
+def _replay(rec: Path, tmp_path: Path) -> list[str]:
+    return ["replay", str(rec), "--out", str(tmp_path / "out"), "--quiet", "--no-plots"]
+
+
+def _write(name: str, content: bytes | str) -> Callable[[Path], None]:
+    def damage(rec: Path) -> None:
+        path = rec / name
+        if isinstance(content, bytes):
+            path.write_bytes(content)
+        else:
+            path.write_text(content)
+
+    return damage
+
+
+def _edit(name: str, old: str, new: str) -> Callable[[Path], None]:
+    def damage(rec: Path) -> None:
+        text = (rec / name).read_text()
+        assert old in text
+        (rec / name).write_text(text.replace(old, new, 1))
+
+    return damage
+
+
+def _fifo(name: str) -> Callable[[Path], None]:
+    def damage(rec: Path) -> None:
+        (rec / name).unlink()
+        os.mkfifo(rec / name)
+
+    return damage
+
+
+def _small_frame(rec: Path) -> None:
+    cv2.imwrite(str(rec / "frames" / "000003.jpg"), np.zeros((480, 640, 3), np.uint8))
+
+
+def _deep_frame(rec: Path) -> None:
+    (rec / "frames" / "000000.jpg").unlink()
+    cv2.imwrite(str(rec / "frames" / "000000.png"), np.zeros((720, 1280), np.uint16))
+    _edit("frames.csv", "frames/000000.jpg", "frames/000000.png")(rec)
+
+
+RECORDING_CASES = {
+    "log-empty": (_write("log.csv", ""), "log.csv: empty"),
+    "log-not-utf8": (_write("log.csv", b"t_s,phase\n\xff\xfe,x\n0.1,y\n"), "log.csv: not UTF-8"),
+    "log-damaged-row": (
+        _edit("log.csv", "\n0.005,", "\nabc,"),
+        "log.csv: line 3: t_s: not a number",
+    ),
+    "log-short-row": (
+        _edit("log.csv", "0.005,tracking,", "0.005,"),
+        "log.csv: line 3: 29 fields instead of 30",
+    ),
+    "log-no-header": (_write("log.csv", "a,b\n1,2\n"), "log.csv: not a run log"),
+    "log-fifo": (_fifo("log.csv"), "log.csv: not a regular file"),
+    "frames-empty": (_write("frames.csv", ""), "frames.csv is not a recording's frame list"),
+    "frames-not-utf8": (_write("frames.csv", b"\xff\xfe\n"), "frames.csv: not UTF-8"),
+    "frames-damaged-row": (
+        _edit("frames.csv", "2,0.0666", "2,zzz"),
+        "frames.csv: line 3: index, t_capture_s or t_processed_s is not a number",
+    ),
+    "frames-fifo": (_fifo("frames.csv"), "frames.csv: not a regular file"),
+    "run-not-json": (_write("run.json", "{nope"), "run.json: not valid JSON"),
+    "run-wrong-type": (_write("run.json", '{"t_start_s": "x"}'), "run.json: t_start_s"),
+    "run-list": (_write("run.json", "[1, 2]"), "run.json: expected a JSON object"),
+    "run-bad-near": (
+        _write("run.json", '{"start_near_xy_m": [NaN, 0.3]}'),
+        "run.json: start_near_xy_m",
+    ),
+    "marker-not-json": (_write("recording.json", "xx"), "recording.json: not valid JSON"),
+    "marker-wrong-type": (
+        _edit("recording.json", '"closed": true', '"closed": "yes"'),
+        "recording.json: closed: expected bool",
+    ),
+    "marker-missing-format": (
+        _write("recording.json", '{"closed": true}'),
+        "recording.json: format",
+    ),
+    "config-out-of-range": (
+        _write("config.json", '{"limits": {"torque_max_nm": -1.0}}'),
+        "config.json: limits.torque_max_nm = -1.0 is out of range (0, 100] N·m",
+    ),
+    "frame-other-size": (_small_frame, "000003.jpg: the frame is 640x480"),
+    "frame-other-depth": (_deep_frame, "000000.png: a uint16 image"),
+    "frame-undecodable": (
+        _write("frames/000001.jpg", b"garbage"),
+        "000001.jpg: not a decodable image",
+    ),
+    "frame-missing": (
+        lambda rec: (rec / "frames" / "000005.jpg").unlink(),
+        "000005.jpg: missing",
+    ),
+    "frame-fifo": (_fifo("frames/000002.jpg"), "000002.jpg: not a regular file"),
+    "survey-undecodable": (_write("survey.jpg", b"garbage"), "survey.jpg: not a readable"),
+}
+
+
+@pytest.mark.parametrize("case", RECORDING_CASES)
+def test_bad_recordings(case: str, tmp_path: Path, capsys) -> None:
+    damage, message = RECORDING_CASES[case]
+    rec = _copy_example(tmp_path)
+    damage(rec)
+    _refused(capsys, _replay(rec, tmp_path), str(rec), message)
+
+
+def test_a_bare_video_of_another_size_than_the_calibration(tmp_path: Path, capsys) -> None:
+    video = tmp_path / "small.avi"
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 30.0, (640, 480))
+    for _ in range(3):
+        writer.write(np.full((480, 640, 3), 128, np.uint8))
+    writer.release()
+    calib = str(EXAMPLE / "calibration.yaml")
+    argv = ["replay", str(video), "--calib", calib, "--out", str(tmp_path / "o"), "--quiet"]
+    _refused(capsys, argv, "640x480", "1280x720")
+
+
+# ------------------------------------------------------------------ configs
+
+
+@pytest.mark.parametrize(
+    ("override", "message"),
+    [
+        ("limits.torque_max_nm=-1.0", "limits.torque_max_nm = -1.0 is out of range (0, 100] N·m"),
+        ("camera.fps=0", "camera.fps = 0.0 is out of range [1, 1000] Hz"),
+        ("synthetic.width=0", "synthetic.width = 0 is out of range [16, 8192] px"),
+        ("rates.telemetry_hz=1e6", "rates.telemetry_hz = 1000000.0 is out of range [1, 2000] Hz"),
+        ("gains.k2=nan", "gains.k2 = nan is out of range"),
+        ("reference.speed_mps=inf", "reference.speed_mps = inf is out of range"),
+        ("marker.offset_m=[0.0, nan]", "marker.offset_m = nan is out of range [-1, 1] m"),
+        ("camera.exposure='bright'", "camera.exposure: expected float"),
+        ("sim.seed=-1", "sim.seed = -1 is out of range [0, 4294967295]"),
+    ],
+)
+def test_config_values_out_of_range(override: str, message: str, tmp_path: Path, capsys) -> None:
+    # one validation at load time: `config show` and a command say the same
+    shown = _refused(capsys, ["config", "show", "--set", override], "--set", message)
+    out = str(tmp_path / "o")
+    simmed = _refused(capsys, ["sim", "--set", override, "--out", out, "--quiet"], message)
+    assert shown.split("error: ", 1)[1] == simmed.split("error: ", 1)[1]
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_config_file_out_of_range_names_the_file(tmp_path: Path, capsys) -> None:
+    cfg = tmp_path / "robot.toml"
+    cfg.write_text("[limits]\ntorque_max_nm = -2.0\n")
+    _refused(capsys, ["config", "show", "--config", str(cfg)], str(cfg), "limits.torque_max_nm")
+
+
+def test_every_numeric_config_key_has_a_range() -> None:
+    missing = []
+    for section in dataclasses.fields(Config):
+        for f in dataclasses.fields(section.default_factory()):
+            value = getattr(section.default_factory(), f.name)
+            numeric = isinstance(value, int | float) and not isinstance(value, bool)
+            numeric |= "float" in str(f.type) or "int" in str(f.type)
+            if numeric and f"{section.name}.{f.name}" not in RANGES:
+                missing.append(f"{section.name}.{f.name}")
+    assert not missing
+    # and the defaults lie inside them
+    assert SyntheticCamera().fps in RANGES["synthetic.fps"]
+
+
+# ------------------------------------------------------------------ scenarios
+
+
+SCENARIO_CASES = {
+    "nan-start": (
+        _replace("point_xy_m = [0.27, 0.39]", "point_xy_m = [nan, 0.39]"),
+        "robot_start.point_xy_m[0] = nan is out of range [-100, 100] m",
+    ),
+    "unknown-path-key": (
+        _replace("start_heading_deg = 0.0", "start_heading_deg = 0.0\nstart_speed = 1"),
+        "path: unknown key 'start_speed'",
+    ),
+    "unknown-start-key": (
+        _replace("heading_deg = 5.0", "heading_deg = 5.0\nspeed_mps = 0.1"),
+        "robot_start: unknown key 'speed_mps'",
+    ),
+    "1000-km": (
+        _replace("line_m = 0.5", "line_m = 1e6"),
+        "path.segments[0].line_m = 1000000.0 is out of range [0.001, 100] m",
+    ),
+    "million-degree-arc": (
+        _replace("arc_angle_deg = 180.0", "arc_angle_deg = 1e6"),
+        "path.segments[1].arc_angle_deg = 1000000.0 is out of range [-720, 720] deg",
+    ),
+    "long-in-total": (
+        _replace(
+            "arc_radius_m = 0.27, arc_angle_deg = 180.0", "arc_radius_m = 50, arc_angle_deg = 700"
+        ),
+        "the path is 611.4 m long, out of range (0, 100] m",
+    ),
+    "string-for-number": (
+        _replace("line_m = 0.5", "line_m = '0.5'"),
+        "path.segments[0].line_m: expected a number",
+    ),
+    "infinite-duration": (
+        _replace("duration_s = 20.0", "duration_s = inf"),
+        "duration_s = inf is out of range (0, 3600] s",
+    ),
+}
+
+
+@pytest.mark.parametrize("case", SCENARIO_CASES)
+def test_bad_scenarios(case: str, tmp_path: Path, capsys) -> None:
+    edit, message = SCENARIO_CASES[case]
+    scenario = tmp_path / "scenario.toml"
+    scenario.write_text(edit(SCENARIO))
+    argv = ["sim", "--scenario", str(scenario), "--out", str(tmp_path / "o"), "--quiet"]
+    _refused(capsys, argv, str(scenario), message)
+
+
+def test_a_fifo_scenario_is_refused_not_waited_on(tmp_path: Path, capsys) -> None:
+    fifo = tmp_path / "scenario.toml"
+    os.mkfifo(fifo)
+    argv = ["sim", "--scenario", str(fifo), "--out", str(tmp_path / "o"), "--quiet"]
+    _refused(capsys, argv, "not a regular file")
+
+
+# ------------------------------------------------------------------ options and hangs
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (
+            ["link-check", "--port", "/dev/null", "--seconds", "inf"],
+            "--seconds: inf is out of range (0, 3600] s",
+        ),
+        (
+            ["link-check", "--port", "/dev/null", "--rate-hz", "1e-9"],
+            "--rate-hz: 1e-9 is out of range [1, 2000] Hz",
+        ),
+        (["sim", "--seconds", "inf"], "--seconds: inf is out of range (0, 3600] s"),
+        (["sim", "--seconds", "nan"], "--seconds: nan is out of range"),
+        (["sim", "--latency-frames", "1000"], "--latency-frames: 1000 is out of range [0, 100]"),
+        (["sim", "--mass-factor", "0"], "--mass-factor: 0 is out of range [0.01, 100]"),
+        (
+            ["run", "--camera", "0", "--port", "x", "--seconds", "-1"],
+            "--seconds: -1 is out of range",
+        ),
+        (["emulate", "--telemetry-hz", "1e6"], "--telemetry-hz: 1e6 is out of range [1, 2000] Hz"),
+        (["emulate", "--watchdog-ms", "0"], "--watchdog-ms: 0 is out of range [1, 10000] ms"),
+        (
+            ["detect", "--calib", "c.yaml", "--marker-size", "-1", "x.png"],
+            "--marker-size: -1 is out",
+        ),
+        (
+            [
+                "calibrate",
+                "capture",
+                "--board",
+                "chessboard",
+                "--square",
+                "0.02",
+                "--camera",
+                "synthetic",
+                "--out",
+                "x",
+                "--views",
+                "0",
+            ],
+            "--views: 0 is out of range [1, 1000]",
+        ),
+    ],
+)
+def test_numeric_options_out_of_range(argv: list[str], message: str, capsys) -> None:
+    _refused(capsys, argv, message)
+
+
+def test_emulate_stdio_ends_at_end_of_input() -> None:
+    t0 = time.monotonic()
+    proc = subprocess.run(
+        [sys.executable, "-m", "wmrtrack.app.cli", "emulate", "--stdio"],
+        stdin=subprocess.DEVNULL,
+        capture_output=True,
+        timeout=60,
+    )
+    # interpreter start-up is most of it; before, it never ended
+    assert proc.returncode == 0 and time.monotonic() - t0 < 30
+    assert b"emulate: stopped" in proc.stderr
+
+
+# ------------------------------------------------------------------ degenerate calibrations
+
+CHARUCO = ["--board", "charuco", "--squares-x", "7", "--squares-y", "5"]
+CHARUCO += ["--square", "0.04", "--marker", "0.03", "--dict", "DICT_5X5_100"]
+
+
+@pytest.fixture(scope="module")
+def three_views(tmp_path_factory) -> list[Path]:
+    out = tmp_path_factory.mktemp("views")
+    argv = ["calibrate", "capture", "--camera", "synthetic", "--out", str(out), *CHARUCO]
+    assert main([*argv, "--views", "3"]) == 0
+    return sorted(out.glob("view_*.png"))
+
+
+def test_min_views_zero_is_refused(three_views: list[Path], tmp_path: Path, capsys) -> None:
+    out = tmp_path / "k.yaml"
+    argv = ["calibrate", "intrinsics", *CHARUCO, "--min-views", "0", "--out", str(out)]
+    _refused(capsys, [*argv, *map(str, three_views)], "--min-views: 0 is out of range [2, 1000]")
+    assert not out.exists()
+
+
+def test_the_same_view_eight_times_is_refused(
+    three_views: list[Path], tmp_path: Path, capsys
+) -> None:
+    out = tmp_path / "k.yaml"
+    argv = ["calibrate", "intrinsics", *CHARUCO, "--out", str(out), *[str(three_views[0])] * 8]
+    _refused(
+        capsys, argv, "only 1 distinct usable view(s) (7 repeat an earlier view)", "--min-views 8"
+    )
+    assert not out.exists()
+
+
+def test_too_few_views_names_min_views(three_views: list[Path], tmp_path: Path, capsys) -> None:
+    out = tmp_path / "k.yaml"
+    argv = ["calibrate", "intrinsics", *CHARUCO, "--out", str(out), *map(str, three_views)]
+    _refused(capsys, argv, "only 3 distinct usable view(s)", "--min-views 8")
+    assert not out.exists()
+    # lowering it knowingly calibrates from the three distinct views
+    capsys.readouterr()
+    assert main([*argv, "--min-views", "3"]) == 0 and out.exists()
