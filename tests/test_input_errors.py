@@ -51,10 +51,7 @@ def _refused(capsys, argv: list[str], *needles: str) -> str:
     """Run the command in-process; assert exit 2 and one stderr line holding every needle."""
     capsys.readouterr()
     with _no_hang():
-        try:
-            code = main(argv)
-        except SystemExit as exc:  # argparse's usage errors exit from parse_args
-            code = exc.code
+        code = main(argv)
     err = capsys.readouterr().err
     lines = err.strip().splitlines()
     assert code == 2, err

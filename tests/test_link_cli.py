@@ -38,9 +38,13 @@ def test_link_check_against_emulate_in_another_process(capsys, tmp_path) -> None
     ("argv", "code", "message"),
     [
         (["link-check", "--port", "/dev/does-not-exist"], 4, "no such port"),
-        (["link-check", "--port", "/dev/null", "--seconds", "0"], 2, "must be > 0"),
+        (
+            ["link-check", "--port", "/dev/null", "--seconds", "0"],
+            2,
+            "--seconds: 0 is out of range",
+        ),
         (["emulate", "--stdio", "--link", "/tmp/x"], 2, "--link needs a pty"),
-        (["emulate", "--watchdog-ms", "-5"], 2, "must be > 0"),
+        (["emulate", "--watchdog-ms", "-5"], 2, "--watchdog-ms: -5 is out of range"),
     ],
 )
 def test_bad_input_is_one_line_and_an_exit_code(capsys, argv, code, message) -> None:
