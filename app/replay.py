@@ -89,6 +89,24 @@ def frame_events(
         yield float(t_proc), 0, frame
 
 
+def recorded_log(reader: RecordingReader) -> dict[str, np.ndarray]:
+    """The recording's log.csv, whose wheel speeds drive the inner law of the replay.
+
+    Raises
+    ------
+    RecordingError
+        No log.csv, or one without a single tick: the replay would produce nothing.
+    RunLogError
+        A damaged log.csv.
+    """
+    if not reader.has_log:
+        raise RecordingError(f"{reader.log_path}: missing (replay needs the recorded ticks)")
+    log = read_run_log(reader.log_path)
+    if not len(log["t_s"]):
+        raise RecordingError(f"{reader.log_path}: no ticks (the run ended before its first one)")
+    return log
+
+
 @dataclass(frozen=True)
 class RunInfo:
     """run.json: when the run started and where the robot stood when the path was found."""
@@ -165,15 +183,14 @@ def replay(
     line = survey_path(reader, perception, run.start_near_xy_m)
     path = perception.reference_path(line)
     loop = TrackingLoop(cfg, path, ReplayLink(), sink=sink)
-    log = read_run_log(reader.log_path) if reader.has_log else None
+    log = recorded_log(reader)
     frames = frame_events(reader, perception.camera.image_size)
     first = next(frames, None)
     if first is None:
         raise UserError(f"{reader.folder}: the recording holds no frames")
     t_start = run.t_start_s if run.t_start_s is not None else first[0]
     events = [iter([first]), frames]
-    if log is not None and len(log["t_s"]):
-        events.append(_telemetry_events(log))
+    events.append(_telemetry_events(log))
     loop.start(t_start)
     n_frames, total = 0, len(reader)
     # frames before telemetry at equal times: the order the simulator delivers them in

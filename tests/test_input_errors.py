@@ -188,6 +188,13 @@ def _deep_frame(rec: Path) -> None:
 
 RECORDING_CASES = {
     "log-empty": (_write("log.csv", ""), "log.csv: empty"),
+    "log-missing": (lambda rec: (rec / "log.csv").unlink(), "log.csv: missing"),
+    "log-header-only": (
+        lambda rec: (rec / "log.csv").write_text(
+            (EXAMPLE / "log.csv").read_text().split("\n")[0] + "\n"
+        ),
+        "log.csv: no ticks",
+    ),
     "log-not-utf8": (_write("log.csv", b"t_s,phase\n\xff\xfe,x\n0.1,y\n"), "log.csv: not UTF-8"),
     "log-damaged-row": (
         _edit("log.csv", "\n0.005,", "\nabc,"),

@@ -28,8 +28,8 @@ from hypothesis import strategies as st
 from wmrtrack.app.config import DATA_DIR, DEFAULT_CONFIG, load_config
 from wmrtrack.app.errors import UserError
 from wmrtrack.app.recording import RecordingError, RecordingReader
-from wmrtrack.app.replay import frame_events, read_run_info
-from wmrtrack.app.runlog import RunLogError, read_run_log
+from wmrtrack.app.replay import frame_events, read_run_info, recorded_log
+from wmrtrack.app.runlog import RunLogError
 from wmrtrack.app.sim.scenario import load_scenario
 from wmrtrack.calibration.calib_file import load_calibration
 from wmrtrack.calibration.errors import CalibrationError
@@ -421,8 +421,7 @@ def load_recording(folder: Path) -> int:
     read_run_info(reader)
     load_config(base=reader.config(), base_name=str(folder / "config.json"))
     camera = load_calibration(folder / "calibration.yaml").camera_model()
-    if reader.has_log:
-        read_run_log(reader.log_path)
+    recorded_log(reader)
     return sum(1 for _ in frame_events(reader, camera.image_size))
 
 
