@@ -41,6 +41,9 @@ MIN_COVERAGE = 7  # of the 3x3 image regions, below which the intrinsics are fla
 MIN_VIEWS_RANGE = Range(2, 1000, "views")
 VIEWS_RANGE = Range(1, 1000, "views")
 MAX_FRAMES_RANGE = Range(1, 10_000_000, "frames")
+# a board of 10^5 squares would be drawn and searched for for minutes
+BOARD_COUNT_RANGE = Range(2, 100)
+BOARD_SIDE_RANGE = Range(0.0, 10.0, "m", open_lo=True)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -98,12 +101,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def _board_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--board", choices=("chessboard", "charuco"), required=True)
-    p.add_argument("--cols", type=int, help="chessboard inner corners per row")
-    p.add_argument("--rows", type=int, help="chessboard inner corners per column")
-    p.add_argument("--squares-x", type=int, help="ChArUco squares along x")
-    p.add_argument("--squares-y", type=int, help="ChArUco squares along y")
-    p.add_argument("--square", type=float, required=True, help="square side [m]")
-    p.add_argument("--marker", type=float, help="ChArUco marker side [m]")
+    count, side = ranged(BOARD_COUNT_RANGE, int), ranged(BOARD_SIDE_RANGE)
+    p.add_argument(
+        "--cols", type=count, help=f"chessboard inner corners per row, {BOARD_COUNT_RANGE}"
+    )
+    p.add_argument("--rows", type=count, help="chessboard inner corners per column")
+    p.add_argument("--squares-x", type=count, help=f"ChArUco squares along x, {BOARD_COUNT_RANGE}")
+    p.add_argument("--squares-y", type=count, help="ChArUco squares along y")
+    p.add_argument("--square", type=side, required=True, help=f"square side, {BOARD_SIDE_RANGE}")
+    p.add_argument("--marker", type=side, help="ChArUco marker side [m]")
     p.add_argument("--dict", default="DICT_5X5_100", help="ChArUco dictionary")
 
 
