@@ -53,6 +53,7 @@ FRAMES_CSV = "frames.csv"
 FRAMES_DIR = "frames"
 LOG_FILE = "log.csv"
 FRAME_FIELDS = ("index", "t_capture_s", "t_processed_s", "file")
+MAX_FRAME_INDEX = 2**53  # camera frame counters; beyond it an int64 column or a float breaks
 
 ImageFormat = Literal["png", "jpg"]
 Encoder = Callable[[np.ndarray], bytes]
@@ -537,6 +538,8 @@ def _frame_row(line: list[str]) -> tuple[int, float, float, str]:
         row = (int(index), float(t_capture), float(t_processed), file)
     except ValueError:
         raise ValueError("index, t_capture_s or t_processed_s is not a number") from None
+    if not 0 <= row[0] <= MAX_FRAME_INDEX:
+        raise ValueError(f"index must be in [0, {MAX_FRAME_INDEX}], got {short_repr(index)}")
     if not (math.isfinite(row[1]) and math.isfinite(row[2])):
         raise ValueError("t_capture_s and t_processed_s must be finite")
     f = Path(file)

@@ -94,7 +94,7 @@ def mutated_bytes(draw: st.DrawFn, original: bytes) -> bytes:
         # get their share
         op = draw(
             st.sampled_from(
-                ["nasty", "nasty", "nasty", "line", "flip", "delete", "insert", "truncate"]
+                ["nasty", "nasty", "cell", "cell", "line", "flip", "delete", "insert", "truncate"]
             )
         )
         pos = draw(st.integers(0, max(len(data) - 1, 0)))
@@ -112,6 +112,15 @@ def mutated_bytes(draw: st.DrawFn, original: bytes) -> bytes:
             cut = max(line.find(b":"), line.find(b"="))
             token = draw(st.sampled_from(NASTY_TEXT)).encode("utf-8", "surrogateescape")
             lines[i] = (line[: cut + 1] + b" " + token) if cut >= 0 else token
+            data = bytearray(b"\n".join(lines))
+        elif op == "cell":
+            # replace one comma-separated cell of a line (CSV rows, YAML and TOML lists)
+            lines = bytes(data).split(b"\n")
+            i = draw(st.integers(0, len(lines) - 1))
+            cells = lines[i].split(b",")
+            j = draw(st.integers(0, len(cells) - 1))
+            cells[j] = draw(st.sampled_from(NASTY_TEXT)).encode("utf-8", "surrogateescape")
+            lines[i] = b",".join(cells)
             data = bytearray(b"\n".join(lines))
         elif op == "line":
             lines = bytes(data).split(b"\n")
