@@ -130,7 +130,7 @@ RANGES: dict[str, Range] = {
     "safety.camera_stall_periods": Range(1.0, 100.0, "periods"),
     "safety.settle_at_end_s": _pos(60.0, "s"),
     "safety.end_speed_mps": _pos(1.0, "m/s"),
-    "safety.max_wheel_speed_radps": _pos(1000.0, "rad/s"),
+    "safety.max_wheel_speed_radps": Range(0.0, 1000.0, "rad/s"),  # 0: from the limits
     # sim
     "sim.seed": Range(0, 2**32 - 1),
     "sim.pose_noise_m": Range(0.0, 1.0, "m"),
