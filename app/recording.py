@@ -53,7 +53,6 @@ FRAMES_CSV = "frames.csv"
 FRAMES_DIR = "frames"
 LOG_FILE = "log.csv"
 FRAME_FIELDS = ("index", "t_capture_s", "t_processed_s", "file")
-MAX_FRAME_INDEX = 2**53  # camera frame counters; beyond it an int64 column or a float breaks
 
 ImageFormat = Literal["png", "jpg"]
 Encoder = Callable[[np.ndarray], bytes]
@@ -527,6 +526,9 @@ def _check_marker(marker: Any, folder: Path) -> dict[str, Any]:
     if marker.get("image_format", "png") not in ("png", "jpg"):
         raise RecordingError(f"{path}: image_format: expected 'png' or 'jpg'")
     return marker
+
+
+MAX_FRAME_INDEX = 2**53  # camera frame counters; beyond it an int64 column or a float breaks
 
 
 def _frame_row(line: list[str]) -> tuple[int, float, float, str]:
