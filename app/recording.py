@@ -548,6 +548,9 @@ def _check_marker(marker: Any, folder: Path) -> dict[str, Any]:
     return marker
 
 
+MAX_FRAME_INDEX = 2**53  # camera frame counters; beyond it an int64 column or a float breaks
+
+
 def _frame_row(line: list[str]) -> tuple[int, float, float, str]:
     """One frames.csv row; ValueError naming the field when it is damaged."""
     if len(line) != len(FRAME_FIELDS):
@@ -557,6 +560,8 @@ def _frame_row(line: list[str]) -> tuple[int, float, float, str]:
         row = (int(index), float(t_capture), float(t_processed), file)
     except ValueError:
         raise ValueError("index, t_capture_s or t_processed_s is not a number") from None
+    if not 0 <= row[0] <= MAX_FRAME_INDEX:
+        raise ValueError(f"index must be in [0, {MAX_FRAME_INDEX}], got {short_repr(index)}")
     if not (math.isfinite(row[1]) and math.isfinite(row[2])):
         raise ValueError("t_capture_s and t_processed_s must be finite")
     f = Path(file)

@@ -28,8 +28,8 @@ from hypothesis import strategies as st
 from wmrtrack.app.config import DATA_DIR, DEFAULT_CONFIG, load_config
 from wmrtrack.app.errors import UserError
 from wmrtrack.app.recording import RecordingError, RecordingReader
-from wmrtrack.app.replay import frame_events, read_run_info
-from wmrtrack.app.runlog import RunLogError, read_run_log
+from wmrtrack.app.replay import frame_events, read_run_info, recorded_log
+from wmrtrack.app.runlog import RunLogError
 from wmrtrack.app.sim.scenario import load_scenario
 from wmrtrack.calibration.calib_file import load_calibration
 from wmrtrack.calibration.errors import CalibrationError
@@ -94,7 +94,7 @@ def mutated_bytes(draw: st.DrawFn, original: bytes) -> bytes:
         # get their share
         op = draw(
             st.sampled_from(
-                ["nasty", "nasty", "nasty", "line", "flip", "delete", "insert", "truncate"]
+                ["nasty", "nasty", "cell", "cell", "line", "flip", "delete", "insert", "truncate"]
             )
         )
         pos = draw(st.integers(0, max(len(data) - 1, 0)))
@@ -112,6 +112,15 @@ def mutated_bytes(draw: st.DrawFn, original: bytes) -> bytes:
             cut = max(line.find(b":"), line.find(b"="))
             token = draw(st.sampled_from(NASTY_TEXT)).encode("utf-8", "surrogateescape")
             lines[i] = (line[: cut + 1] + b" " + token) if cut >= 0 else token
+            data = bytearray(b"\n".join(lines))
+        elif op == "cell":
+            # replace one comma-separated cell of a line (CSV rows, YAML and TOML lists)
+            lines = bytes(data).split(b"\n")
+            i = draw(st.integers(0, len(lines) - 1))
+            cells = lines[i].split(b",")
+            j = draw(st.integers(0, len(cells) - 1))
+            cells[j] = draw(st.sampled_from(NASTY_TEXT)).encode("utf-8", "surrogateescape")
+            lines[i] = b",".join(cells)
             data = bytearray(b"\n".join(lines))
         elif op == "line":
             lines = bytes(data).split(b"\n")
@@ -421,8 +430,7 @@ def load_recording(folder: Path) -> int:
     read_run_info(reader)
     load_config(base=reader.config(), base_name=str(folder / "config.json"))
     camera = load_calibration(folder / "calibration.yaml").camera_model()
-    if reader.has_log:
-        read_run_log(reader.log_path)
+    recorded_log(reader)
     return sum(1 for _ in frame_events(reader, camera.image_size))
 
 
