@@ -235,7 +235,9 @@ WHEEL_SPEED_MARGIN = 1.5
 class Safety:
     marker_timeout_s: float = 0.2
     telemetry_stale_s: float = 0.05
-    camera_stall_periods: float = 3.0
+    # no frame for this many periods is a stall: 3.5 lets two frames in a row be lost (a
+    # gap of 3 periods ± jitter), as USB cameras do, and stops at the third
+    camera_stall_periods: float = 3.5
     settle_at_end_s: float = 1.0
     end_speed_mps: float = 0.005
     # [rad/s] telemetry with a faster wheel is implausible; 0: derived from the limits,

@@ -15,12 +15,13 @@ the frame in hand and returns.
 
 from __future__ import annotations
 
+import math
 import signal
 import sys
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from types import FrameType
 
 from wmrtrack.app.config import Config
@@ -49,6 +50,10 @@ class LiveStats:
     telemetry_ticks: int = 0
     inner_overruns: int = 0  # inner ticks later than two telemetry periods after the last
     max_frame_latency_s: float = 0.0  # capture → outer command
+    # each frame's way, for summary.json's latency_ms (see app/summary.latency_summary)
+    latency_s: dict[str, list[float]] = field(
+        default_factory=lambda: {"exposure_to_grab": [], "grab_to_pose": [], "pose_to_command": []}
+    )
 
 
 class LiveRunner:
@@ -78,6 +83,7 @@ class LiveRunner:
         self._lock = threading.Lock()
         self._done = threading.Event()
         self._signalled: str | None = None  # the stop a signal asked for
+        self._pose_waiting_since: float | None = None  # a pose no torque was computed with
         self.loop = TrackingLoop(cfg, path, link, sink=sink, truth=truth)
 
     # ------------------------------------------------------------------ main thread
@@ -142,15 +148,21 @@ class LiveRunner:
 
     def _process(self, frame: Frame, period: float) -> None:
         result = self.perception.locate(frame)
+        t_pose = self.clock()
         with self._lock:
             t_cmd = self.clock()
             self.loop.on_frame(result.measurement, t_cmd)
+            if result.measurement is not None:
+                self._pose_waiting_since = t_cmd  # the inner thread times its first command
         s = self.stats
         s.frames += 1
         s.frames_no_marker += result.detection is None
-        latency = t_cmd - frame.t_s
-        s.max_frame_latency_s = max(s.max_frame_latency_s, latency)
-        s.frame_overruns += latency > period
+        t_grab = frame.t_grab_s if math.isfinite(frame.t_grab_s) else frame.t_s
+        s.max_frame_latency_s = max(s.max_frame_latency_s, t_cmd - frame.t_s)
+        s.frame_overruns += t_cmd - t_grab > period  # processing, not the camera, was late
+        if result.measurement is not None:
+            s.latency_s["exposure_to_grab"].append(t_grab - frame.t_s)
+            s.latency_s["grab_to_pose"].append(t_pose - t_grab)
         if self.on_frame is not None:
             self.on_frame(frame, result, t_cmd)
 
@@ -165,8 +177,10 @@ class LiveRunner:
         last_tick = self.clock()
         while not self._done.is_set():
             tel = self.link.telemetry()
-            now = self.clock()
             with self._lock:
+                # the time is read inside the lock, so the log's order of frames and ticks by
+                # time is the order they ran in, which a replay follows
+                now = self.clock()
                 if self._signalled is not None:
                     self.loop.stop(self._signalled)
                 if not self.loop.running:
@@ -174,6 +188,10 @@ class LiveRunner:
                 if tel is not None and tel.received_t_s != last_rx:
                     last_rx = tel.received_t_s
                     self.loop.on_telemetry(tel, now)
+                    if self._pose_waiting_since is not None:
+                        waited = now - self._pose_waiting_since
+                        self.stats.latency_s["pose_to_command"].append(waited)
+                        self._pose_waiting_since = None
                     self.stats.telemetry_ticks += 1
                     self.stats.inner_overruns += now - last_tick > 2.0 * tel_period
                     last_tick = now

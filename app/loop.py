@@ -263,9 +263,11 @@ class TrackingLoop:
             measured = twist_from_wheel_speeds(
                 WheelSpeeds(tel.right_radps, tel.left_radps), self.cfg.robot
             )
-            self._twist = self._observer.update(measured, tel.received_t_s, self._applied)
+            # dated when the loop takes it (t_s), which the log records, so that a replay of
+            # the log carries poses exactly as the run did; it trails the arrival by < 1 ms
+            self._twist = self._observer.update(measured, t_s, self._applied)
             try:
-                self._odometry.add(tel.received_t_s, self._twist)
+                self._odometry.add(t_s, self._twist)
             except OdometryError as exc:
                 self.stop("odometry_error", str(exc))
         self.supervise(t_s)

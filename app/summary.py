@@ -21,6 +21,32 @@ TURN_START_RADPS = 0.05  # [rad/s] the reference counts as turning above this ω
 CHATTER_WINDOW_S = 0.2  # [s] torque chatter: deviation from the moving mean over this
 
 
+LATENCY_STAGES = ("exposure_to_grab", "grab_to_pose", "pose_to_command")
+
+
+def latency_summary(stages: dict[str, list[float]]) -> dict[str, Any]:
+    """``latency_ms`` of summary.json: p50 and p99 [ms] of each stage of a frame's way —
+    exposure → frame grabbed → pose → the first torque command computed with it — and of
+    their sum over the frames that went all the way."""
+    out: dict[str, Any] = {}
+    for name in LATENCY_STAGES:
+        out[name] = _percentiles(stages.get(name, []))
+    n = min(len(stages.get(k, [])) for k in LATENCY_STAGES)
+    total = [sum(stages[k][i] for k in LATENCY_STAGES) for i in range(n)]
+    out["total"] = _percentiles(total)
+    return out
+
+
+def _percentiles(values_s: list[float]) -> dict[str, float | None]:
+    v = np.asarray([x for x in values_s if math.isfinite(x)], dtype=float) * 1e3
+    if not len(v):
+        return {"p50": None, "p99": None}
+    return {
+        "p50": round(float(np.percentile(v, 50)), 3),
+        "p99": round(float(np.percentile(v, 99)), 3),
+    }
+
+
 def torque_chatter(t: np.ndarray, tau: np.ndarray, sel: np.ndarray) -> float | None:
     """RMS deviation [N·m] of ``tau`` from its centred ``CHATTER_WINDOW_S`` moving mean over
     the samples ``sel``: what is left once the torque the motion needs is taken out."""

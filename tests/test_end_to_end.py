@@ -1,6 +1,8 @@
 """End to end with no hardware: `wmrtrack run --camera synthetic` against `wmrtrack emulate
 --pty`, two processes talking the STM32 protocol over a pseudo-terminal, for 10 s of wall
-time on the paper scenario, held to the same accuracy bounds as the simulation."""
+time on the paper scenario with a 4-frame (133 ms) camera latency: it must track as well as
+`wmrtrack sim` does at the same latency and seed, and its recording must pass its own
+`replay --check`."""
 
 from __future__ import annotations
 
@@ -9,6 +11,19 @@ import signal
 import subprocess
 import sys
 from pathlib import Path
+
+import pytest
+
+LATENCY = ("--set", "sim.camera_latency_s=0.1333333")  # 4 frames, for run's synthetic camera
+
+
+def _cli(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "wmrtrack.app.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
 
 
 def test_run_synthetic_against_the_emulator_follows_the_paper_path(tmp_path: Path) -> None:
@@ -60,6 +75,9 @@ def test_run_synthetic_against_the_emulator_follows_the_paper_path(tmp_path: Pat
                 "safety.telemetry_stale_s=0.25",
                 "--set",
                 "safety.camera_stall_periods=10.0",
+                *LATENCY,
+                # recorded as jpg: png encoding would compete for the two cores
+                *("--record", str(tmp_path / "rec"), "--set", "record.image_format=jpg"),
             ],
             capture_output=True,
             text=True,
@@ -72,6 +90,38 @@ def test_run_synthetic_against_the_emulator_follows_the_paper_path(tmp_path: Pat
         assert s["settle_s"] is not None and s["settle_s"] <= 6.0
         assert s["cross_track_rms_mm"] <= 2.0
         assert s["timing"]["frames_no_marker"] == 0
+        lat = s["latency_ms"]
+        assert lat["exposure_to_grab"]["p50"] == pytest.approx(133.3, abs=10.0)
+        assert lat["total"]["p50"] >= lat["exposure_to_grab"]["p50"]
     finally:
         emu.send_signal(signal.SIGTERM)
         emu.wait(timeout=10)
+    # the simulation of the same set-up (motion blur off like the run's camera)
+    sim = _cli(
+        "sim",
+        "--seconds",
+        "10",
+        "--latency-frames",
+        "4",
+        "--set",
+        "synthetic.motion_blur=false",
+        "--out",
+        str(tmp_path / "sim"),
+        "--quiet",
+        "--no-plots",
+    )
+    assert sim.returncode == 0, sim.stderr
+    s_sim = json.loads((tmp_path / "sim" / "summary.json").read_text())
+    assert s["cross_track_rms_mm"] <= 1.5 * s_sim["cross_track_rms_mm"]
+    # a recording of a live run replays to the same commands
+    if s["recording"]["dropped_frames"] == 0:
+        check = _cli(
+            "replay",
+            str(tmp_path / "rec"),
+            "--out",
+            str(tmp_path / "re"),
+            "--check",
+            "--no-plots",
+            "--quiet",
+        )
+        assert check.returncode == 0, check.stderr

@@ -32,7 +32,7 @@ from wmrtrack.app.loop import SAFETY_STOPS
 from wmrtrack.app.outputs import OutputFolder
 from wmrtrack.app.perception import Perception
 from wmrtrack.app.runlog import RunLogWriter, TeeLog, read_run_log
-from wmrtrack.app.summary import control_summary
+from wmrtrack.app.summary import control_summary, latency_summary
 from wmrtrack.vision.path_line import PathDetectionError
 
 FIND_MARKER_TIMEOUT_S = 5.0
@@ -314,8 +314,12 @@ def _run(args: argparse.Namespace, folder: OutputFolder) -> int:
             "max_frame_latency_ms": round(st.max_frame_latency_s * 1e3, 3),
             "telemetry_ticks": st.telemetry_ticks,
             "inner_overruns": st.inner_overruns,
-            "frames_dropped_by_camera": getattr(frames, "dropped", None),
+            "frames_dropped_by_camera": getattr(
+                frames, "dropped", getattr(frames, "frames_dropped", None)
+            ),
+            "camera_timestamps": getattr(frames, "timestamp_source", "simulated"),
         },
+        "latency_ms": latency_summary(st.latency_s),
         "link": {
             "rtt_p50_ms": _ms(health.rtt_p50_s),
             "rtt_p99_ms": _ms(health.rtt_p99_s),

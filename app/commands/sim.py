@@ -25,7 +25,7 @@ from wmrtrack.app.outputs import OutputFolder
 from wmrtrack.app.runlog import RunLogWriter, TeeLog, read_run_log
 from wmrtrack.app.sim.loop import CONTINUOUS, run_sim
 from wmrtrack.app.sim.scenario import load_scenario
-from wmrtrack.app.summary import control_summary
+from wmrtrack.app.summary import control_summary, latency_summary
 
 CAMERAS = ("synthetic", "none")
 # option ranges: the config's for the same quantity, in the option's unit
@@ -267,6 +267,7 @@ def _simulate(args: argparse.Namespace, out: Path) -> tuple[dict, list[Path]]:
         "realtime_factor": round(result.sim_time_s / wall, 2) if wall > 0 else None,
         **control_summary(cols, scenario.path, cfg.reference, cfg.robot.point_offset_m),
         "latency": _latency(cols),
+        "latency_ms": latency_summary(result.latency_s),
         "stop_reason": result.stop_reason,
     }
     if recorder is not None:

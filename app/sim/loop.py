@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import heapq
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -43,6 +43,8 @@ class SimResult:
     records: list[TickRecord]
     stop_reason: str
     sim_time_s: float
+    # each frame's way on simulated time (vision takes none): see summary.latency_summary
+    latency_s: dict[str, list[float]] = field(default_factory=dict)
 
 
 def plant_config(cfg: Config) -> PlantConfig:
@@ -184,7 +186,10 @@ def run_sim(
     timing = camera_timing(cfg)
     frame_rng = np.random.default_rng([cfg.sim.seed, 1])  # apart from the pose noise's
     cam_dt, tel_dt = timing.period_s, 1.0 / cfg.rates.telemetry_hz
-    pending: list[tuple[float, int, PoseMeasurement | None]] = []  # heap by arrival
+    pending: list[tuple[float, int, float, PoseMeasurement | None]] = []  # heap by arrival
+    latency: dict[str, list[float]] = {"exposure_to_grab": [], "grab_to_pose": []}
+    latency["pose_to_command"] = []
+    waiting_since: float | None = None  # a pose that no torque was computed with yet
     n_cam = n_tel = 0
     t = 0.0
     loop.start(0.0)
@@ -195,13 +200,22 @@ def run_sim(
                 if not dropped:
                     arrival = t + max(0.0, timing.latency_s + timing.jitter_s * jitter)
                     believed = arrival - timing.assumed_latency_s
-                    heapq.heappush(pending, (arrival, n_cam, measure(plant, t, believed)))
+                    meas = measure(plant, t, believed)
+                    heapq.heappush(pending, (arrival, n_cam, t, meas))
                 n_cam += 1
             while pending and pending[0][0] <= t + EPS:
-                loop.on_frame(heapq.heappop(pending)[2], t)
+                _, _, exposed, meas = heapq.heappop(pending)
+                loop.on_frame(meas, t)
+                if meas is not None:
+                    latency["exposure_to_grab"].append(t - exposed)
+                    latency["grab_to_pose"].append(0.0)
+                    waiting_since = t
             if t >= n_tel * tel_dt - EPS:
                 loop.on_telemetry(link.telemetry(), t)
                 n_tel += 1
+                if waiting_since is not None:
+                    latency["pose_to_command"].append(t - waiting_since)
+                    waiting_since = None
             # advance to the next event (camera or telemetry), at most one plant step
             t_next = min(n_cam * cam_dt, n_tel * tel_dt, t + plant.config.step_s)
             if pending:
@@ -215,4 +229,4 @@ def run_sim(
         if loop.running:
             loop.stop("duration")
         link.advance(tel_dt)  # let the stop reach the (emulated) board
-    return SimResult(records, loop.stop_reason or "duration", t)
+    return SimResult(records, loop.stop_reason or "duration", t, latency)

@@ -15,6 +15,7 @@ import os
 import socket
 import stat
 import struct
+import threading
 from collections import deque
 
 from wmrtrack.control.types import Pose, Twist
@@ -81,27 +82,31 @@ class PoseSubscriber:
         self._latest: tuple[float, Pose, Twist] | None = None
         # what a camera with latency needs: where the robot was a while ago
         self._history: deque[tuple[float, Pose, Twist]] = deque(maxlen=_HISTORY_SAMPLES)
+        self._lock = threading.Lock()
 
     def latest(self) -> tuple[float, Pose, Twist] | None:
-        while True:
-            try:
-                data = self._sock.recv(_FORMAT.size)
-            except BlockingIOError:
-                return self._latest
-            if len(data) == _FORMAT.size:
-                t, x, y, h, v, w = _FORMAT.unpack(data)
-                self._latest = (t, Pose(x, y, h), Twist(v, w))
-                self._history.append(self._latest)
+        # the camera (at) and the loop's scoring (latest) read from different threads
+        with self._lock:
+            while True:
+                try:
+                    data = self._sock.recv(_FORMAT.size)
+                except BlockingIOError:
+                    return self._latest
+                if len(data) == _FORMAT.size:
+                    t, x, y, h, v, w = _FORMAT.unpack(data)
+                    self._latest = (t, Pose(x, y, h), Twist(v, w))
+                    self._history.append(self._latest)
 
     def at(self, t_s: float) -> tuple[float, Pose, Twist] | None:
         """The newest state published at or before ``t_s`` (the oldest kept if all are
         newer; None before the first)."""
         self.latest()
-        if not self._history:
+        with self._lock:
+            history = list(self._history)
+        if not history:
             return None
-        times = [h[0] for h in self._history]
-        i = bisect.bisect_right(times, t_s) - 1
-        return self._history[max(i, 0)]
+        i = bisect.bisect_right([h[0] for h in history], t_s) - 1
+        return history[max(i, 0)]
 
     def close(self) -> None:
         self._sock.close()
