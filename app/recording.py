@@ -4,7 +4,9 @@ Layout of a recording folder::
 
     recording.json        format marker; rewritten at close with counts and "closed": true
     frames/000000.png     one image per recorded frame (png lossless, or jpg)
-    frames.csv            index, t_capture_s, t_processed_s, file — one row per frame on disk
+    frames.csv            index, t_capture_s, t_processed_s, file, x_m, y_m, heading_rad —
+                          one row per frame the loop processed: the pose it measured (empty
+                          without a marker), and the image (file empty: dropped, see below)
     log.csv               the per-tick run log (app/runlog.py), written by the loop
     versions.json         python, numpy, cv2, wmrtrack, platform
     config.json, ...      whatever the app adds with write_json / copy_file
@@ -18,7 +20,10 @@ which costs more than the frame period, so only ``close()`` fsyncs.
 
 Why a writer thread: encoding a 1280×720 png takes longer than the control loop can wait
 (benchmarks/bench_recording.py). ``write_frame`` only queues the frame; when the queue is
-full the frame is dropped and counted, so a live loop never blocks on the disk. On simulated
+full the image is dropped and counted, so a live loop never blocks on the disk — but its row
+is still written, with the pose the loop measured on it, so that a replay feeds that pose to
+the loop at the same moment and a recording passes its own ``replay --check`` even with
+dropped frames (they are re-measured by nobody; everything else is). On simulated
 time nothing is gained by dropping (the simulator can simply wait for the writer) and a
 recording with holes can never pass its own ``replay --check``: there ``block_when_full``
 makes ``write_frame`` wait for room instead. cv2.imencode
@@ -27,6 +32,7 @@ releases the GIL, so the encoding runs on another core.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
 import json
@@ -47,15 +53,18 @@ import cv2
 import numpy as np
 
 from wmrtrack.app.config import short_repr
+from wmrtrack.control.types import Pose
 from wmrtrack.drivers.interfaces import Frame
 
 FORMAT_NAME = "wmrtrack-recording"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+READABLE_VERSIONS = (1, 2)
 MARKER_FILE = "recording.json"
 FRAMES_CSV = "frames.csv"
 FRAMES_DIR = "frames"
 LOG_FILE = "log.csv"
-FRAME_FIELDS = ("index", "t_capture_s", "t_processed_s", "file")
+FRAME_FIELDS = ("index", "t_capture_s", "t_processed_s", "file", "x_m", "y_m", "heading_rad")
+FRAME_FIELDS_V1 = FRAME_FIELDS[:4]  # before dropped frames kept their pose
 _WAIT_POLL_S = 0.1  # [s] a waiting write_frame checks this often that the writer still lives
 
 ImageFormat = Literal["png", "jpg"]
@@ -221,48 +230,50 @@ class RecordingWriter:
         self.error: str | None = None
         self._sequence = 0
         self._closed = False
-        self._queue: queue.Queue[tuple[int, Frame, float] | None] = queue.Queue(max_queue)
+        # unbounded: only images are limited (a dropped image still queues its small row)
+        self._queue: queue.Queue[tuple[int | None, Frame, float, Pose | None] | None]
+        self._queue = queue.Queue()
+        self._max_queue = max_queue
+        self._images_queued = 0
+        self._count_lock = threading.Lock()
+        self._room = threading.Event()  # set by the writer each time an image leaves
         self._thread = threading.Thread(target=self._writer, name="recording-writer", daemon=True)
         self._thread.start()
 
     # ------------------------------------------------------------------ loop side
 
-    def write_frame(self, frame: Frame, t_processed_s: float) -> bool:
-        """Queue ``frame`` for writing; False if it was dropped (queue full or closed)."""
+    def write_frame(self, frame: Frame, t_processed_s: float, pose: Pose | None = None) -> bool:
+        """Queue ``frame`` (processed at ``t_processed_s``, where the loop measured ``pose``)
+        for writing; False if its image was dropped (queue full or closed) — its row, with
+        the pose, is written all the same."""
         if self._closed:
             self.dropped_frames += 1
             return False
-        if self._queue.full() and not self.block_when_full:  # decide before paying for the copy
+        if self.block_when_full:
+            self._wait_for_room()
+        elif self._images_queued >= self._max_queue:  # decide before paying for the copy
             self.dropped_frames += 1
+            self._queue.put((None, frame, t_processed_s, pose))  # the row alone
             return False
         image = frame.image.copy() if self.copy_images else frame.image
-        item = (self._sequence, Frame(image=image, t_s=frame.t_s, index=frame.index), t_processed_s)
-        try:
-            if self.block_when_full:
-                self._put_waiting(item)
-            else:
-                self._queue.put_nowait(item)
-        except queue.Full:
-            self.dropped_frames += 1
-            return False
+        copy = Frame(image=image, t_s=frame.t_s, index=frame.index)
+        with self._count_lock:
+            self._images_queued += 1
+        self._queue.put((self._sequence, copy, t_processed_s, pose))
         self._sequence += 1
         return True
 
-    def _put_waiting(self, item: tuple) -> None:
-        """Queue ``item``, waiting for room while the writer thread lives; raises queue.Full
-        if it died (its error is in ``error``), so a dead writer never hangs the caller."""
-        while True:
-            try:
-                self._queue.put(item, timeout=_WAIT_POLL_S)
-                return
-            except queue.Full:
-                if not self._thread.is_alive():
-                    raise
+    def _wait_for_room(self) -> None:
+        """Wait while the image queue is full and the writer thread lives (a dead writer,
+        whose error is in ``error``, never hangs the caller)."""
+        while self._images_queued >= self._max_queue and self._thread.is_alive():
+            self._room.wait(_WAIT_POLL_S)
+            self._room.clear()
 
     @property
     def queued_frames(self) -> int:
-        """Frames waiting for the writer thread (approximate, for monitoring)."""
-        return self._queue.qsize()
+        """Images waiting for the writer thread (approximate, for monitoring)."""
+        return self._images_queued
 
     def stats(self) -> RecordingStats:
         return RecordingStats(
@@ -301,18 +312,33 @@ class RecordingWriter:
             item = self._queue.get()
             if item is None:
                 return
-            seq, frame, t_processed_s = item
-            name = f"{FRAMES_DIR}/{seq:06d}.{self.image_format}"
+            seq, frame, t_processed_s, pose = item
+            xyh = ["", "", ""] if pose is None else [repr(v) for v in pose_fields(pose)]
+            row = [frame.index, repr(frame.t_s), repr(t_processed_s)]
             try:
-                data = self._encode(frame.image)
-                _atomic_write_bytes(frames_dir / f"{seq:06d}.{self.image_format}", data)
-                self._csv.writerow([frame.index, repr(frame.t_s), repr(t_processed_s), name])
+                if seq is None:  # a dropped image: its row keeps the pose the loop used
+                    self._csv.writerow([*row, "", *xyh])
+                    self._csv_fh.flush()
+                    continue
+                name = f"{FRAMES_DIR}/{seq:06d}.{self.image_format}"
+                try:
+                    data = self._encode(frame.image)
+                    _atomic_write_bytes(frames_dir / f"{seq:06d}.{self.image_format}", data)
+                finally:
+                    with self._count_lock:
+                        self._images_queued -= 1
+                    self._room.set()
+                self._csv.writerow([*row, name, *xyh])
                 self._csv_fh.flush()
             except (OSError, ValueError, cv2.error) as exc:
-                # a full disk must not stop the robot: count, remember, keep going
+                # a full disk must not stop the robot: count, remember, keep going (the row
+                # without its image, if the disk takes that much)
                 self.failed_frames += 1
                 if self.error is None:
                     self.error = f"recording frame {seq} failed: {exc}"
+                with contextlib.suppress(OSError, ValueError):
+                    self._csv.writerow([*row, "", *xyh])
+                    self._csv_fh.flush()
                 continue
             self.frames_written += 1
 
@@ -345,6 +371,23 @@ class RecordingWriter:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def pose_fields(pose: Pose) -> tuple[float, float, float]:
+    return pose.x_m, pose.y_m, pose.heading_rad
+
+
+@dataclass(frozen=True)
+class FrameRow:
+    """One frames.csv row: a frame the loop processed. ``file`` is empty when its image was
+    dropped; ``pose`` is what the loop measured on it (None: no marker, or a version-1
+    recording, which did not keep it)."""
+
+    index: int
+    t_capture_s: float
+    t_processed_s: float
+    file: str
+    pose: Pose | None
 
 
 class RecordedFrames:
@@ -461,7 +504,11 @@ class RecordingReader:
         if not has_csv and not has_marker:
             raise RecordingError(f"{self.folder} is not a recording: no {FRAMES_CSV}")
         # a marker without frames.csv: killed right after creation, an empty recording
-        self._rows = _read_frame_rows(csv_path) if has_csv else []
+        self.rows = _read_frame_rows(csv_path) if has_csv else []  # every processed frame
+        # the frames on disk, as RecordedFrames reads them
+        self._rows = [
+            (r.index, r.t_capture_s, r.t_processed_s, r.file) for r in self.rows if r.file
+        ]
         marker = self.read_json(MARKER_FILE)
         self.marker: dict[str, Any] = {} if marker is None else _check_marker(marker, self.folder)
         _regular_file(self.log_path)  # a FIFO log.csv would hang the replay later
@@ -472,8 +519,12 @@ class RecordingReader:
         return bool(self.marker.get("closed", False))
 
     def __len__(self) -> int:
-        """Rows in frames.csv (frames that reached the disk)."""
+        """Frames that reached the disk."""
         return len(self._rows)
+
+    def dropped(self) -> list[FrameRow]:
+        """Frames the loop processed whose image was not recorded, with the pose it used."""
+        return [r for r in self.rows if not r.file]
 
     def frames(self) -> RecordedFrames:
         """A fresh FrameSource over the recorded frames."""
@@ -538,9 +589,9 @@ def _check_marker(marker: Any, folder: Path) -> dict[str, Any]:
         raise RecordingError(
             f"{path}: format: expected {FORMAT_NAME!r}, got {short_repr(marker.get('format'))}"
         )
-    if marker.get("version") != FORMAT_VERSION:
+    if marker.get("version") not in READABLE_VERSIONS:
         raise RecordingError(
-            f"{path}: version: this program reads version {FORMAT_VERSION}, "
+            f"{path}: version: this program reads versions {READABLE_VERSIONS}, "
             f"got {short_repr(marker.get('version'))}"
         )
     if marker.get("image_format", "png") not in ("png", "jpg"):
@@ -551,26 +602,36 @@ def _check_marker(marker: Any, folder: Path) -> dict[str, Any]:
 MAX_FRAME_INDEX = 2**53  # camera frame counters; beyond it an int64 column or a float breaks
 
 
-def _frame_row(line: list[str]) -> tuple[int, float, float, str]:
+def _frame_row(line: list[str], fields: tuple[str, ...]) -> FrameRow:
     """One frames.csv row; ValueError naming the field when it is damaged."""
-    if len(line) != len(FRAME_FIELDS):
-        raise ValueError(f"{len(line)} fields instead of {len(FRAME_FIELDS)}")
-    index, t_capture, t_processed, file = line
+    if len(line) != len(fields):
+        raise ValueError(f"{len(line)} fields instead of {len(fields)}")
+    index, t_capture, t_processed, file = line[:4]
     try:
-        row = (int(index), float(t_capture), float(t_processed), file)
+        nums = (int(index), float(t_capture), float(t_processed))
     except ValueError:
         raise ValueError("index, t_capture_s or t_processed_s is not a number") from None
-    if not 0 <= row[0] <= MAX_FRAME_INDEX:
+    if not 0 <= nums[0] <= MAX_FRAME_INDEX:
         raise ValueError(f"index must be in [0, {MAX_FRAME_INDEX}], got {short_repr(index)}")
-    if not (math.isfinite(row[1]) and math.isfinite(row[2])):
+    if not (math.isfinite(nums[1]) and math.isfinite(nums[2])):
         raise ValueError("t_capture_s and t_processed_s must be finite")
     f = Path(file)
-    if not file or f.is_absolute() or ".." in f.parts or "\x00" in file:
+    dropped = not file and len(fields) > 4  # version 2 keeps a dropped image's row
+    if not dropped and (not file or f.is_absolute() or ".." in f.parts or "\x00" in file):
         raise ValueError(f"file: {short_repr(file)} is not a path inside the recording")
-    return row
+    pose = None
+    if len(fields) > 4 and any(line[4:]):
+        try:
+            x, y, h = (float(v) for v in line[4:])
+        except ValueError:
+            raise ValueError("x_m, y_m or heading_rad is not a number") from None
+        if not all(math.isfinite(v) for v in (x, y, h)):
+            raise ValueError("x_m, y_m and heading_rad must be finite")
+        pose = Pose(x, y, h)
+    return FrameRow(nums[0], nums[1], nums[2], file, pose)
 
 
-def _read_frame_rows(path: Path) -> list[tuple[int, float, float, str]]:
+def _read_frame_rows(path: Path) -> list[FrameRow]:
     try:
         text = path.read_text(encoding="utf-8")
     except UnicodeDecodeError as exc:
@@ -583,15 +644,16 @@ def _read_frame_rows(path: Path) -> list[tuple[int, float, float, str]]:
         lines = list(csv.reader(text.splitlines()))
     except csv.Error as exc:
         raise RecordingError(f"{path}: not CSV ({exc})") from None
-    if not lines or tuple(lines[0]) != FRAME_FIELDS:
+    fields = tuple(lines[0]) if lines else ()
+    if fields not in (FRAME_FIELDS, FRAME_FIELDS_V1):
         raise RecordingError(
             f"{path} is not a recording's frame list "
             f"(bad header; expected {','.join(FRAME_FIELDS)})"
         )
-    rows: list[tuple[int, float, float, str]] = []
+    rows: list[FrameRow] = []
     for n, line in enumerate(lines[1:], start=2):
         try:
-            rows.append(_frame_row(line))
+            rows.append(_frame_row(line, fields))
         except ValueError as exc:
             if n == len(lines):
                 break  # a bad last row: the writer was killed writing it; drop it

@@ -20,7 +20,7 @@ import numpy as np
 
 from wmrtrack.app.config import Config, short_repr
 from wmrtrack.app.errors import UserError
-from wmrtrack.app.loop import TickRecord, TrackingLoop
+from wmrtrack.app.loop import PoseMeasurement, TickRecord, TrackingLoop
 from wmrtrack.app.perception import Perception
 from wmrtrack.app.recording import (
     RecordingError,
@@ -189,7 +189,12 @@ def replay(
     if first is None:
         raise UserError(f"{reader.folder}: the recording holds no frames")
     t_start = run.t_start_s if run.t_start_s is not None else first[0]
-    events = [iter([first]), frames]
+    # frames whose image the recorder dropped: the pose the run measured on them
+    dropped = [
+        (r.t_processed_s, 0, None if r.pose is None else PoseMeasurement(r.pose, r.t_capture_s))
+        for r in reader.dropped()
+    ]
+    events = [iter([first]), frames, iter(dropped)]
     events.append(_telemetry_events(log))
     loop.start(t_start)
     n_frames, total = 0, len(reader)
@@ -199,7 +204,8 @@ def replay(
             break
         if kind == 0:
             n_frames += 1
-            loop.on_frame(perception.locate(item).measurement, t)
+            meas = perception.locate(item).measurement if isinstance(item, Frame) else item
+            loop.on_frame(meas, t)
             if progress is not None:
                 progress(n_frames, total)
         else:

@@ -168,6 +168,22 @@ def _edit(name: str, old: str, new: str) -> Callable[[Path], None]:
     return damage
 
 
+def _edit_field(name: str, line: int, field: int, new: str | None) -> Callable[[Path], None]:
+    """Replace (None: remove) field ``field`` of line ``line`` (1-based) of a CSV file."""
+
+    def damage(rec: Path) -> None:
+        lines = (rec / name).read_text().split("\n")
+        cells = lines[line - 1].split(",")
+        if new is None:
+            del cells[field]
+        else:
+            cells[field] = new
+        lines[line - 1] = ",".join(cells)
+        (rec / name).write_text("\n".join(lines))
+
+    return damage
+
+
 def _fifo(name: str) -> Callable[[Path], None]:
     def damage(rec: Path) -> None:
         (rec / name).unlink()
@@ -201,7 +217,7 @@ RECORDING_CASES = {
         "log.csv: line 3: t_s: not a number",
     ),
     "log-short-row": (
-        _edit("log.csv", "0.005,tracking,", "0.005,"),
+        _edit_field("log.csv", 3, 1, None),
         "log.csv: line 3: 29 fields instead of 30",
     ),
     "log-no-header": (_write("log.csv", "a,b\n1,2\n"), "log.csv: not a run log"),
@@ -209,7 +225,7 @@ RECORDING_CASES = {
     "frames-empty": (_write("frames.csv", ""), "frames.csv is not a recording's frame list"),
     "frames-not-utf8": (_write("frames.csv", b"\xff\xfe\n"), "frames.csv: not UTF-8"),
     "frames-damaged-row": (
-        _edit("frames.csv", "2,0.0666", "2,zzz"),
+        _edit_field("frames.csv", 3, 1, "zzz"),
         "frames.csv: line 3: index, t_capture_s or t_processed_s is not a number",
     ),
     "frames-fifo": (_fifo("frames.csv"), "frames.csv: not a regular file"),
@@ -386,7 +402,7 @@ def test_a_fifo_scenario_is_refused_not_waited_on(tmp_path: Path, capsys) -> Non
         ),
         (["sim", "--seconds", "inf"], "--seconds: inf is out of range (0, 3600] s"),
         (["sim", "--seconds", "nan"], "--seconds: nan is out of range"),
-        (["sim", "--latency-frames", "1000"], "--latency-frames: 1000 is out of range [0, 100]"),
+        (["sim", "--latency-frames", "1000"], "--latency-frames: 1000 is out of range [0, 30]"),
         (["sim", "--mass-factor", "0"], "--mass-factor: 0 is out of range [0.01, 100]"),
         (
             ["run", "--camera", "0", "--port", "x", "--seconds", "-1"],

@@ -248,3 +248,42 @@ def test_a_14_s_sim_recording_passes_its_own_check(tmp_path: Path) -> None:
     check = _cli("replay", str(rec), "--out", str(tmp_path / "re"), "--check", "--no-plots")
     assert check.returncode == 0, check.stderr
     assert "match the recording" in check.stdout
+
+
+def test_a_recording_with_dropped_images_still_passes_its_check(
+    tmp_path: Path, monkeypatch
+) -> None:
+    """A live recorder drops images when the disk is slow (it never blocks the loop). Their
+    rows keep the pose the loop measured, which replay feeds back at the same moment: the
+    check passes, and the drops are in the summary. Forced here with a recorder whose
+    encoder is slower than the simulator and which does not wait for it."""
+    import time as _time
+
+    import cv2
+
+    from wmrtrack.app import session
+    from wmrtrack.app.recording import RecordingWriter
+
+    def slow_live_recorder(folder, cfg, *, simulated_time: bool = False):
+        def encode(image):
+            _time.sleep(0.02)
+            return cv2.imencode(".png", image)[1].tobytes()
+
+        session.check_record_folder(folder)
+        rec = RecordingWriter(folder, "png", max_queue=2, encode=encode, block_when_full=False)
+        rec.write_json("config", session.config_as_dict(cfg))
+        return rec
+
+    monkeypatch.setattr(session, "open_recorder", slow_live_recorder)
+    rec = tmp_path / "rec"
+    argv = ["sim", "--seconds", "3", "--record", str(rec), "--out", str(tmp_path / "sim")]
+    assert main([*argv, "--quiet", "--no-plots"]) == 0
+    summary = json.loads((tmp_path / "sim" / "summary.json").read_text())
+    dropped = summary["recording"]["dropped_frames"]
+    reader = RecordingReader(rec)
+    assert dropped > 10 and len(reader.dropped()) == dropped
+    assert all(r.pose is not None for r in reader.dropped())
+    assert len(reader) + dropped == 3 * 30 + 1
+    monkeypatch.undo()
+    check = _cli("replay", str(rec), "--out", str(tmp_path / "re"), "--check", "--no-plots")
+    assert check.returncode == 0, check.stderr

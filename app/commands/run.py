@@ -277,7 +277,8 @@ def _run(args: argparse.Namespace, folder: OutputFolder) -> int:
 
         def on_frame(frame, result, t_cmd: float) -> None:
             if recorder is not None:
-                recorder.write_frame(frame, t_cmd)
+                meas = result.measurement
+                recorder.write_frame(frame, t_cmd, None if meas is None else meas.pose)
             view(frame, result)
 
         runner.on_frame = on_frame

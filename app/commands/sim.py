@@ -18,6 +18,7 @@ from wmrtrack.app.config import (
     assumed_latency_s,
     load_config,
     ranged,
+    with_assumed_latency,
 )
 from wmrtrack.app.errors import EXIT_SAFETY_STOP, UserError
 from wmrtrack.app.loop import SAFETY_STOPS
@@ -178,7 +179,8 @@ def _vision_setup(cfg, scenario, rec, recorder=None):
 
     def on_frame(frame, result) -> None:
         if recorder is not None:
-            recorder.write_frame(frame, frame.t_s + latency_s)
+            meas = result.measurement
+            recorder.write_frame(frame, frame.t_s + latency_s, None if meas is None else meas.pose)
         view(frame, result)
 
     stats = FrameStats()
@@ -225,7 +227,8 @@ def _simulate(args: argparse.Namespace, out: Path) -> tuple[dict, list[Path]]:
     """The run, writing everything into ``out`` (the output folder's temporary twin)."""
     from wmrtrack.app import viz
 
-    cfg = _load(args)
+    # resolved here, so that a recording's config.json holds the latency the loop assumed
+    cfg = with_assumed_latency(_load(args), simulated=True)
     scenario = load_scenario(args.scenario)
     measure = path = start = stats = recorder = None
     if args.record is not None:
