@@ -143,7 +143,7 @@ def test_board_watchdog_disarm_stops_the_loop() -> None:
 
 
 def test_camera_stall_stops_the_loop() -> None:
-    """Frames stop coming while telemetry goes on: stop after 3 frame periods."""
+    """Frames stop coming while telemetry goes on: stop after camera_stall_periods (3.5)."""
     cfg = load_config()
     plant = RobotPlant(plant_config(cfg), SCENARIO.start_pose(0.08))
     link = DirectSimLink(plant)
@@ -158,7 +158,8 @@ def test_camera_stall_stops_the_loop() -> None:
         link.advance(0.005)
         t = plant.t_s
     assert loop.stop_reason == "camera_stalled"
-    assert last_frame + 3 / 30 <= t <= last_frame + 3 / 30 + 0.011
+    stall_s = cfg.safety.camera_stall_periods / cfg.rates.camera_hz
+    assert last_frame + stall_s <= t <= last_frame + stall_s + 0.011
     assert not link.armed and plant.torque.right_nm == 0.0
 
 
