@@ -183,3 +183,20 @@ def test_run_refuses_a_black_survey_image(clip, board, tmp_path) -> None:
     assert res.stderr.count("\n") == 1 and "no tape" in res.stderr
     assert board.board.state is not BoardState.ARMED
     assert board.board.torque_ignored == 0 and board.board.tau == Torques(0.0, 0.0)
+
+
+def test_run_refuses_a_survey_that_is_not_a_file(clip, board, tmp_path) -> None:
+    """A FIFO as --survey would block the image decoder before anything is armed."""
+    import os
+
+    video, calib = clip
+    fifo = tmp_path / "survey.png"
+    os.mkfifo(fifo)
+    res = _wmrtrack(
+        "run",
+        *("--camera", str(video), "--calib", str(calib), "--port", board.path),
+        *("--survey", str(fifo), "--out", str(tmp_path / "out"), "--quiet"),
+        timeout=30,
+    )
+    assert res.returncode == 2 and "not a regular file" in res.stderr
+    assert board.board.state is not BoardState.ARMED

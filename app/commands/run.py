@@ -194,6 +194,9 @@ def run(args: argparse.Namespace) -> int:
         (args.config, "the --config file"),
         (args.survey, "the --survey image"),
     ]
+    if args.survey is not None and not args.survey.is_file():
+        # checked before any work: a FIFO there would block the decoder, and nothing is armed
+        raise UserError(f"--survey {args.survey}: no such file (or not a regular file)")
     if args.record is not None:
         from wmrtrack.app.session import check_record_folder
 
