@@ -12,7 +12,8 @@ Tables:
 1. camera none, latency 0–10 frames: off vs on;
 2. the same with odometry errors (right wheel radius +2 %, half axle +3 %, 2 % slip);
 3. the assumed latency one frame off the true one;
-4. the full synthetic-camera loop (renderer → vision) at 0, 2, 5 and 10 frames: off vs on.
+4. the kinematic law on every wheel-speed sample vs once per frame;
+5. the full synthetic-camera loop (renderer → vision) at 0, 2, 5 and 10 frames: off vs on.
 """
 
 from __future__ import annotations
@@ -149,8 +150,15 @@ def main(argv: list[str]) -> None:
             f"{_fmt(s['cross_track_rms_mm'], 9, 3)} {_fmt(s['cross_track_max_mm'], 9, 3)} "
             f"{_fmt(s['e1_mean_late_mm'], 15, 2)}"
         )
+    print("\n4. compensation on: the kinematic law on every wheel-speed sample (200 Hz) or")
+    print(f"   once per frame (30 Hz), camera none, median over {n} seed(s)\n{HEADER}")
+    for frames in (2, 5, 10):
+        for label, flag in (("per sample", "true"), ("per frame", "false")):
+            extra = [f"estimator.outer_at_telemetry_rate={flag}"]
+            runs = [_measure(_config(frames, True, seed, extra), False) for seed in seeds]
+            print(_row(f"{frames:2d} frames, {label}", runs), flush=True)
     if not quick:
-        _table("4. synthetic camera → vision (seed 0)", CAMERA_LATENCIES, [], True, seeds[:1])
+        _table("5. synthetic camera → vision (seed 0)", CAMERA_LATENCIES, [], True, seeds[:1])
 
 
 if __name__ == "__main__":
