@@ -200,11 +200,6 @@ class TrackingLoop:
         return self.phase in (Phase.ACQUIRING, Phase.TRACKING, Phase.ENDING)
 
     @property
-    def t_start_s(self) -> float:
-        """When R started moving (the first pose's arrival); the arming time before that."""
-        return self._t0
-
-    @property
     def command(self) -> Twist:
         """The latest outer-loop command (v_p, ω_p); zero when stopped."""
         return self._outer.command
