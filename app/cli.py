@@ -8,6 +8,7 @@ import argparse
 import importlib
 import importlib.metadata
 import sys
+from typing import NoReturn
 
 from wmrtrack.app.errors import UserError
 
@@ -35,7 +36,7 @@ def version() -> str:
 class OneLineParser(argparse.ArgumentParser):
     """Usage errors on one line, like every other error of the command (exit 2)."""
 
-    def error(self, message: str):  # type: ignore[override]
+    def error(self, message: str) -> NoReturn:
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
