@@ -57,7 +57,13 @@ class OdometryBuffer:
                 f"pose captured at {t_capture_s:.4f} s is older than the wheel record "
                 f"(from {self._samples[0].t_s:.4f} s, {self.horizon_s:g} s kept)"
             )
-        return propagate(pose, t_capture_s, t_now_s, list(self._samples), self.max_gap_s)
+        # only the reports from the capture on matter: walk back from the newest (a pose is
+        # a few dozen reports old) instead of handing over the whole horizon every tick
+        start = len(self._samples) - 1
+        while start > 0 and self._samples[start].t_s > t_capture_s:
+            start -= 1
+        tail = [self._samples[i] for i in range(start, len(self._samples))]
+        return propagate(pose, t_capture_s, t_now_s, tail, self.max_gap_s)
 
     def clear(self) -> None:
         self._samples.clear()
