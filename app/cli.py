@@ -7,8 +7,11 @@ from __future__ import annotations
 import argparse
 import importlib
 import importlib.metadata
+import signal
 import sys
-from typing import NoReturn
+import threading
+from types import FrameType
+from typing import Any, NoReturn
 
 from wmrtrack.app.errors import UserError
 
@@ -61,6 +64,7 @@ def main(argv: list[str] | None = None) -> int:
         # a usage error (2, already printed on one line) or --help/--version (0): returned
         # like every other exit code, so in-process callers see it the same way
         return exc.code if isinstance(exc.code, int) else 2
+    old_term = _terminate_like_ctrl_c()
     try:
         return int(args.func(args) or 0)
     except UserError as exc:
@@ -69,6 +73,30 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"wmrtrack {args.command}: interrupted", file=sys.stderr)
         return 130
+    except Terminated:
+        print(f"wmrtrack {args.command}: terminated", file=sys.stderr)
+        return 143
+    finally:
+        if old_term is not None:
+            signal.signal(signal.SIGTERM, old_term)
+
+
+class Terminated(BaseException):
+    """SIGTERM outside a live run: unwind (closing files, removing a half-written output
+    folder) like Ctrl-C does, instead of dying where the process stands."""
+
+
+def _raise_terminated(signum: int, frame: FrameType | None) -> None:
+    raise Terminated()
+
+
+def _terminate_like_ctrl_c() -> Any:
+    """Install the SIGTERM handler (main thread only); returns the one it replaced. A live
+    run installs its own for the time it drives (app/live.py): there a signal must never
+    raise into a serial write."""
+    if threading.current_thread() is not threading.main_thread():
+        return None
+    return signal.signal(signal.SIGTERM, _raise_terminated)
 
 
 if __name__ == "__main__":

@@ -473,3 +473,34 @@ def test_run_record_into_a_non_empty_folder_is_refused_before_the_board(tmp_path
     argv = ["run", "--camera", "synthetic", "--port", "/dev/nonexistent", "--record", str(rec)]
     refused(capsys, [*argv, "--out", str(tmp_path / "o")], 2, "is not empty")
     assert snapshot(tmp_path) == before
+
+
+def test_sigterm_during_a_sim_leaves_no_temporary_folder(tmp_path) -> None:
+    """SIGTERM unwinds like Ctrl-C: the half-written output folder is removed, the earlier
+    output stays whole, exit 143 with one line."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "out"
+    base = [sys.executable, "-m", "wmrtrack.app.cli", "sim", "--camera", "none", "--quiet"]
+    first = subprocess.run(
+        [*base, "--seconds", "0.5", "--no-plots", "--out", str(out)], timeout=120
+    )
+    assert first.returncode == 0
+    before = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
+    proc = subprocess.Popen(
+        [*base, "--seconds", "600", "--out", str(out)], stderr=subprocess.PIPE, text=True
+    )
+    deadline = time.monotonic() + 60
+    while not list(tmp_path.glob(".out.wmrtrack-tmp-*")) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert list(tmp_path.glob(".out.wmrtrack-tmp-*")), "the run never started writing"
+    time.sleep(0.5)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 143, err
+    assert err.strip().splitlines() == ["wmrtrack sim: terminated"]
+    assert not list(tmp_path.glob(".out.wmrtrack-*"))
+    assert {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()} == before
