@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import importlib.metadata
 import signal
 import sys
 import threading
@@ -14,6 +13,7 @@ from types import FrameType
 from typing import Any, NoReturn
 
 from wmrtrack.app.errors import UserError
+from wmrtrack.app.version import program_version
 
 # sub-command modules, in the order `wmrtrack --help` lists them
 COMMAND_MODULES = (
@@ -26,14 +26,6 @@ COMMAND_MODULES = (
     "link_check",
     "config",
 )
-
-
-def version() -> str:
-    """The installed distribution's version (pyproject.toml's, through the package metadata)."""
-    try:
-        return importlib.metadata.version("wmrtrack")
-    except importlib.metadata.PackageNotFoundError:
-        return "unknown (not installed)"
 
 
 class OneLineParser(argparse.ArgumentParser):
@@ -49,7 +41,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="wmrtrack",
         description="Camera-in-the-loop path tracking for a two-wheeled mobile robot.",
     )
-    parser.add_argument("--version", action="version", version=f"wmrtrack {version()}")
+    parser.add_argument("--version", action="version", version=f"wmrtrack {program_version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name in COMMAND_MODULES:
         importlib.import_module(f"wmrtrack.app.commands.{name}").register(sub)

@@ -301,21 +301,9 @@ class TrackingLoop:
         if not self.running:
             return
         s = self.cfg.safety
-        stall_s = s.camera_stall_periods / self.cfg.rates.camera_hz
-        if self.phase is Phase.ACQUIRING:
-            # the first frame needs its latency to arrive; then the usual limits apply
-            waited = t_s - self._t_start - self.latency_s
-            if self._last_frame_t == self._t_start and waited > stall_s:
-                self.stop("camera_stalled", "no frame since arming")
-            elif waited > s.marker_timeout_s:
-                self.stop("marker_lost", "no pose since arming")
-            elif t_s - self._last_tel_t > s.telemetry_stale_s:
-                self.stop("telemetry_stale", "no telemetry the loop could believe since arming")
-            return
-        if t_s - self._last_pose_arrival_t > s.marker_timeout_s:
-            self.stop("marker_lost")
-        elif t_s - self._last_frame_t > stall_s:
-            self.stop("camera_stalled")
+        camera = self._camera_problem(t_s)
+        if camera is not None:
+            self.stop(*camera)
         elif t_s - self._last_tel_t > s.telemetry_stale_s:
             heard = self._board_t_s is not None
             self.stop(
@@ -338,6 +326,24 @@ class TrackingLoop:
             )
             if still or t_s - self._end_t >= s.settle_at_end_s:
                 self.stop("path_end")
+
+    def _camera_problem(self, t_s: float) -> tuple[str, str] | None:
+        """A stalled camera or a lost marker, as (reason, detail); None when all is well."""
+        s = self.cfg.safety
+        stall_s = s.camera_stall_periods / self.cfg.rates.camera_hz
+        if self.phase is Phase.ACQUIRING:
+            # the first frame needs its latency to arrive; then the usual limits apply
+            waited = t_s - self._t_start - self.latency_s
+            if self._last_frame_t == self._t_start and waited > stall_s:
+                return "camera_stalled", "no frame since arming"
+            if waited > s.marker_timeout_s:
+                return "marker_lost", "no pose since arming"
+            return None
+        if t_s - self._last_pose_arrival_t > s.marker_timeout_s:
+            return "marker_lost", ""
+        if t_s - self._last_frame_t > stall_s:
+            return "camera_stalled", ""
+        return None
 
     # --- log -----------------------------------------------------------------------------
     def _log(self, t_s: float, u: Twist, tau: Torques, tel: Telemetry | None) -> None:

@@ -27,7 +27,6 @@ the run can be repeated:
 from __future__ import annotations
 
 import contextlib
-import importlib.metadata
 import json
 import os
 import shutil
@@ -38,6 +37,7 @@ from pathlib import Path
 from types import TracebackType
 
 from wmrtrack.app.errors import UserError
+from wmrtrack.app.version import program_version
 
 MARKER_FILE = ".wmrtrack-output"
 PROGRAM = "wmrtrack"
@@ -45,13 +45,6 @@ _SHOWN_NAMES = 3  # foreign names listed in a refusal
 
 # an input of the command that an output must keep clear of: (path or None, what it is)
 Input = tuple[Path | str | None, str]
-
-
-def _version() -> str:
-    try:
-        return importlib.metadata.version("wmrtrack")
-    except importlib.metadata.PackageNotFoundError:
-        return "unknown"
 
 
 def _umask() -> int:
@@ -214,7 +207,7 @@ class OutputFolder:
         marker = {
             "program": PROGRAM,
             "command": self.command,
-            "version": _version(),
+            "version": program_version(),
             "complete": ended is None,
             "ended": ended,
             "files": files,

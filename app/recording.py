@@ -45,7 +45,6 @@ import sys
 import threading
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
-from importlib import metadata
 from pathlib import Path
 from typing import Any, Literal
 
@@ -53,6 +52,7 @@ import cv2
 import numpy as np
 
 from wmrtrack.app.config import short_repr
+from wmrtrack.app.version import program_version
 from wmrtrack.control.types import Pose
 from wmrtrack.drivers.interfaces import Frame
 
@@ -97,15 +97,11 @@ class FrameTimes:
 
 def versions() -> dict[str, str]:
     """Versions of what produced a recording."""
-    try:
-        own = metadata.version("wmrtrack")
-    except metadata.PackageNotFoundError:
-        own = "unknown"
     return {
         "python": platform.python_version(),
         "numpy": np.__version__,
         "cv2": cv2.__version__,
-        "wmrtrack": own,
+        "wmrtrack": program_version(),
         "platform": platform.platform(),
         "executable": sys.executable,
     }
