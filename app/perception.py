@@ -19,6 +19,7 @@ from wmrtrack.drivers.interfaces import Frame
 from wmrtrack.vision.marker import (
     FLAG_DUPLICATE_ID,
     FLAG_HEADING_JUMP,
+    FLAG_HIGH_RESIDUAL,
     FLAG_POSITION_JUMP,
     FLAG_TIME_NOT_INCREASING,
     MarkerDetection,
@@ -27,9 +28,19 @@ from wmrtrack.vision.marker import (
 )
 from wmrtrack.vision.path_line import PathLine, detect_path, robot_exclusion_px
 
-# a detection carrying one of these is logged but never steers the robot
+# a detection carrying one of these is logged but never steers the robot. High residual:
+# corners that do not make the marker's square on the floor (a clean detection fits to
+# < 0.1 mm, the limit is 3 mm) come with a heading that can be degrees off, and eq. 23
+# turns that straight into ω; one frame without a pose costs the loop nothing (odometry
+# carries the last one), one wrong pose costs millimetres of e2.
 REJECT_FLAGS = frozenset(
-    {FLAG_POSITION_JUMP, FLAG_HEADING_JUMP, FLAG_TIME_NOT_INCREASING, FLAG_DUPLICATE_ID}
+    {
+        FLAG_POSITION_JUMP,
+        FLAG_HEADING_JUMP,
+        FLAG_TIME_NOT_INCREASING,
+        FLAG_DUPLICATE_ID,
+        FLAG_HIGH_RESIDUAL,
+    }
 )
 ROBOT_RADIUS_M = 0.17  # [m] hides the body (and its shadow) from the tape search
 # Heading and curvature of a measured line: with σ = 20 mm the sub-millimetre ripple of the
