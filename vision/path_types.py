@@ -1,0 +1,49 @@
+"""The values path detection works with and returns, shared by its stages."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+class PathDetectionError(ValueError):
+    """The tape is not one clean open path (none found, branching, crossing, closed, broken)."""
+
+
+@dataclass(frozen=True)
+class PathSettings:
+    """How the centreline is extracted and output.
+
+    ``step_m`` output spacing; ``smooth_m`` Gaussian smoothing along the path; ``max_gap_m``
+    the longest hidden stretch bridged; ``min_fragment_m`` shorter isolated pieces are dirt,
+    not tape; ``topology_scale`` the image scale the skeleton is computed at (the centre is
+    always measured at full resolution).
+    """
+
+    step_m: float = 0.005
+    smooth_m: float = 0.004
+    max_gap_m: float = 0.5
+    min_fragment_m: float = 0.04
+    max_turn_into_gap_deg: float = 60.0
+    topology_scale: float = 0.5
+
+    def __post_init__(self) -> None:
+        for name in ("step_m", "max_gap_m", "min_fragment_m", "topology_scale"):
+            if not getattr(self, name) > 0.0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
+
+
+@dataclass(frozen=True)
+class PathLine:
+    """The detected centreline.
+
+    ``points_m`` (N, 2) floor metres, ordered from the end nearest the robot, ``step_m``
+    apart; ``gaps_m`` arc-length intervals (start, end) bridged without seeing tape;
+    ``width_m`` the median measured tape width.
+    """
+
+    points_m: np.ndarray
+    length_m: float
+    gaps_m: tuple[tuple[float, float], ...]
+    width_m: float
