@@ -186,22 +186,58 @@ def _line(a, b):
     return lambda im: cv2.line(im, a, b, (60, 60, 60), 10)
 
 
+def _y_stroke(im: np.ndarray) -> None:
+    for a, b in (((300, 360), (640, 360)), ((640, 360), (940, 200)), ((640, 360), (940, 520))):
+        cv2.line(im, a, b, (60, 60, 60), 10)
+
+
 @pytest.mark.parametrize(
     ("strokes", "message", "where_px"),
     [
-        ([_line((300, 200), (900, 500)), _line((300, 500), (900, 200))], "crosses", (600, 350)),
-        ([_line((300, 360), (900, 360)), _line((600, 360), (600, 600))], "branches", (600, 360)),
+        ([_y_stroke], "branches", (640, 360)),
         ([lambda im: cv2.circle(im, (640, 360), 200, (60, 60, 60), 10)], "closed loop", None),
     ],
-    ids=["crossing", "branch", "loop"],
+    ids=["Y", "loop"],
 )
 def test_path_topology_is_an_error_not_a_guess(strokes, message, where_px) -> None:
     camera = make_camera("1.5m-down")
     with pytest.raises(PathDetectionError, match=message) as err:
         detect_path(_tape_image(strokes), camera)
-    if where_px is not None:  # the junction is reported where it is, in full-frame pixels
-        got = [float(v) for v in re.findall(r"\((\d+), (\d+)\)", str(err.value))[0]]
-        assert math.dist(got, where_px) < 15.0, str(err.value)
+    if where_px is not None:  # the branch is reported where it is, in full-frame pixels
+        got = [float(v) for v in re.findall(r"pixel \((\d+), (\d+)\)", str(err.value))[0]]
+        assert math.dist(got, where_px) < 40.0, str(err.value)
+        assert len(err.value.pieces_m) >= 3  # what was seen, for the overlay
+
+
+def _px_distance_to_segment(px: np.ndarray, a, b) -> np.ndarray:
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    t = np.clip((px - a) @ (b - a) / ((b - a) @ (b - a)), 0.0, 1.0)
+    return np.linalg.norm(px - (a + t[:, None] * (b - a)), axis=1)
+
+
+@pytest.mark.parametrize(
+    ("straight", "across"),
+    [
+        (((300, 200), (900, 500)), ((300, 500), (900, 200))),  # an X of equal tapes
+        (((300, 360), (900, 360)), ((600, 360), (600, 600))),  # a T: a stub on the tape
+    ],
+    ids=["crossing", "T"],
+)
+def test_a_crossing_is_passed_straight_through(straight, across) -> None:
+    """The strand that keeps the tangent continues; the other is seen, reported, ignored."""
+    camera = make_camera("1.5m-down")
+    image = _tape_image([_line(*straight), _line(*across)])
+    line = detect_path(image, camera, start_near_xy_m=None)
+    px = camera.project(np.column_stack([line.points_m, np.zeros(len(line.points_m))]))
+    on_straight = _px_distance_to_segment(px, *straight)
+    assert np.percentile(on_straight, 95) < 2.0 and on_straight.max() < 6.0
+    ends = px[[0, -1]]
+    assert min(math.dist(ends[0], straight[0]), math.dist(ends[1], straight[0])) < 10.0
+    assert min(math.dist(ends[0], straight[1]), math.dist(ends[1], straight[1])) < 10.0
+    assert len(line.others_m) >= 1
+    for other in line.others_m:
+        opx = camera.project(np.column_stack([other, np.zeros(len(other))]))
+        assert np.median(_px_distance_to_segment(opx, *across)) < 3.0
 
 
 @pytest.mark.parametrize(

@@ -13,6 +13,7 @@ centreline pieces (floor metres) and their widths.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -204,22 +205,49 @@ def smooth(points: np.ndarray, sigma_samples: float) -> np.ndarray:
     return out
 
 
+@dataclass(frozen=True)
+class Piece:
+    """A measured stretch of centreline: points (n, 2) [m] every ``step_m``, and the median
+    tape width measured across it [m]."""
+
+    points: np.ndarray
+    width_m: float
+
+
+_JUNCTION_TRIM_WIDTHS = 1.5  # a profile this near a junction also sees the other strand
+
+
 def measure_chain(
-    sampler: Sampler, floor: np.ndarray, tape: TapeSpec, settings: PathSettings
-) -> tuple[list[np.ndarray], list[float]]:
+    sampler: Sampler,
+    floor: np.ndarray,
+    tape: TapeSpec,
+    settings: PathSettings,
+    at_junction: tuple[bool, bool] = (False, False),
+) -> list[Piece]:
     """Floor centreline pieces of one skeleton chain, its pixels on the floor (n, 2) [m]
-    (split where the tape is not seen)."""
+    (split where the tape is not seen).
+
+    An end that met a junction is cut back by 1.5 tape widths first: the profiles there
+    also cross the other strand and pull the centre towards it; the assembly bridges the
+    crossing instead.
+    """
     floor = floor[np.all(np.isfinite(floor), axis=1)]
     if len(floor) < 2:
-        return [], []
+        return []
+    trim = _JUNCTION_TRIM_WIDTHS * tape.width_m
+    if at_junction[1]:
+        floor = cut_back(floor, trim)
+    if at_junction[0]:
+        floor = cut_back(floor[::-1], trim)[::-1]
+    if len(floor) < 2:
+        return []
     pts = resample(floor, settings.step_m)
     if len(pts) < 3:
-        return [], []
+        return []
     pts = smooth(pts, 2.0)
     floor_level = 0.15 * tape.contrast
     centres, width, valid = _centre_profile(sampler, pts, tape.width_m, floor_level)
     pts = np.where(valid[:, None], centres, pts)
-    widths = list(width[valid])
     pieces = []
     run_start = None
     for i, ok in enumerate([*valid, False]):
@@ -227,9 +255,9 @@ def measure_chain(
             run_start = i
         elif not ok and run_start is not None:
             if i - run_start >= 2:
-                pieces.append(pts[run_start:i])
+                pieces.append(Piece(pts[run_start:i], float(np.median(width[run_start:i]))))
             run_start = None
-    return pieces, widths
+    return pieces
 
 
 def fit_end(
@@ -248,7 +276,7 @@ def fit_end(
     measured (the tape runs out of view or under the robot) the path is left as it is.
     """
     p = path[::-1] if at_start else path  # the end in question last
-    trimmed = _cut_back(p, _END_TRIM_WIDTHS * width_m)
+    trimmed = cut_back(p, _END_TRIM_WIDTHS * width_m)
     s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(trimmed, axis=0), axis=1))])
     q = trimmed[s >= s[-1] - _END_FIT_WIDTHS * width_m]
     if len(q) < 4:
@@ -286,7 +314,7 @@ def fit_end(
     return out[::-1] if at_start else out
 
 
-def _cut_back(p: np.ndarray, cut_m: float) -> np.ndarray:
+def cut_back(p: np.ndarray, cut_m: float) -> np.ndarray:
     """The polyline ``p`` shortened by ``cut_m`` of arc length at its last end."""
     s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))])
     keep_m = s[-1] - cut_m

@@ -1,18 +1,22 @@
 """Stage 4 of path detection: measured pieces joined into the one path.
 
-Chains are joined end to end, shortest plausible gap first (a gap is where the robot's body
-or a missing piece hides the tape), each gap bridged by a cubic Hermite curve matching both
-tangents.
+One path is chosen, not one path or nothing: it grows from the piece where the robot stands
+into continuations of the tape's width and direction (a gap is where the robot's body, a
+worn stretch or a crossing hides the tape), each gap bridged by a cubic Hermite curve
+matching both tangents. What it does not reach — a distractor strip, a cable, the other
+strand of a crossing — is reported, not joined.
 
-In: centreline pieces (floor metres). Out: one ordered polyline and its bridged gaps.
+In: measured centreline pieces (floor metres). Out: :class:`Assembly`.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
+from wmrtrack.vision.centreline import Piece
 from wmrtrack.vision.path_types import PathDetectionError, PathSettings
 
 
@@ -39,58 +43,173 @@ def end_tangent(points: np.ndarray, at_start: bool, span_m: float = 0.02) -> np.
     return d / max(float(np.linalg.norm(d)), 1e-12)
 
 
-def assemble(
-    pieces: list[np.ndarray], settings: PathSettings
-) -> tuple[np.ndarray, list[tuple[int, int]]]:
-    """Join pieces into one ordered polyline, shortest plausible gap first."""
+@dataclass(frozen=True)
+class Assembly:
+    """The chosen path (ordered as grown, not yet from the start), the (start, end) points
+    of its bridged gaps, and the pieces left out of it."""
+
+    points: np.ndarray
+    gaps: tuple[tuple[np.ndarray, np.ndarray], ...]
+    others: tuple[Piece, ...]
+
+
+# a piece is the same tape if its measured width is within this factor of the tape's
+WIDTH_RATIO_MAX = 1.8
+# two continuations whose costs are within this factor of each other are a real branch
+AMBIGUOUS_COST_RATIO = 1.5
+# a bridged gap may not imply an arc tighter than this many tape widths
+MIN_RADIUS_WIDTHS = 5.0
+_TURN_WEIGHT = 2.0  # cost of a continuation per (1 − cos) of each turn, in gap lengths
+
+
+def same_tape(width_m: float, tape_width_m: float) -> bool:
+    """Whether a piece measured ``width_m`` wide can be the tape (a cable, a seam or a
+    wider strip cannot)."""
+    r = width_m / tape_width_m
+    return math.isfinite(r) and 1.0 / WIDTH_RATIO_MAX <= r <= WIDTH_RATIO_MAX
+
+
+@dataclass(frozen=True)
+class _Candidate:
+    cost: float
+    piece: int
+    at_start: bool  # the piece is entered at its first point (else its last)
+    where: np.ndarray  # the gap's start
+
+
+def _continuations(
+    end: np.ndarray,
+    out_dir: np.ndarray,
+    pieces: list[Piece],
+    free: set[int],
+    settings: PathSettings,
+    min_radius_m: float,
+) -> list[_Candidate]:
+    """Unused pieces the path can continue into from ``end`` heading ``out_dir``, cheapest
+    first.
+
+    A continuation turns by at most ``max_turn_into_gap_deg`` into the gap and out of it,
+    and the arc it implies (the chord and the total turn) is no tighter than
+    ``min_radius_m``: at a crossing the strand at right angles is 45° either side of the
+    gap, and only the radius, a few centimetres, says it is not the tape's way on.
+    """
     cos_max = math.cos(math.radians(settings.max_turn_into_gap_deg))
-    paths = [p.copy() for p in pieces]
-    gaps: list[list[tuple[np.ndarray, np.ndarray]]] = [[] for _ in paths]
-    while len(paths) > 1:
-        best = None
-        for i in range(len(paths)):
-            for j in range(len(paths)):
-                if i == j:
+    found = []
+    for j in free:
+        pts = pieces[j].points
+        for at_start in (True, False):
+            b = pts[0] if at_start else pts[-1]
+            into = -end_tangent(pts, at_start)  # direction of travel into the piece
+            d = b - end
+            dist = float(np.linalg.norm(d))
+            if dist > settings.max_gap_m:
+                continue
+            turn = float(np.clip(out_dir @ into, -1.0, 1.0))
+            cost_turn = 1.0 - turn
+            if dist > 2 * settings.step_m:
+                u = d / dist
+                c1, c2 = float(out_dir @ u), float(into @ u)
+                if c1 < cos_max or c2 < cos_max:
                     continue
-                for ei in (True, False):  # join path i's end (ei: its start) ...
-                    for sj in (True, False):  # ... to path j's start (sj) or end
-                        a = paths[i][0] if ei else paths[i][-1]
-                        b = paths[j][0] if sj else paths[j][-1]
-                        d = b - a
-                        dist = float(np.linalg.norm(d))
-                        if dist > settings.max_gap_m:
-                            continue
-                        ta = end_tangent(paths[i], ei)
-                        tb = -end_tangent(paths[j], sj)  # direction of travel into j
-                        if dist > 2 * settings.step_m:
-                            u = d / dist
-                            if float(ta @ u) < cos_max or float(tb @ u) < cos_max:
-                                continue
-                        elif float(ta @ tb) < cos_max:
-                            continue
-                        if best is None or dist < best[0]:
-                            best = (dist, i, j, ei, sj)
-        if best is None:
-            raise PathDetectionError(
-                f"the tape is in {len(paths)} pieces that do not join into one path "
-                f"(gaps longer than {settings.max_gap_m} m or at a sharp angle)"
+                half_turn = 0.5 * math.acos(turn)
+                if half_turn > 1e-9 and dist / (2.0 * math.sin(half_turn)) < min_radius_m:
+                    continue
+                cost_turn += (1.0 - c1) + (1.0 - c2)
+            elif turn < cos_max:
+                continue
+            cost = max(dist, settings.step_m) * (1.0 + _TURN_WEIGHT * cost_turn)
+            found.append(_Candidate(cost, j, at_start, end))
+    return sorted(found, key=lambda c: c.cost)
+
+
+def _seed(pieces: list[Piece], start_xy: np.ndarray | None) -> int:
+    """The piece the path grows from: the one nearest the start point (where the robot
+    stands), else the longest."""
+    if start_xy is None:
+        return int(np.argmax([_length(p.points) for p in pieces]))
+    return int(np.argmin([np.min(np.linalg.norm(p.points - start_xy, axis=1)) for p in pieces]))
+
+
+def _length(points: np.ndarray) -> float:
+    return float(np.sum(np.linalg.norm(np.diff(points, axis=0), axis=1)))
+
+
+def choose_path(
+    pieces: list[Piece],
+    settings: PathSettings,
+    tape_width_m: float,
+    start_xy: np.ndarray | None = None,
+) -> Assembly:
+    """The one path among the measured pieces.
+
+    It grows from the piece nearest ``start_xy`` (else the longest) at both ends, each time
+    into the cheapest continuation of the tape's width — short gaps that keep the direction
+    — and bridges the gap with a cubic Hermite curve. Pieces of another width (a cable, a
+    seam) are never continued into; pieces nothing leads to are left out and returned as
+    ``others``. Where two continuations cost about the same, the tape really branches (a Y
+    of two tapes): that is an error naming the place.
+
+    Raises
+    ------
+    PathDetectionError
+        No piece of the tape's width, or an ambiguous branch.
+    """
+    usable = [i for i, p in enumerate(pieces) if same_tape(p.width_m, tape_width_m)]
+    if not usable:
+        widths = ", ".join(f"{p.width_m * 1e3:.0f}" for p in pieces)
+        raise PathDetectionError(
+            f"no piece of tape {tape_width_m * 1e3:.0f} mm wide "
+            f"(pieces {widths} mm wide): check [tape] width_m"
+        )
+    seed = _seed([pieces[i] for i in usable], start_xy)
+    seed = usable[seed]
+    free = set(usable) - {seed}
+    min_radius = MIN_RADIUS_WIDTHS * tape_width_m
+    path = pieces[seed].points.copy()
+    gaps: list[tuple[np.ndarray, np.ndarray]] = []
+    for grow_start in (False, True):  # grow the end, then the start
+        while free:
+            p = path[::-1] if grow_start else path  # the growing end last
+            end, out_dir = p[-1], end_tangent(p, at_start=False)
+            cands = _continuations(end, out_dir, pieces, free, settings, min_radius)
+            if not cands:
+                break
+            best = cands[0]
+            rival = next((c for c in cands[1:] if c.piece != best.piece), None)
+            if rival is not None and rival.cost < AMBIGUOUS_COST_RATIO * best.cost:
+                raise AmbiguousPathError(end, [pieces[best.piece], pieces[rival.piece]])
+            nxt = pieces[best.piece].points
+            nxt = nxt if best.at_start else nxt[::-1]
+            bridge = hermite(
+                end, out_dir, nxt[0], -end_tangent(nxt, at_start=True), settings.step_m
             )
-        _, i, j, ei, sj = best
-        first = paths[i][::-1] if ei else paths[i]  # ends where the gap starts
-        second = paths[j] if sj else paths[j][::-1]  # starts where the gap ends
-        ta = end_tangent(first, at_start=False)
-        tb = -end_tangent(second, at_start=True)
-        bridge = hermite(first[-1], ta, second[0], tb, settings.step_m)
-        merged = np.vstack([first, bridge, second])
-        gap_marks = [(first[-1], second[0]), *gaps[i], *gaps[j]]
-        for k in sorted((i, j), reverse=True):
-            del paths[k]
-            del gaps[k]
-        paths.append(merged)
-        gaps.append(gap_marks)
-    # each gap is a (start, end) pair of arc lengths; tuple() of it cannot tell a type
-    # checker that it has two elements, hence the ignore
-    return paths[0], [tuple(g) for g in gaps[0]]  # type: ignore[misc]
+            p = np.vstack([p, bridge, nxt])
+            gaps.append((end, nxt[0]))
+            free.discard(best.piece)
+            path = p[::-1] if grow_start else p
+    used = set(usable) - free
+    others = tuple(p for i, p in enumerate(pieces) if i not in used)
+    return Assembly(path, tuple(gaps), others)
+
+
+class AmbiguousPathError(PathDetectionError):
+    """The tape branches: two continuations of the same width from one place."""
+
+    def __init__(
+        self,
+        where_m: np.ndarray,
+        branches: list[Piece],
+        where_px: tuple[float, float] | None = None,
+    ) -> None:
+        self.where_m = np.asarray(where_m, dtype=np.float64)
+        self.branches = branches
+        at = f"({self.where_m[0]:.3f}, {self.where_m[1]:.3f}) m on the floor"
+        if where_px is not None:
+            at += f", pixel ({where_px[0]:.0f}, {where_px[1]:.0f})"
+        super().__init__(
+            f"the tape branches near {at}: two continuations of the tape's width, neither "
+            "clearly straight on; an open path without branches is needed"
+        )
 
 
 def gap_intervals(

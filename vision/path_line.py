@@ -23,21 +23,29 @@ import cv2
 import numpy as np
 
 from wmrtrack.calibration.camera import CameraModel
-from wmrtrack.vision.centreline import Sampler, fit_end, measure_chain, resample, smooth, tape_level
-from wmrtrack.vision.path_assembly import assemble, gap_intervals
-from wmrtrack.vision.path_topology import skeleton_chains
+from wmrtrack.vision.centreline import (
+    Piece,
+    Sampler,
+    fit_end,
+    measure_chain,
+    resample,
+    smooth,
+    tape_level,
+)
+from wmrtrack.vision.path_assembly import AmbiguousPathError, choose_path, gap_intervals
+from wmrtrack.vision.path_topology import Chains, skeleton_chains
 from wmrtrack.vision.path_types import PathDetectionError, PathLine, PathSettings
 from wmrtrack.vision.tape_mask import (
     MIN_TAPE_STEP_GREY,
     TapeSpec,
     make_planes,
-    step_grey,
-    strength,
+    tape_mask,
     tape_strength,
 )
 
 __all__ = [
     "MIN_TAPE_STEP_GREY",
+    "AmbiguousPathError",
     "PathDetectionError",
     "PathLine",
     "PathSettings",
@@ -126,52 +134,85 @@ def detect_path(
         cv2.fillPoly(usable, [np.round(poly).astype(np.int32).reshape(-1, 1, 2)], 0)
     # the mask only feeds the topology, so it is made at the topology's resolution
     scale = settings.topology_scale
-    size_small = (max(1, round(w * scale)), max(1, round(h * scale)))
-    halved = planes.half is not None and size_small == planes.half.shape[::-1]
-    if halved:
-        sig_small = planes.half
-        use_small = usable[::2, ::2]  # what INTER_NEAREST picks at exactly half size
-    else:
-        sig_small = cv2.resize(planes.signal, size_small, interpolation=cv2.INTER_AREA)
-        use_small = cv2.resize(usable, size_small, interpolation=cv2.INTER_NEAREST)
-    bg_small = cv2.resize(planes.background, size_small, interpolation=cv2.INTER_LINEAR)
-    strength_small = strength(sig_small, bg_small, planes.dark)
-    # relative contrast alone sees tape in sensor noise on a very dark floor: a tape pixel
-    # must also stand out by a few noise levels in absolute terms
-    visible = step_grey(sig_small, bg_small, planes.dark) >= MIN_TAPE_STEP_GREY
-    mask = ((strength_small >= tape.contrast) & visible & (use_small > 0)).astype(np.uint8)
+    mask = tape_mask(planes, usable, tape, scale, tape_px)
     if cv2.countNonZero(mask) == 0:
-        raise PathDetectionError("no tape found in the image")
+        raise PathDetectionError(
+            f"no tape found in the image (nothing {tape.contrast:.0%} "
+            f"{_looks(tape)} than the floor around it)"
+        )
     spur_px = max(6.0, 3.0 * tape_px * scale)
-    chains_px = skeleton_chains(mask, scale, spur_px)
+    chains = skeleton_chains(mask, scale, spur_px)
     sampler = Sampler(camera, planes, usable if exclude_px else None)
-    pieces: list[np.ndarray] = []
-    widths: list[float] = []
-    # one pixel-to-floor solve for all chains: its Newton iteration costs per call, and
-    # each point's result does not depend on the others in the batch
-    floor_all = camera.intersect_plane(np.vstack(chains_px), 0.0)[:, :2]
-    splits = np.cumsum([len(pix) for pix in chains_px])[:-1]
-    for floor in np.split(floor_all, splits):
-        got, wds = measure_chain(sampler, floor, tape, settings)
-        pieces.extend(got)
-        widths.extend(wds)
-    lengths = [float(np.sum(np.linalg.norm(np.diff(p, axis=0), axis=1))) for p in pieces]
-    pieces = [p for p, ln in zip(pieces, lengths, strict=True) if ln >= settings.min_fragment_m]
+    pieces: list[Piece] = []
+    if chains.open:
+        # one pixel-to-floor solve for all chains: its Newton iteration costs per call, and
+        # each point's result does not depend on the others in the batch
+        floor_all = camera.intersect_plane(np.vstack([c.pixels for c in chains.open]), 0.0)
+        splits = np.cumsum([len(c.pixels) for c in chains.open])[:-1]
+        for chain, floor in zip(chains.open, np.split(floor_all[:, :2], splits), strict=True):
+            pieces.extend(measure_chain(sampler, floor, tape, settings, chain.at_junction))
+    pieces = [p for p in pieces if _length(p.points) >= settings.min_fragment_m]
+    _refuse_a_loop(chains, camera)
     if not pieces:
-        raise PathDetectionError("no piece of tape long enough to be a path")
-    width_m = float(np.median(widths)) if widths else tape.width_m
-    level = tape_level(sampler, pieces)
-    pieces = [smooth(p, settings.smooth_m / settings.step_m) for p in pieces]
-    path, gap_ends = assemble(pieces, settings)
+        raise PathDetectionError(
+            f"no piece of tape long enough to be a path (at least {settings.min_fragment_m} m)"
+        )
+    level = tape_level(sampler, [p.points for p in pieces])
+    pieces = [
+        Piece(smooth(p.points, settings.smooth_m / settings.step_m), p.width_m) for p in pieces
+    ]
+    start = None if start_near_xy_m is None else np.asarray(start_near_xy_m, dtype=np.float64)
+    try:
+        chosen = choose_path(pieces, settings, tape.width_m, start)
+    except AmbiguousPathError as exc:
+        px = camera.project(np.array([[exc.where_m[0], exc.where_m[1], 0.0]]))[0]
+        err = AmbiguousPathError(exc.where_m, exc.branches, (float(px[0]), float(px[1])))
+        err.pieces_m = tuple(p.points for p in pieces)  # what was seen, for an overlay
+        raise err from None
+    except PathDetectionError as exc:
+        exc.pieces_m = tuple(p.points for p in pieces)
+        raise
+    path = chosen.points
     for at_start in (True, False):
         path = fit_end(path, at_start, sampler, tape.width_m, level)
-    if start_near_xy_m is not None:
-        ref = np.asarray(start_near_xy_m, dtype=np.float64)
-    else:
-        ref = np.zeros(2)
+    ref = start if start is not None else np.zeros(2)
     if np.linalg.norm(path[-1] - ref) < np.linalg.norm(path[0] - ref):
         path = path[::-1]
     out = resample(path, settings.step_m)
     length = float(np.sum(np.linalg.norm(np.diff(out, axis=0), axis=1)))
     out.setflags(write=False)
-    return PathLine(out, length, gap_intervals(out, gap_ends), width_m)
+    left_out = {id(p) for p in chosen.others}
+    widths = [p.width_m for p in pieces if id(p) not in left_out]
+    others = tuple(p.points for p in chosen.others)
+    return PathLine(
+        out,
+        length,
+        gap_intervals(out, list(chosen.gaps)),
+        float(np.median(widths)) if widths else tape.width_m,
+        others,
+        tape,
+    )
+
+
+def _looks(tape: TapeSpec) -> str:
+    if tape.color_bgr is not None:
+        return f"closer to the tape colour {tape.color_bgr} (BGR)"
+    return "darker" if tape.polarity == "dark" else "lighter"
+
+
+def _length(points: np.ndarray) -> float:
+    return float(np.sum(np.linalg.norm(np.diff(points, axis=0), axis=1)))
+
+
+def _refuse_a_loop(chains: Chains, camera: CameraModel) -> None:
+    """A closed loop as long as the longest open chain is the tape itself: the reference
+    path is open. A small loop is a ring of dirt or a worn patch, left out."""
+    if not chains.loops:
+        return
+
+    def px_length(p: np.ndarray) -> float:
+        return float(np.sum(np.linalg.norm(np.diff(p, axis=0), axis=1)))
+
+    longest_open = max((px_length(c.pixels) for c in chains.open), default=0.0)
+    if max(px_length(p) for p in chains.loops) >= longest_open:
+        raise PathDetectionError("the tape forms a closed loop; the path must be open")

@@ -6,9 +6,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from wmrtrack.vision.tape_mask import TapeSpec
+
 
 class PathDetectionError(ValueError):
-    """The tape is not one clean open path (none found, branching, crossing, closed, broken)."""
+    """No one open path in the image (no tape, only pieces of another width, a real branch,
+    a closed loop); ``pieces_m`` the floor polylines that were seen, for an overlay."""
+
+    def __init__(self, message: str, pieces_m: tuple[np.ndarray, ...] = ()) -> None:
+        super().__init__(message)
+        self.pieces_m = pieces_m
 
 
 @dataclass(frozen=True)
@@ -40,10 +47,14 @@ class PathLine:
 
     ``points_m`` (N, 2) floor metres, ordered from the end nearest the robot, ``step_m``
     apart; ``gaps_m`` arc-length intervals (start, end) bridged without seeing tape;
-    ``width_m`` the median measured tape width.
+    ``width_m`` the median measured tape width; ``others_m`` the pieces of tape seen but
+    left out of the path (distractors, the other strand of a crossing, a cable), floor
+    polylines; ``tape`` what the tape looked like (with ``polarity = "auto"`` resolved).
     """
 
     points_m: np.ndarray
     length_m: float
     gaps_m: tuple[tuple[float, float], ...]
     width_m: float
+    others_m: tuple[np.ndarray, ...] = ()
+    tape: TapeSpec | None = None

@@ -128,3 +128,64 @@ def _background(g: np.ndarray, tape_px: float, erase_dark: bool, scale: int = 1)
     op = cv2.MORPH_CLOSE if erase_dark else cv2.MORPH_OPEN
     small = cv2.morphologyEx(small, op, kernel)
     return cv2.blur(small, (k, k))
+
+
+# holes in the mask up to this many tape widths long (at one width wide) are worn tape, not
+# floor between two tapes: a worn patch or a glare streak inside the tape
+_HOLE_WIDTHS = 4.0
+
+
+def tape_mask(
+    planes: Planes,
+    usable: np.ndarray,
+    tape: TapeSpec,
+    scale: float,
+    tape_px: float,
+) -> np.ndarray:
+    """The 0/1 mask of tape pixels at ``scale`` of full resolution (the topology's).
+
+    Worn tape leaves lighter patches inside the tape and ragged edges; a hole in the mask
+    becomes a loop of the skeleton, a loop two junctions. Holes smaller than a few tape
+    widths (by area) are filled, and cracks narrower than half a tape width are closed,
+    both before thinning; neither can join two tapes lying apart.
+    """
+    h, w = planes.signal.shape
+    size_small = (max(1, round(w * scale)), max(1, round(h * scale)))
+    halved = planes.half is not None and size_small == planes.half.shape[::-1]
+    if halved:
+        sig_small = planes.half
+        use_small = usable[::2, ::2]  # what INTER_NEAREST picks at exactly half size
+    else:
+        sig_small = cv2.resize(planes.signal, size_small, interpolation=cv2.INTER_AREA)
+        use_small = cv2.resize(usable, size_small, interpolation=cv2.INTER_NEAREST)
+    bg_small = cv2.resize(planes.background, size_small, interpolation=cv2.INTER_LINEAR)
+    strength_small = strength(sig_small, bg_small, planes.dark)
+    # relative contrast alone sees tape in sensor noise on a very dark floor: a tape pixel
+    # must also stand out by a few noise levels in absolute terms
+    visible = step_grey(sig_small, bg_small, planes.dark) >= MIN_TAPE_STEP_GREY
+    mask = ((strength_small >= tape.contrast) & visible).astype(np.uint8)
+    if cv2.countNonZero(mask) == 0:
+        return mask
+    width_small = tape_px * scale
+    k = int(max(1, round(0.5 * width_small)))
+    if k >= 2:
+        kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
+        mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, kernel)
+    mask = _fill_small_holes(mask, _HOLE_WIDTHS * width_small * width_small)
+    # the excluded region goes last: a hole the robot's mask cuts is not a hole in the tape
+    return mask & (use_small > 0).astype(np.uint8)
+
+
+def _fill_small_holes(mask: np.ndarray, max_area_px: float) -> np.ndarray:
+    contours, hierarchy = cv2.findContours(mask, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
+    if hierarchy is None:
+        return mask
+    holes = [
+        c
+        for c, (_, _, _, parent) in zip(contours, hierarchy[0], strict=True)
+        if parent >= 0 and cv2.contourArea(c) <= max_area_px
+    ]
+    if holes:
+        mask = mask.copy()
+        cv2.drawContours(mask, holes, -1, 1, thickness=cv2.FILLED)
+    return mask
