@@ -175,6 +175,68 @@ def _resample_polyline(xy: np.ndarray, step_m: float) -> np.ndarray:
     return np.column_stack([np.interp(t, s, xy[:, 0]), np.interp(t, s, xy[:, 1])])
 
 
+def strip_coverage(
+    raster: Rasteriser, centreline_m: np.ndarray, width_m: float, shape: tuple[int, int]
+) -> np.ndarray:
+    """Area coverage (h, w) of a tape of ``width_m`` along ``centreline_m`` (N, 2) [m],
+    filled by ``raster`` (see :func:`strip_outlines`)."""
+    return raster.coverage(strip_outlines(raster, centreline_m, width_m), shape)
+
+
+def strip_outlines(
+    raster: Rasteriser, centreline_m: np.ndarray, width_m: float
+) -> list[np.ndarray]:
+    """Pixel outlines of a tape of ``width_m`` along ``centreline_m`` (N, 2) [m]: one quad
+    per short piece of centreline, and round joins.
+
+    The tape ends square, exactly at the centreline's ends: a round join near an end
+    would stick out past it by up to half the tape's width, and the seam overlap there
+    would lengthen it, so both stop short of the ends and the pieces near an end are
+    clipped to the half-plane behind it.
+    """
+    path = _resample_polyline(np.asarray(centreline_m, np.float64), 0.01)
+    # a vertex that falls on the resampling grid up to rounding comes out twice
+    path = path[np.concatenate([[True], (np.diff(path, axis=0) != 0.0).any(axis=1)])]
+    d = np.diff(path, axis=0)
+    seg_len = np.linalg.norm(d, axis=1)
+    tangent = d / seg_len[:, None]
+    seg_n = np.column_stack([-tangent[:, 1], tangent[:, 0]])
+    s = np.concatenate([[0.0], np.cumsum(seg_len)])
+    length = s[-1]
+    half = width_m / 2.0
+    # overlap neighbouring quads by up to 1 mm so the fill's inset leaves no seam between
+    # them, but never past the path's ends
+    ext_back = np.minimum(0.001, s[:-1])
+    ext_fwd = np.minimum(0.001, length - s[1:])
+    a = path[:-1] - tangent * ext_back[:, None]
+    b = path[1:] + tangent * ext_fwd[:, None]
+    pieces: list[tuple[np.ndarray, float]] = []  # (floor polygon (K, 2), arc position)
+    for i in range(len(d)):
+        n = seg_n[i] * half
+        quad = np.array([a[i] - n, b[i] - n, b[i] + n, a[i] + n])
+        pieces.append((quad, 0.5 * (s[i] + s[i + 1])))
+    # round joins close the gaps at bends: a disc at every interior vertex that turns,
+    # except within half a width of an end, where it would round the square end off
+    ang = np.linspace(0.0, 2 * math.pi, 24, endpoint=False)
+    disc = np.column_stack([np.cos(ang), np.sin(ang)]) * half
+    turn = np.abs(tangent[:-1, 0] * tangent[1:, 1] - tangent[:-1, 1] * tangent[1:, 0])
+    s_mid = s[1:-1]
+    joins = (turn > 1e-3) & (s_mid > half) & (s_mid < length - half)
+    for i in np.nonzero(joins)[0]:
+        pieces.append((path[i + 1] + disc, s_mid[i]))
+    # a quad near an end can still poke past it where the path bends: clip to the
+    # half-planes behind the start and the end
+    polys = []
+    for poly, s_at in pieces:
+        if s_at < 2 * half:
+            poly = clip_half_plane(poly, (poly - path[0]) @ tangent[0])
+        if s_at > length - 2 * half:
+            poly = clip_half_plane(poly, (path[-1] - poly) @ tangent[-1])
+        if len(poly) >= 3:
+            polys.append(np.column_stack([poly, np.zeros(len(poly))]))
+    return [o for o in raster.outlines_px(polys) if o is not None]
+
+
 class SyntheticScene:
     """A fixed camera over a textured floor with a taped path; renders the robot on demand."""
 
@@ -274,53 +336,8 @@ class SyntheticScene:
         return np.clip(img + 0.5, 0, 255).astype(np.uint8)
 
     def _tape_coverage(self, shape: tuple[int, int]) -> np.ndarray:
-        """Area coverage of the tape, from one quad per short piece of centreline.
-
-        The tape ends square, exactly at the centreline's ends: a round join near an end
-        would stick out past it by up to half the tape's width, and the seam overlap there
-        would lengthen it, so both stop short of the ends and the pieces near an end are
-        clipped to the half-plane behind it.
-        """
-        path = _resample_polyline(self.path_xy_m, 0.01)
-        d = np.diff(path, axis=0)
-        seg_len = np.linalg.norm(d, axis=1)
-        tangent = d / seg_len[:, None]
-        seg_n = np.column_stack([-tangent[:, 1], tangent[:, 0]])
-        s = np.concatenate([[0.0], np.cumsum(seg_len)])
-        length = s[-1]
-        half = self.tape.width_m / 2.0
-        # overlap neighbouring quads by up to 1 mm so the fill's inset leaves no seam between
-        # them, but never past the path's ends
-        ext_back = np.minimum(0.001, s[:-1])
-        ext_fwd = np.minimum(0.001, length - s[1:])
-        a = path[:-1] - tangent * ext_back[:, None]
-        b = path[1:] + tangent * ext_fwd[:, None]
-        pieces: list[tuple[np.ndarray, float]] = []  # (floor polygon (K, 2), arc position)
-        for i in range(len(d)):
-            n = seg_n[i] * half
-            quad = np.array([a[i] - n, b[i] - n, b[i] + n, a[i] + n])
-            pieces.append((quad, 0.5 * (s[i] + s[i + 1])))
-        # round joins close the gaps at bends: a disc at every interior vertex that turns,
-        # except within half a width of an end, where it would round the square end off
-        ang = np.linspace(0.0, 2 * math.pi, 24, endpoint=False)
-        disc = np.column_stack([np.cos(ang), np.sin(ang)]) * half
-        turn = np.abs(tangent[:-1, 0] * tangent[1:, 1] - tangent[:-1, 1] * tangent[1:, 0])
-        s_mid = s[1:-1]
-        joins = (turn > 1e-3) & (s_mid > half) & (s_mid < length - half)
-        for i in np.nonzero(joins)[0]:
-            pieces.append((path[i + 1] + disc, s_mid[i]))
-        # a quad near an end can still poke past it where the path bends: clip to the
-        # half-planes behind the start and the end
-        polys = []
-        for poly, s_at in pieces:
-            if s_at < 2 * half:
-                poly = clip_half_plane(poly, (poly - path[0]) @ tangent[0])
-            if s_at > length - 2 * half:
-                poly = clip_half_plane(poly, (path[-1] - poly) @ tangent[-1])
-            if len(poly) >= 3:
-                polys.append(np.column_stack([poly, np.zeros(len(poly))]))
-        outlines = [o for q in polys if (o := self._board_raster.outline_px(q)) is not None]
-        return self._board_raster.coverage(outlines, shape)
+        """Area coverage of the path's tape (see :func:`strip_coverage`)."""
+        return strip_coverage(self._board_raster, self.path_xy_m, self.tape.width_m, shape)
 
     def _brightness_map(self, shape: tuple[int, int]) -> np.ndarray | None:
         g = self.degradation
