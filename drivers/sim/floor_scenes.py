@@ -9,7 +9,8 @@ tape's centreline, and the pixels that the robot's body (and a hand) hide.
 
 Interface
 ---------
-- ``SCENE_NAMES``: the catalogue, in a fixed order.
+- ``SCENE_NAMES``: the catalogue, in a fixed order; ``SPECS[name]`` its description
+  (``what``, ``expectation``, the floor, lighting, strips).
 - ``floor_scene(name) -> FloorScene`` (cached): the rendered frame and its truth.
 - ``default_camera()``, ``paper_path()``, ``curvy_path()``: the camera and the two paths
   the scenes use (tests check that camera and paper path equal the app's defaults).
@@ -127,6 +128,30 @@ def _stub(path: ReferencePath, s: float, gap_m: float, length_m: float, side: fl
     n = np.array([-math.sin(p.heading_rad), math.cos(p.heading_rad)]) * side
     a = np.array([p.x_m, p.y_m]) + n * (TAPE_WIDTH_M / 2 + gap_m)
     return _segment(tuple(a), tuple(a + n * length_m))
+
+
+def _pixel_of(x_m: float, y_m: float) -> tuple[float, float]:
+    px = default_camera().project(np.array([[x_m, y_m, 0.0]]))[0]
+    return float(px[0]), float(px[1])
+
+
+def _y_arm(side: float) -> ReferencePath:
+    """The Y's stem (from the paper path's start) and one of its arms."""
+    return ReferencePath.from_segments(
+        (0.28, 0.40), 0.0, [Line(0.35), Arc(0.30, side * math.radians(50)), Line(0.25)]
+    )
+
+
+def _y_stem_samples() -> int:
+    """Samples of :func:`_y_arm` up to the end of the stem (the other arm starts there)."""
+    return int(np.searchsorted(np.linalg.norm(_pts(_y_arm(1.0)) - (0.28, 0.40), axis=1), 0.35))
+
+
+def _loop_path() -> ReferencePath:
+    """60 cm straight, a 270° left loop, then down across the straight at 90°."""
+    return ReferencePath.from_segments(
+        (0.0, 0.35), 0.0, [Line(0.60), Arc(0.22, math.radians(270)), Line(0.45)]
+    )
 
 
 # ------------------------------------------------------------------ scene description
@@ -641,6 +666,167 @@ def _specs() -> dict[str, SceneSpec]:
             hand=Hand(height_m=0.19, centre_m=(0.0, 0.0), yaw_rad=2.3),
             floor=Floor("wood", (95.0, 140.0, 185.0)),
             seed=6,
+        ),
+        SceneSpec(
+            "stub",
+            "a perpendicular black stub, 8 cm, 3 cm off the paper path's edge; concrete",
+            "path",
+            pp,
+            paper_start,
+            others=(Strip(_stub(paper, 0.30, 0.03, 0.08, side=-1.0)),),
+            floor=Floor("concrete", (150.0, 152.0, 155.0)),
+            seed=7,
+        ),
+        SceneSpec(
+            "carpet",
+            "grey-blue carpet (fibre noise ±13 %), curvy path",
+            "path",
+            cp,
+            mid_curvy,
+            floor=Floor("carpet", (120.0, 112.0, 104.0)),
+            seed=8,
+        ),
+        SceneSpec(
+            "soft_shadow",
+            "the robot's soft shadow (45 % deep, ~3 cm penumbra) over the tape; curvy path",
+            "path",
+            cp,
+            mid_curvy,
+            lighting=Lighting(robot_shadow=0.45),
+            floor=Floor("wood", (95.0, 140.0, 185.0)),
+            seed=9,
+        ),
+        SceneSpec(
+            "shadow_band",
+            "a hard shadow band 16 cm wide, 55 % deep, across the paper path twice",
+            "path",
+            pp,
+            paper_start,
+            lighting=Lighting(band=((0.52, 0.0), (0.95, 1.3), 0.08, 0.55)),
+            seed=10,
+        ),
+        SceneSpec(
+            "glare",
+            "a glare spot (+140 grey levels, σ 45 px) on the paper path's straight",
+            "path",
+            pp,
+            paper_start,
+            lighting=Lighting(
+                glare=(_pixel_of(0.62, 0.40)[0], _pixel_of(0.62, 0.40)[1], 45.0, 140.0)
+            ),
+            floor=Floor("tiles", (200.0, 205.0, 210.0)),
+            seed=11,
+        ),
+        SceneSpec(
+            "low_light",
+            "low light: 30 % gain, noise σ 6 grey levels; curvy path",
+            "path",
+            cp,
+            mid_curvy,
+            degradation=Degradation(noise_sigma=6.0, blur_px=0.6, gain=0.3),
+            floor=Floor("wood", (95.0, 140.0, 185.0)),
+            seed=12,
+        ),
+        SceneSpec(
+            "vignette",
+            "vignetting: corners 50 % darker, plus a left-right gradient; paper path",
+            "path",
+            pp,
+            paper_start,
+            lighting=Lighting(vignette=0.5),
+            degradation=Degradation(noise_sigma=2.0, blur_px=0.6, gradient=0.3),
+            floor=Floor("concrete", (150.0, 152.0, 155.0)),
+            seed=13,
+        ),
+        SceneSpec(
+            "blue_tape",
+            "blue tape on a dark grey floor of the same brightness (grey ≈ 85); curvy path",
+            "path",
+            cp,
+            mid_curvy,
+            path_colour=(165, 95, 35),
+            floor=Floor("concrete", (84.0, 86.0, 88.0)),
+            seed=14,
+        ),
+        SceneSpec(
+            "green_tape",
+            "green tape on a grey floor of the same brightness (grey ≈ 111); paper path",
+            "path",
+            pp,
+            paper_start,
+            path_colour=(70, 150, 50),
+            floor=Floor("plain", (108.0, 111.0, 114.0)),
+            seed=15,
+        ),
+        SceneSpec(
+            "yellow_tape",
+            "yellow tape on light tiles of the same brightness (grey ≈ 192); paper path",
+            "path",
+            pp,
+            paper_start,
+            path_colour=(40, 205, 230),
+            floor=Floor("tiles", (188.0, 192.0, 196.0)),
+            seed=16,
+        ),
+        SceneSpec(
+            "white_tape",
+            "white tape on a light grey floor (tape 238, floor ≈ 208: lighter, 13 %); curvy",
+            "path",
+            cp,
+            mid_curvy,
+            path_colour=(238, 238, 236),
+            floor=Floor("plain", (205.0, 208.0, 212.0)),
+            seed=17,
+        ),
+        SceneSpec(
+            "y_branch",
+            "a Y: a 35 cm stem, then two equal arms ±50°; which arm is the path is unknowable",
+            "ambiguous",
+            _pts(_y_arm(+1.0)),
+            paper_start,
+            others=(Strip(_pts(_y_arm(-1.0))[_y_stem_samples() :]),),
+            seed=18,
+        ),
+        SceneSpec(
+            "crossing_tape",
+            "a second equal tape crosses the paper path's straight at 90°",
+            "path",
+            pp,
+            paper_start,
+            others=(Strip(_segment((0.58, 0.10), (0.58, 0.78))),),
+            floor=Floor("wood", (95.0, 140.0, 185.0)),
+            seed=19,
+        ),
+        SceneSpec(
+            "self_crossing",
+            "a path that loops round 270° and crosses its own start at 90°",
+            "path",
+            _pts(_loop_path()),
+            _pose_on(_loop_path(), 0.12),
+            floor=Floor("tiles", (200.0, 205.0, 210.0)),
+            seed=20,
+        ),
+        SceneSpec(
+            "no_tape",
+            "the robot on a wood floor, no tape anywhere",
+            "no_path",
+            None,
+            paper_start,
+            floor=Floor("wood", (95.0, 140.0, 185.0)),
+            seed=21,
+        ),
+        SceneSpec(
+            "only_distractors",
+            "only distractors: a 12 cm red strip and an 8 cm black stub, away from the robot",
+            "no_path",
+            None,
+            paper_start,
+            others=(
+                Strip(_segment((0.80, 0.55), (0.92, 0.55)), colour_bgr=RED_TAPE),
+                Strip(_segment((0.55, 0.85), (0.55, 0.93))),
+            ),
+            floor=Floor("tiles", (200.0, 205.0, 210.0)),
+            seed=22,
         ),
     ]
     return {s.name: s for s in specs}
