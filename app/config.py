@@ -170,6 +170,8 @@ RANGES: dict[str, Range] = {
     "path_detection.min_fragment_m": _pos(5.0, "m"),
     "path_detection.max_turn_into_gap_deg": Range(0.0, 180.0, "deg"),
     "path_detection.topology_scale": _pos(1.0),
+    "path_detection.min_path_m": _pos(100.0, "m"),
+    "path_detection.max_start_distance_m": _pos(10.0, "m"),
     # live camera
     "camera.width": Range(16, 16384, "px"),
     "camera.height": Range(16, 16384, "px"),

@@ -13,6 +13,7 @@ centreline pieces (floor metres) and their widths.
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 
 import cv2
@@ -165,11 +166,35 @@ def _centre_profile(
     points = points + shift[:, None] * normals
     normals = _normals(points)
     prof = sampler.profiles(points, normals, offs)
-    shift, valid = _centroid(prof, offs, floor_level, width_m)
+    shift, valid = _centroid(_on_own_floor(prof, offs, width_m), offs, floor_level, width_m)
     prof = np.nan_to_num(prof, nan=0.0)
     peak = prof.max(axis=1)
     width = step * np.sum(prof, axis=1) / np.maximum(peak, 1e-6)
     return points + shift[:, None] * normals, width, valid
+
+
+_WINDOW_WIDTHS = 0.8  # the final centroid looks this far either side: the tape and its blur
+
+
+def _on_own_floor(prof: np.ndarray, offs: np.ndarray, width_m: float) -> np.ndarray:
+    """Profiles with their own floor taken off and cut to the tape and its blurred edges.
+
+    On a textured floor (wood grain, a seam beside the tape, carpet) the floor is not zero
+    strength and not the same on both sides: a centroid over ±1.5 widths leans towards the
+    darker side by a millimetre. Each profile's floor is the line through the medians of
+    its two outer stretches; what remains beyond ±0.8 widths is dropped.
+    """
+    left = offs < -1.1 * width_m
+    right = offs > 1.1 * width_m
+    with warnings.catch_warnings():  # an all-NaN side (hidden, off the image): not valid
+        warnings.simplefilter("ignore", RuntimeWarning)
+        f_left = np.nanmedian(np.where(left, prof, np.nan), axis=1)
+        f_right = np.nanmedian(np.where(right, prof, np.nan), axis=1)
+    u = (offs - offs[0]) / (offs[-1] - offs[0])
+    floor = f_left[:, None] * (1.0 - u) + f_right[:, None] * u
+    out = prof - np.clip(floor, 0.0, None)
+    out[:, np.abs(offs) > _WINDOW_WIDTHS * width_m] = 0.0
+    return out
 
 
 def _normals(points: np.ndarray) -> np.ndarray:
@@ -258,6 +283,86 @@ def measure_chain(
                 pieces.append(Piece(pts[run_start:i], float(np.median(width[run_start:i]))))
             run_start = None
     return pieces
+
+
+def _end_frame(p: np.ndarray, width_m: float):
+    """A quadratic fitted to the last few tape widths of ``p`` (its end last), in a frame at
+    the end: (curve(x) → points, tangent(x) → unit vectors), x [m] along the end's direction.
+    None when the stretch is too short to fit."""
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))])
+    q = p[s >= s[-1] - _END_FIT_WIDTHS * width_m]
+    if len(q) < 4:
+        return None
+    origin = q[-1]
+    ex = (q[-1] - q[0]) / max(float(np.linalg.norm(q[-1] - q[0])), 1e-12)
+    ey = np.array([-ex[1], ex[0]])
+    qa, qb, qc = np.polyfit((q - origin) @ ex, (q - origin) @ ey, 2)
+
+    def curve(x: np.ndarray) -> np.ndarray:
+        return origin + x[:, None] * ex + (qa * x**2 + qb * x + qc)[:, None] * ey
+
+    def tangent(x: np.ndarray) -> np.ndarray:
+        t = ex + (2.0 * qa * x + qb)[:, None] * ey
+        return t / np.linalg.norm(t, axis=1, keepdims=True)
+
+    return curve, tangent
+
+
+def extend_into_hidden(
+    points: np.ndarray,
+    at_start: bool,
+    sampler: Sampler,
+    width_m: float,
+    level: float,
+    step_m: float,
+    max_m: float,
+) -> np.ndarray:
+    """``points`` extended at one end into a region the tape search left out (the robot's
+    silhouette, a generous cylinder), as far as the tape is still seen clean there.
+
+    The exclusion keeps the robot's dark body from joining the tape's skeleton; it hides a
+    few centimetres of tape in front of and behind the body too, which a bridge would then
+    only guess. ``sampler`` looks everywhere; each step ahead along the end's parabola is
+    profiled across, and accepted while the profile is the tape's alone: floor on both
+    sides, tape in the middle, its centre near the parabola. The body's edge, its shadow
+    or the image border end it.
+    """
+    p = points[::-1] if at_start else points
+    frame = _end_frame(p, width_m)
+    if frame is None:
+        return points
+    curve, tangent = frame
+    xs = np.arange(step_m, max_m + 1e-12, step_m)
+    centres = curve(xs)
+    normals = tangent(xs) @ np.array([[0.0, 1.0], [-1.0, 0.0]])
+    res = min(1e-3, width_m / 20.0)
+    offs = np.arange(-1.5 * width_m, 1.5 * width_m + 1e-12, res)
+    prof = sampler.profiles(centres, normals, offs) / max(level, 1e-6)
+    left, right = offs < -1.1 * width_m, offs > 1.1 * width_m
+    core = np.abs(offs) < 0.3 * width_m
+    weight = np.clip(np.nan_to_num(prof, nan=0.0) - 0.15, 0.0, None)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        shift = (weight * offs).sum(axis=1) / weight.sum(axis=1)
+    with warnings.catch_warnings():  # all-NaN rows (off the image) are simply not clean
+        warnings.simplefilter("ignore", RuntimeWarning)
+        clean = (
+            np.all(np.isfinite(prof), axis=1)
+            # floor on both sides: the body's dark side (or the tape running on under it)
+            # makes a side as strong as the tape; grain and seams stay well below half
+            & (np.nanmean(np.where(left, prof, np.nan), axis=1) < 0.5)
+            & (np.nanmean(np.where(right, prof, np.nan), axis=1) < 0.5)
+            & (np.nanmean(np.where(core, prof, np.nan), axis=1) > 0.6)
+            & (np.abs(shift) < 0.25 * width_m)
+        )
+    n = int(np.argmin(clean)) if not clean.all() else len(clean)
+    # the last width before the body leans towards it (its edge blurs into the profile's
+    # side before the side fails the test): dropped, the bridge starts on clean centres
+    n -= math.ceil(width_m / step_m)
+    if n <= 0:
+        return points
+    ext = centres[:n] + shift[:n, None] * normals[:n]
+    out = np.vstack([p, ext])
+    return out[::-1] if at_start else out
 
 
 def fit_end(

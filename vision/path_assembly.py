@@ -12,6 +12,7 @@ In: measured centreline pieces (floor metres). Out: :class:`Assembly`.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -32,14 +33,23 @@ def hermite(a: np.ndarray, ta: np.ndarray, b: np.ndarray, tb: np.ndarray, step: 
     return h00 * a + h10 * gap * ta + h01 * b + h11 * gap * tb
 
 
-def end_tangent(points: np.ndarray, at_start: bool, span_m: float = 0.02) -> np.ndarray:
-    """Unit direction pointing *out of* the polyline at one end."""
-    p = points if not at_start else points[::-1]
+def end_tangent(points: np.ndarray, at_start: bool, span_m: float = 0.06) -> np.ndarray:
+    """Unit direction pointing *out of* the polyline at one end.
+
+    The derivative at the end of a quadratic fitted (in arc length) to the last ``span_m``:
+    a chord over the last 2 cm swings by degrees with the centreline's noise, which a long
+    bridge (0.4 m under the robot) turns into centimetres; the fit is exact on an arc.
+    """
+    p = points[::-1] if at_start else points
     seg = np.linalg.norm(np.diff(p, axis=0), axis=1)
     s = np.concatenate([[0.0], np.cumsum(seg)])
     k = int(np.searchsorted(s, s[-1] - span_m))
     k = min(max(k, 0), len(p) - 2)
-    d = p[-1] - p[k]
+    q, t = p[k:], s[k:] - s[-1]
+    if len(q) >= 4:
+        d = np.array([np.polyfit(t, q[:, i], 2)[1] for i in (0, 1)])  # slope at t = 0
+    else:
+        d = p[-1] - p[k]
     return d / max(float(np.linalg.norm(d)), 1e-12)
 
 
@@ -57,8 +67,12 @@ class Assembly:
 WIDTH_RATIO_MAX = 1.8
 # two continuations whose costs are within this factor of each other are a real branch
 AMBIGUOUS_COST_RATIO = 1.5
+# a bridge may cross this many tape widths of bare floor in view (worn tape: a few mm)
+MAX_OPEN_FLOOR_WIDTHS = 4.0
+# metres of bare, visible floor along a polyline (the longest run); see _continuations
+OpenFloor = Callable[[np.ndarray], float]
 # a bridged gap may not imply an arc tighter than this many tape widths
-MIN_RADIUS_WIDTHS = 5.0
+MIN_RADIUS_WIDTHS = 2.5
 _TURN_WEIGHT = 2.0  # cost of a continuation per (1 − cos) of each turn, in gap lengths
 
 
@@ -84,6 +98,8 @@ def _continuations(
     free: set[int],
     settings: PathSettings,
     min_radius_m: float,
+    open_floor: OpenFloor | None,
+    max_open_m: float,
 ) -> list[_Candidate]:
     """Unused pieces the path can continue into from ``end`` heading ``out_dir``, cheapest
     first.
@@ -91,7 +107,10 @@ def _continuations(
     A continuation turns by at most ``max_turn_into_gap_deg`` into the gap and out of it,
     and the arc it implies (the chord and the total turn) is no tighter than
     ``min_radius_m``: at a crossing the strand at right angles is 45° either side of the
-    gap, and only the radius, a few centimetres, says it is not the tape's way on.
+    gap, and only the radius, a few centimetres, says it is not the tape's way on. A gap
+    may cross at most ``max_open_m`` of floor the camera sees bare (``open_floor``): the
+    tape is hidden by the robot, worn through for a few millimetres, or crossed by another
+    strand, never missing for a hand's breadth in plain view.
     """
     cos_max = math.cos(math.radians(settings.max_turn_into_gap_deg))
     found = []
@@ -117,17 +136,23 @@ def _continuations(
                 cost_turn += (1.0 - c1) + (1.0 - c2)
             elif turn < cos_max:
                 continue
+            if open_floor is not None and dist > max_open_m:
+                bridge = hermite(end, out_dir, b, into, settings.step_m)
+                if open_floor(np.vstack([end, bridge, b])) > max_open_m:
+                    continue
             cost = max(dist, settings.step_m) * (1.0 + _TURN_WEIGHT * cost_turn)
             found.append(_Candidate(cost, j, at_start, end))
     return sorted(found, key=lambda c: c.cost)
 
 
-def _seed(pieces: list[Piece], start_xy: np.ndarray | None) -> int:
+def _seed(pieces: list[Piece], start_xy: np.ndarray | None, max_m: float) -> int | None:
     """The piece the path grows from: the one nearest the start point (where the robot
-    stands), else the longest."""
+    stands; None if none is within ``max_m`` of it), else the longest."""
     if start_xy is None:
         return int(np.argmax([_length(p.points) for p in pieces]))
-    return int(np.argmin([np.min(np.linalg.norm(p.points - start_xy, axis=1)) for p in pieces]))
+    dist = [float(np.min(np.linalg.norm(p.points - start_xy, axis=1))) for p in pieces]
+    best = int(np.argmin(dist))
+    return best if dist[best] <= max_m else None
 
 
 def _length(points: np.ndarray) -> float:
@@ -139,6 +164,7 @@ def choose_path(
     settings: PathSettings,
     tape_width_m: float,
     start_xy: np.ndarray | None = None,
+    open_floor: OpenFloor | None = None,
 ) -> Assembly:
     """The one path among the measured pieces.
 
@@ -147,12 +173,18 @@ def choose_path(
     — and bridges the gap with a cubic Hermite curve. Pieces of another width (a cable, a
     seam) are never continued into; pieces nothing leads to are left out and returned as
     ``others``. Where two continuations cost about the same, the tape really branches (a Y
-    of two tapes): that is an error naming the place.
+    of two tapes): that is an error naming the place. ``open_floor`` tells how much bare,
+    visible floor a bridge would cross (see :func:`_continuations`).
+
+    The path must start within ``settings.max_start_distance_m`` of ``start_xy`` and be at
+    least ``settings.min_path_m`` long: a strip of tape elsewhere, or a short piece, is
+    not a path to follow.
 
     Raises
     ------
     PathDetectionError
-        No piece of the tape's width, or an ambiguous branch.
+        No piece of the tape's width, none near the start, a path too short, or an
+        ambiguous branch.
     """
     usable = [i for i, p in enumerate(pieces) if same_tape(p.width_m, tape_width_m)]
     if not usable:
@@ -161,17 +193,26 @@ def choose_path(
             f"no piece of tape {tape_width_m * 1e3:.0f} mm wide "
             f"(pieces {widths} mm wide): check [tape] width_m"
         )
-    seed = _seed([pieces[i] for i in usable], start_xy)
+    seed = _seed([pieces[i] for i in usable], start_xy, settings.max_start_distance_m)
+    if seed is None:
+        raise PathDetectionError(
+            f"no tape within {settings.max_start_distance_m} m of the robot at "
+            f"({start_xy[0]:.3f}, {start_xy[1]:.3f}) m: {len(usable)} piece(s) of tape "
+            f"elsewhere ({_where(pieces[i] for i in usable)})"
+        )
     seed = usable[seed]
     free = set(usable) - {seed}
     min_radius = MIN_RADIUS_WIDTHS * tape_width_m
+    max_open = MAX_OPEN_FLOOR_WIDTHS * tape_width_m
     path = pieces[seed].points.copy()
     gaps: list[tuple[np.ndarray, np.ndarray]] = []
     for grow_start in (False, True):  # grow the end, then the start
         while free:
             p = path[::-1] if grow_start else path  # the growing end last
             end, out_dir = p[-1], end_tangent(p, at_start=False)
-            cands = _continuations(end, out_dir, pieces, free, settings, min_radius)
+            cands = _continuations(
+                end, out_dir, pieces, free, settings, min_radius, open_floor, max_open
+            )
             if not cands:
                 break
             best = cands[0]
@@ -189,7 +230,22 @@ def choose_path(
             path = p[::-1] if grow_start else p
     used = set(usable) - free
     others = tuple(p for i, p in enumerate(pieces) if i not in used)
+    if _length(path) < settings.min_path_m:
+        raise PathDetectionError(
+            f"the longest path is {_length(path):.3f} m, shorter than the "
+            f"{settings.min_path_m} m a path must be: {len(pieces)} piece(s) of tape seen "
+            f"({_where(pieces)})"
+        )
     return Assembly(path, tuple(gaps), others)
+
+
+def _where(pieces) -> str:
+    """'0.12 m at (0.80, 0.55), …': each piece's length and middle."""
+    out = []
+    for p in pieces:
+        mid = p.points[len(p.points) // 2]
+        out.append(f"{_length(p.points):.2f} m at ({mid[0]:.2f}, {mid[1]:.2f})")
+    return ", ".join(out[:6]) + (", …" if len(out) > 6 else "")
 
 
 class AmbiguousPathError(PathDetectionError):

@@ -26,18 +26,26 @@ from wmrtrack.calibration.camera import CameraModel
 from wmrtrack.vision.centreline import (
     Piece,
     Sampler,
+    extend_into_hidden,
     fit_end,
     measure_chain,
     resample,
     smooth,
     tape_level,
 )
-from wmrtrack.vision.path_assembly import AmbiguousPathError, choose_path, gap_intervals
+from wmrtrack.vision.path_assembly import (
+    AmbiguousPathError,
+    choose_path,
+    end_tangent,
+    gap_intervals,
+)
 from wmrtrack.vision.path_topology import Chains, skeleton_chains
 from wmrtrack.vision.path_types import PathDetectionError, PathLine, PathSettings
 from wmrtrack.vision.tape_mask import (
     MIN_TAPE_STEP_GREY,
     TapeSpec,
+    appearance_candidates,
+    describe,
     make_planes,
     tape_mask,
     tape_strength,
@@ -128,10 +136,46 @@ def detect_path(
             f"{camera.image_size[0]}x{camera.image_size[1]}"
         )
     tape_px = tape_width_px_max(camera, tape.width_m)
-    planes = make_planes(image, tape, tape_px)
     usable = np.ones((h, w), dtype=np.uint8)
     for poly in exclude_px or []:
         cv2.fillPoly(usable, [np.round(poly).astype(np.int32).reshape(-1, 1, 2)], 0)
+    candidates = appearance_candidates(image, tape, tape_px, usable)
+    if not candidates:
+        raise PathDetectionError(
+            "no tape found in the image: nothing stands out from the floor around it, "
+            "darker, lighter or in colour"
+        )
+    errors: list[PathDetectionError] = []
+    first_level = candidates[0][1]
+    for spec, level in candidates:
+        if errors and spec.color_bgr is None and level < _AUTO_SKIP_RATIO * first_level:
+            continue  # far less tape-like than what was already tried
+        try:
+            return _detect(image, camera, spec, settings, start_near_xy_m, usable, tape_px)
+        except AmbiguousPathError:
+            raise  # the most tape-like appearance branches: a finding, not a miss
+        except PathDetectionError as exc:
+            errors.append(exc)
+    raise errors[0]
+
+
+# "auto": appearances are tried most tape-like first, the first path found is kept; one
+# whose tape-ness is below this share of the most tape-like one's is not tried at all
+_AUTO_SKIP_RATIO = 0.25
+
+
+def _detect(
+    image: np.ndarray,
+    camera: CameraModel,
+    tape: TapeSpec,
+    settings: PathSettings,
+    start_near_xy_m: tuple[float, float] | None,
+    usable: np.ndarray,
+    tape_px: float,
+) -> PathLine:
+    """detect_path with one appearance of the tape; ``usable`` 0 where the robot hides."""
+    excluded = bool(np.any(usable == 0))
+    planes = make_planes(image, tape, tape_px)
     # the mask only feeds the topology, so it is made at the topology's resolution
     scale = settings.topology_scale
     mask = tape_mask(planes, usable, tape, scale, tape_px)
@@ -140,9 +184,15 @@ def detect_path(
             f"no tape found in the image (nothing {tape.contrast:.0%} "
             f"{_looks(tape)} than the floor around it)"
         )
+    share = cv2.countNonZero(mask) / max(1, cv2.countNonZero(usable)) / (scale * scale)
+    if share > MAX_TAPE_SHARE:
+        raise PathDetectionError(
+            f"{share:.0%} of the floor looks like tape ({describe(tape)}): no one tape "
+            "stands out; set [tape] polarity, color_bgr and contrast by hand"
+        )
     spur_px = max(6.0, 3.0 * tape_px * scale)
     chains = skeleton_chains(mask, scale, spur_px)
-    sampler = Sampler(camera, planes, usable if exclude_px else None)
+    sampler = Sampler(camera, planes, usable if excluded else None)
     pieces: list[Piece] = []
     if chains.open:
         # one pixel-to-floor solve for all chains: its Newton iteration costs per call, and
@@ -161,9 +211,13 @@ def detect_path(
     pieces = [
         Piece(smooth(p.points, settings.smooth_m / settings.step_m), p.width_m) for p in pieces
     ]
+    if excluded:
+        pieces = _into_hidden(pieces, camera, planes, usable, tape.width_m, level, settings)
     start = None if start_near_xy_m is None else np.asarray(start_near_xy_m, dtype=np.float64)
     try:
-        chosen = choose_path(pieces, settings, tape.width_m, start)
+        chosen = choose_path(
+            pieces, settings, tape.width_m, start, _open_floor(sampler, level, settings.step_m)
+        )
     except AmbiguousPathError as exc:
         px = camera.project(np.array([[exc.where_m[0], exc.where_m[1], 0.0]]))[0]
         err = AmbiguousPathError(exc.where_m, exc.branches, (float(px[0]), float(px[1])))
@@ -192,6 +246,62 @@ def detect_path(
         others,
         tape,
     )
+
+
+MAX_TAPE_SHARE = 0.12  # a tape covers a few % of a view; more is the floor's own texture
+_HIDDEN_REACH_M = 0.25  # [m] the farthest a piece is followed into the robot's exclusion
+
+
+def _into_hidden(
+    pieces: list[Piece],
+    camera: CameraModel,
+    planes,
+    usable: np.ndarray,
+    width_m: float,
+    level: float,
+    settings: PathSettings,
+) -> list[Piece]:
+    """Each piece's ends that run into the excluded region followed into it, as far as the
+    tape is seen clean (:func:`~wmrtrack.vision.centreline.extend_into_hidden`)."""
+    free = Sampler(camera, planes, None)
+    h, w = usable.shape
+    out = []
+    for piece in pieces:
+        pts = piece.points
+        for at_start in (True, False):
+            if len(pts) < 4:
+                break
+            end = pts[0] if at_start else pts[-1]
+            # the skeleton stops short of the mask's edge by up to a width or two
+            reach = np.arange(1, 5)[:, None] * width_m
+            ahead = end + reach * end_tangent(pts, at_start)
+            px = camera.project(np.column_stack([ahead, np.zeros(len(ahead))]))
+            ok = np.all(np.isfinite(px), axis=1)
+            u = np.clip(np.round(px[ok, 0]).astype(int), 0, w - 1)
+            v = np.clip(np.round(px[ok, 1]).astype(int), 0, h - 1)
+            if np.any(usable[v, u] == 0):
+                pts = extend_into_hidden(
+                    pts, at_start, free, width_m, level, settings.step_m, _HIDDEN_REACH_M
+                )
+        out.append(Piece(pts, piece.width_m))
+    return out
+
+
+def _open_floor(sampler: Sampler, level: float, step_m: float):
+    """Metres of bare floor in view along a polyline: its longest run of samples that are
+    usable (not hidden by the robot, in the image) and below a quarter of the tape's level
+    (tape washed out by glare keeps ~0.4 of it, bare wood or concrete 0–0.2)."""
+
+    def run_m(points: np.ndarray) -> float:
+        vals = sampler(resample(points, step_m))
+        bare = np.isfinite(vals) & (vals < 0.25 * level)
+        best = cur = 0
+        for b in bare:
+            cur = cur + 1 if b else 0
+            best = max(best, cur)
+        return best * step_m
+
+    return run_m
 
 
 def _looks(tape: TapeSpec) -> str:

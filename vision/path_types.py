@@ -24,8 +24,10 @@ class PathSettings:
 
     ``step_m`` output spacing; ``smooth_m`` Gaussian smoothing along the path; ``max_gap_m``
     the longest hidden stretch bridged; ``min_fragment_m`` shorter isolated pieces are dirt,
-    not tape; ``topology_scale`` the image scale the skeleton is computed at (the centre is
-    always measured at full resolution).
+    not tape; ``min_path_m`` a shorter path is a stray strip, not a path;
+    ``max_start_distance_m`` how far from the robot (the start point) the path's nearest
+    piece may be; ``topology_scale`` the image scale the skeleton is computed at (the centre
+    is always measured at full resolution).
     """
 
     step_m: float = 0.005
@@ -34,9 +36,18 @@ class PathSettings:
     min_fragment_m: float = 0.04
     max_turn_into_gap_deg: float = 60.0
     topology_scale: float = 0.5
+    min_path_m: float = 0.2
+    max_start_distance_m: float = 0.35
 
     def __post_init__(self) -> None:
-        for name in ("step_m", "max_gap_m", "min_fragment_m", "topology_scale"):
+        for name in (
+            "step_m",
+            "max_gap_m",
+            "min_fragment_m",
+            "topology_scale",
+            "min_path_m",
+            "max_start_distance_m",
+        ):
             if not getattr(self, name) > 0.0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
 

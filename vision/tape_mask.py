@@ -12,7 +12,7 @@ topology stage thins.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -31,25 +31,29 @@ class TapeSpec:
     width_m
         Tape width [m].
     polarity
-        ``"dark"`` (tape darker than the floor) or ``"light"``.
+        ``"auto"`` (measured from the image, see :func:`appearance_candidates`), ``"dark"``
+        (tape darker than the floor) or ``"light"``.
     color_bgr
         If given, segment by closeness to this colour instead of by brightness (for a
         coloured tape on a floor of similar brightness); ``polarity`` is then ignored.
     contrast
         Minimum relative darkness (or lightness, or colour closeness) of a tape pixel, as a
-        fraction of the floor's brightness.
+        fraction of the floor's brightness; with ``"auto"``, the most it may be (it is set
+        to half the tape's measured contrast when that is lower).
     """
 
     width_m: float = 0.019
-    polarity: str = "dark"
+    polarity: str = "auto"
     color_bgr: tuple[int, int, int] | None = None
     contrast: float = 0.35
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.width_m) and self.width_m > 0.0):
             raise ValueError(f"tape width must be > 0 m, got {self.width_m!r}")
-        if self.polarity not in ("dark", "light"):
-            raise ValueError(f"tape polarity must be 'dark' or 'light', got {self.polarity!r}")
+        if self.polarity not in ("auto", "dark", "light"):
+            raise ValueError(
+                f"tape polarity must be 'auto', 'dark' or 'light', got {self.polarity!r}"
+            )
         if not 0.0 < self.contrast < 1.0:
             raise ValueError(f"tape contrast must be in (0, 1), got {self.contrast!r}")
 
@@ -93,7 +97,7 @@ def make_planes(image: np.ndarray, tape: TapeSpec, tape_px: float) -> Planes:
     else:
         gray = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
         signal = gray.astype(np.float32)
-        dark = tape.polarity == "dark"
+        dark = tape.polarity != "light"
     h, w = signal.shape
     if h % BG_SCALE or w % BG_SCALE:
         return Planes(signal, _background(signal, tape_px, erase_dark=dark), dark)
@@ -189,3 +193,102 @@ def _fill_small_holes(mask: np.ndarray, max_area_px: float) -> np.ndarray:
         mask = mask.copy()
         cv2.drawContours(mask, holes, -1, 1, thickness=cv2.FILLED)
     return mask
+
+
+# ------------------------------------------------------------------ appearance ("auto")
+_TAPE_SHARE = 0.003  # the tape's strongest pixels: ~1 % of a view is tape, take its core
+_MIN_CONTRAST = 0.06  # below this even a clean tape cannot be told from floor texture
+_MIN_CHROMA = 12.0  # [Lab units] a colour difference a tape shows and a floor's grain does not
+
+
+def describe(tape: TapeSpec) -> str:
+    """'dark', 'light' or 'colour (B, G, R)', with the contrast used."""
+    kind = tape.polarity if tape.color_bgr is None else f"colour {tuple(tape.color_bgr)} (BGR)"
+    return f"{kind}, contrast {tape.contrast:.2f}"
+
+
+def appearance_candidates(
+    image: np.ndarray, tape: TapeSpec, tape_px: float, usable: np.ndarray | None = None
+) -> list[tuple[TapeSpec, float]]:
+    """What the tape may look like, when ``tape.polarity == "auto"``, with its tape-ness.
+
+    First the brightness step: the structures of the tape's width that differ most from
+    the floor around them (against a median of the floor, which a thin tape cannot bias,
+    and away from the excluded region — the robot, its white marker), and whether they are
+    darker or lighter; the contrast threshold is half that step (never above
+    ``tape.contrast``). Then, if something differs from the floor in hue, that colour: for
+    a tape with no brightness step (blue on grey of its brightness). The caller tries them
+    in order and keeps the first path. An explicit polarity or colour is returned as it is.
+    """
+    if tape.polarity != "auto" or tape.color_bgr is not None:
+        return [(tape if tape.polarity != "auto" else replace(tape, polarity="dark"), 1.0)]
+    out = []
+    polarity, level = _brightness_step(image, tape_px, usable)
+    contrast = min(tape.contrast, 0.5 * level)
+    if contrast >= _MIN_CONTRAST:
+        out.append((replace(tape, polarity=polarity, contrast=float(contrast)), level))
+    colour = _colour_guess(image, tape_px, usable)
+    if colour is not None:
+        out.append((replace(tape, polarity="dark", color_bgr=colour), 1.0))
+    return out
+
+
+def _half(image: np.ndarray, usable: np.ndarray | None):
+    h, w = image.shape[:2]
+    small = cv2.resize(image, (w // 2, h // 2), interpolation=cv2.INTER_AREA)
+    use = (
+        np.ones(small.shape[:2], bool)
+        if usable is None
+        else usable[::2, ::2][: h // 2, : w // 2] > 0
+    )
+    return small, use
+
+
+def _strongest(values: np.ndarray, use: np.ndarray) -> np.ndarray:
+    """The pixels among ``use`` where ``values`` is in its top ``_TAPE_SHARE``."""
+    v = values[use]
+    if v.size < 100:
+        return np.zeros_like(use)
+    return use & (values >= np.quantile(v, 1.0 - _TAPE_SHARE))
+
+
+def _brightness_step(
+    image: np.ndarray, tape_px: float, usable: np.ndarray | None
+) -> tuple[str, float]:
+    """("dark" | "light", relative step) of the most tape-like structures (at half size)."""
+    small, use = _half(image, usable)
+    gray = small if small.ndim == 2 else cv2.cvtColor(small, cv2.COLOR_BGR2GRAY)
+    k = min(255, 2 * math.ceil(1.5 * tape_px / 2) + 1)  # half size: 3 tape widths across
+    floor = cv2.medianBlur(gray, k).astype(np.float32)
+    diff = gray.astype(np.float32) - floor
+    rel = np.abs(diff) / np.maximum(floor, 1.0)
+    rel[np.abs(diff) < MIN_TAPE_STEP_GREY] = 0.0
+    # structures at least 3 px wide at half size: seams, grain and noise go, the tape stays
+    wide = cv2.morphologyEx(rel, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+    sel = _strongest(wide, use)
+    if not sel.any():
+        return "dark", 0.0
+    polarity = "dark" if float(np.median(diff[sel])) < 0.0 else "light"
+    # the upper quartile: the blurred edges of a thin tape are among the selected pixels
+    return polarity, float(np.quantile(rel[sel], 0.75))
+
+
+def _colour_guess(
+    image: np.ndarray, tape_px: float, usable: np.ndarray | None
+) -> tuple[int, int, int] | None:
+    """The colour of the structure that differs most from the floor around it in hue
+    (a blue tape on a grey floor of its brightness), or None if nothing does."""
+    if image.ndim != 3:
+        return None
+    small, use = _half(image, usable)
+    lab = cv2.cvtColor(small, cv2.COLOR_BGR2LAB).astype(np.float32)
+    k = 2 * math.ceil(1.5 * tape_px / 2) + 1  # wider than the tape: the floor around it
+    bg = cv2.medianBlur(cv2.cvtColor(small, cv2.COLOR_BGR2LAB), min(k, 255) | 1)
+    bg = bg.astype(np.float32)
+    chroma = np.hypot(lab[..., 1] - bg[..., 1], lab[..., 2] - bg[..., 2])
+    chroma = cv2.morphologyEx(chroma, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+    sel = _strongest(chroma, use)
+    if not sel.any() or float(np.median(chroma[sel])) < _MIN_CHROMA:
+        return None
+    b, g, r = (round(float(np.median(small[..., c][sel]))) for c in range(3))
+    return (b, g, r)
