@@ -38,11 +38,12 @@ from wmrtrack.drivers.sim.synthetic_setups import (
     view_path,
 )
 from wmrtrack.vision.marker import MarkerDetector, roi_around
-from wmrtrack.vision.path_line import detect_path, robot_exclusion_px
+from wmrtrack.vision.path_line import TapeSpec, detect_path, robot_exclusion_px
 
 MARKER_TARGET_MS = 4.0
 PATH_TARGET_MS = 10.0
 ROBOT_RADIUS_M = 0.17
+DARK = TapeSpec(polarity="dark")  # the appearance "auto" finds on these frames
 
 
 def times_ms(fn, repeats: int) -> list[float]:
@@ -71,7 +72,7 @@ def time_setup(setup: str, repeats: int, n_poses: int) -> list[tuple[str, float,
     scene = SyntheticScene(camera, path.points_m, degradation=LEVELS["mild"], seed=3)
     detector = MarkerDetector(camera)
     per_pose = max(1, repeats // n_poses)
-    base, whole, tracked, line = [], [], [], []
+    base, whole, tracked, line, auto = [], [], [], [], []
     for k in range(n_poses):
         ref = path.at((0.1 + 0.8 * k / max(1, n_poses - 1)) * path.length_m)
         image, _ = scene.render(Pose(ref.x_m, ref.y_m, ref.heading_rad), t_s=k / 30.0)
@@ -86,6 +87,12 @@ def time_setup(setup: str, repeats: int, n_poses: int) -> list[tuple[str, float,
         tracked += times_ms(lambda im=image, r=roi: detector.detect(im, 0.0, roi=r), per_pose)
         line += times_ms(
             lambda im=image, s=start, e=exclude: detect_path(
+                im, camera, DARK, start_near_xy_m=s, exclude_px=e
+            ),
+            per_pose,
+        )
+        auto += times_ms(
+            lambda im=image, s=start, e=exclude: detect_path(
                 im, camera, start_near_xy_m=s, exclude_px=e
             ),
             per_pose,
@@ -95,6 +102,9 @@ def time_setup(setup: str, repeats: int, n_poses: int) -> list[tuple[str, float,
     rows = [("baseline GaussianBlur", base, 0.0), ("marker, whole frame", whole, MARKER_TARGET_MS)]
     rows += [("marker, tracking ROI", tracked, MARKER_TARGET_MS)]
     rows += [("path, robot masked", line, PATH_TARGET_MS)]
+    # polarity "auto" (the default) measures the tape's appearance first; the loop pays it
+    # once, at start-up, and the live re-check uses the appearance found then
+    rows += [("path, appearance auto", auto, 0.0)]
     return [(name, statistics.median(t), p90(t), target) for name, t, target in rows]
 
 
@@ -114,6 +124,9 @@ def speed_table(repeats: int, n_poses: int) -> None:
             label = setup if k == 0 else ""
             if k == 0:
                 print(f"{label:<12}{name:<22}{ms:8.2f}{ms90:8.2f}{1.0:8.2f}")
+                continue
+            if target <= 0.0:  # measured, no target of its own
+                print(f"{label:<12}{name:<22}{ms:8.2f}{ms90:8.2f}{ms / base:8.2f}{'-':>8}")
                 continue
             ok = "yes" if ms <= target else "NO"
             print(f"{label:<12}{name:<22}{ms:8.2f}{ms90:8.2f}{ms / base:8.2f}{target:8.1f}  {ok}")

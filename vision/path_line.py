@@ -139,29 +139,20 @@ def detect_path(
     usable = np.ones((h, w), dtype=np.uint8)
     for poly in exclude_px or []:
         cv2.fillPoly(usable, [np.round(poly).astype(np.int32).reshape(-1, 1, 2)], 0)
-    candidates = appearance_candidates(image, tape, tape_px, usable)
-    if not candidates:
+    errors: list[PathDetectionError] = []
+    for spec in appearance_candidates(image, tape, tape_px, usable):
+        try:
+            return _detect(image, camera, spec, settings, start_near_xy_m, usable, tape_px)
+        except AmbiguousPathError:
+            raise  # the tape as it looks branches: a finding, not a miss
+        except PathDetectionError as exc:
+            errors.append(exc)
+    if not errors:
         raise PathDetectionError(
             "no tape found in the image: nothing stands out from the floor around it, "
             "darker, lighter or in colour"
         )
-    errors: list[PathDetectionError] = []
-    first_level = candidates[0][1]
-    for spec, level in candidates:
-        if errors and spec.color_bgr is None and level < _AUTO_SKIP_RATIO * first_level:
-            continue  # far less tape-like than what was already tried
-        try:
-            return _detect(image, camera, spec, settings, start_near_xy_m, usable, tape_px)
-        except AmbiguousPathError:
-            raise  # the most tape-like appearance branches: a finding, not a miss
-        except PathDetectionError as exc:
-            errors.append(exc)
     raise errors[0]
-
-
-# "auto": appearances are tried most tape-like first, the first path found is kept; one
-# whose tape-ness is below this share of the most tape-like one's is not tried at all
-_AUTO_SKIP_RATIO = 0.25
 
 
 def _detect(

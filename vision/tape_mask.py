@@ -12,6 +12,7 @@ topology stage thins.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass, replace
 
 import cv2
@@ -209,28 +210,27 @@ def describe(tape: TapeSpec) -> str:
 
 def appearance_candidates(
     image: np.ndarray, tape: TapeSpec, tape_px: float, usable: np.ndarray | None = None
-) -> list[tuple[TapeSpec, float]]:
-    """What the tape may look like, when ``tape.polarity == "auto"``, with its tape-ness.
+) -> Iterator[TapeSpec]:
+    """What the tape may look like, when ``tape.polarity == "auto"``, most likely first.
 
     First the brightness step: the structures of the tape's width that differ most from
     the floor around them (against a median of the floor, which a thin tape cannot bias,
     and away from the excluded region — the robot, its white marker), and whether they are
     darker or lighter; the contrast threshold is half that step (never above
-    ``tape.contrast``). Then, if something differs from the floor in hue, that colour: for
-    a tape with no brightness step (blue on grey of its brightness). The caller tries them
-    in order and keeps the first path. An explicit polarity or colour is returned as it is.
+    ``tape.contrast``). Then, only if the caller asks for more (no path came of it) and
+    something differs from the floor in hue, that colour: for a tape with no brightness
+    step (blue on grey of its brightness). An explicit polarity or colour is the only one.
     """
     if tape.polarity != "auto" or tape.color_bgr is not None:
-        return [(tape if tape.polarity != "auto" else replace(tape, polarity="dark"), 1.0)]
-    out = []
+        yield tape if tape.polarity != "auto" else replace(tape, polarity="dark")
+        return
     polarity, level = _brightness_step(image, tape_px, usable)
     contrast = min(tape.contrast, 0.5 * level)
     if contrast >= _MIN_CONTRAST:
-        out.append((replace(tape, polarity=polarity, contrast=float(contrast)), level))
+        yield replace(tape, polarity=polarity, contrast=float(contrast))
     colour = _colour_guess(image, tape_px, usable)
     if colour is not None:
-        out.append((replace(tape, polarity="dark", color_bgr=colour), 1.0))
-    return out
+        yield replace(tape, polarity="dark", color_bgr=colour)
 
 
 def _half(image: np.ndarray, usable: np.ndarray | None):
