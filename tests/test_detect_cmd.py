@@ -114,3 +114,83 @@ def test_a_black_image_has_no_path(scene_files, capsys, tmp_path, level) -> None
     assert got == 3
     out = json.loads(captured.out)
     assert out["robot"] is None and not out["path"]
+
+
+# ------------------------------------------------------------------ real floors (issue 12)
+def _floor_scene_files(tmp_path, name: str):
+    from wmrtrack.drivers.sim.floor_scenes import floor_scene
+
+    scene = floor_scene(name)
+    cam = scene.camera
+    save_calibration(
+        tmp_path / "calib.yaml",
+        Calibration(cam.camera_matrix, cam.dist_coeffs, cam.image_size, cam.rvec, cam.tvec),
+    )
+    cv2.imwrite(str(tmp_path / f"{name}.png"), scene.image)
+    return scene, tmp_path / "calib.yaml", tmp_path / f"{name}.png"
+
+
+def _magenta_near(overlay: np.ndarray, camera, piece_m: np.ndarray) -> float:
+    """Share of a true piece's samples with the overlay's magenta within 3 px."""
+    magenta = np.all(overlay == (255, 0, 255), axis=2).astype(np.uint8)
+    near = cv2.dilate(magenta, np.ones((7, 7), np.uint8))
+    px = camera.project(np.column_stack([piece_m, np.zeros(len(piece_m))]))
+    u, v = np.round(px[:, 0]).astype(int), np.round(px[:, 1]).astype(int)
+    return float(np.mean(near[v, u] > 0))
+
+
+def test_only_distractors_is_no_path_with_what_was_seen(tmp_path, capsys) -> None:
+    scene, calib, image = _floor_scene_files(tmp_path, "only_distractors")
+    overlay = tmp_path / "o.png"
+    code = main(["detect", "--calib", str(calib), "--overlay", str(overlay), str(image)])
+    captured = capsys.readouterr()
+    assert code == 3
+    out = json.loads(captured.out)
+    assert out["robot"] is not None and out["path"] is None
+    assert "no path" in captured.err and "Traceback" not in captured.err
+    # what was seen: the two strips, their sizes and places
+    seen = out["pieces_seen"]
+    assert len(seen) == 2
+    for piece in seen:
+        near = min(
+            np.min(np.linalg.norm(t - np.asarray(piece["middle_m"]), axis=1))
+            for t in scene.other_tapes_m
+        )
+        assert near < 0.01 and 0.04 < piece["length_m"] < 0.15
+    drawn = cv2.imread(str(overlay))
+    assert all(_magenta_near(drawn, scene.camera, t) > 0.8 for t in scene.other_tapes_m)
+
+
+def test_a_distractor_is_reported_and_ignored(tmp_path, capsys) -> None:
+    scene, calib, image = _floor_scene_files(tmp_path, "red_strip")
+    overlay = tmp_path / "o.png"
+    code = main(["detect", "--calib", str(calib), "--overlay", str(overlay), str(image)])
+    captured = capsys.readouterr()
+    assert code == 0
+    out = json.loads(captured.out)
+    assert out["tape"].startswith("dark")  # "auto" found the dark tape, and said so
+    assert "auto" in captured.err
+    strip = scene.other_tapes_m[0]
+    assert any(
+        np.min(np.linalg.norm(strip - np.asarray(p["middle_m"]), axis=1)) < 0.01
+        for p in out["path_others"]
+    )
+    assert _magenta_near(cv2.imread(str(overlay)), scene.camera, strip) > 0.8
+
+
+def test_a_hidden_marker_with_a_start_point_still_finds_the_path(tmp_path, capsys) -> None:
+    """The hand covers the marker: --start says where the robot is, its body is masked."""
+    scene, calib, image = _floor_scene_files(tmp_path, "hand_over_marker")
+    x, y = scene.start_xy_m
+    without = main(["detect", "--calib", str(calib), str(image)])
+    out0 = json.loads(capsys.readouterr().out)
+    code = main(["detect", "--calib", str(calib), "--start", f"{x},{y}", str(image)])
+    captured = capsys.readouterr()
+    out = json.loads(captured.out)
+    assert without == code == 3  # no marker either way
+    assert out["robot"] is None and out["path"] is not None
+    pts = np.array(out["path"])
+    from path_scoring import distance_to_polyline
+
+    assert np.median(distance_to_polyline(pts, scene.path_m)) < 1e-3
+    assert out0["path"] is None or len(out0["path"]) != len(pts)  # the mask made a difference

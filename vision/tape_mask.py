@@ -226,8 +226,12 @@ def appearance_candidates(
         return
     polarity, level = _brightness_step(image, tape_px, usable)
     contrast = min(tape.contrast, 0.5 * level)
-    if contrast >= _MIN_CONTRAST:
-        yield replace(tape, polarity=polarity, contrast=float(contrast))
+    if contrast < _MIN_CONTRAST:
+        # nothing tape-like over the view (a few short strips, no tape at all), so the
+        # polarity measured means nothing either: the usual dark tape at the configured
+        # contrast, so that what little stands out is found and reported
+        polarity, contrast = "dark", tape.contrast
+    yield replace(tape, polarity=polarity, contrast=float(contrast))
     colour = _colour_guess(image, tape_px, usable)
     if colour is not None:
         yield replace(tape, polarity="dark", color_bgr=colour)

@@ -1,7 +1,9 @@
 """`wmrtrack detect`: the robot's pose and the taped path in one image, as JSON.
 
-Exit codes: 0 marker found; 2 bad input (unreadable image or calibration, size mismatch,
-bad option); 3 no marker (the JSON is still printed, with ``"robot": null``).
+Exit codes: 0 marker (and path, unless --no-path) found; 2 bad input (unreadable image or
+calibration, size mismatch, bad option); 3 no marker or no path (the JSON is still printed,
+with ``"robot": null`` or ``"path": null`` and ``"path_error"``, and --overlay draws the
+pieces of tape that were seen).
 """
 
 from __future__ import annotations
@@ -30,8 +32,9 @@ from wmrtrack.vision.path_line import (
     detect_path,
     robot_exclusion_px,
 )
+from wmrtrack.vision.tape_mask import describe
 
-EXIT_NO_MARKER = 3
+EXIT_NO_MARKER = 3  # no marker, or no path: what the image does not show
 ROBOT_RADIUS_M = 0.17  # [m] the body hidden from the tape search around the marker
 
 
@@ -68,9 +71,26 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=ROBOT_RADIUS_M,
         help=f"radius hidden from the tape search around the robot [m] (default {ROBOT_RADIUS_M})",
     )
+    p.add_argument(
+        "--start",
+        type=_xy,
+        metavar="X,Y",
+        help="where the robot stands [m], when its marker is hidden: its body is kept out of "
+        "the tape search there and the path starts nearest it",
+    )
     p.add_argument("--no-path", action="store_true", help="skip the path detection")
     p.add_argument("--overlay", type=Path, help="write the image with both drawn on it")
     p.set_defaults(func=run)
+
+
+def _xy(text: str) -> tuple[float, float]:
+    try:
+        x, y = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected X,Y in metres, got {text!r}") from None
+    if not (np.isfinite(x) and np.isfinite(y)):
+        raise argparse.ArgumentTypeError(f"expected finite X,Y in metres, got {text!r}")
+    return x, y
 
 
 def _settings(args: argparse.Namespace) -> tuple[MarkerSpec, TapeSpec, PathSettings]:
@@ -119,8 +139,32 @@ def _marker_json(det: MarkerDetection | None) -> dict | None:
     }
 
 
-def _draw_overlay(image: np.ndarray, camera, det: MarkerDetection | None, line: PathLine | None):
+def _pieces_json(pieces: tuple[np.ndarray, ...]) -> list[dict]:
+    out = []
+    for p in pieces:
+        mid = p[len(p) // 2]
+        length = float(np.sum(np.linalg.norm(np.diff(p, axis=0), axis=1)))
+        out.append({"length_m": round(length, 4), "middle_m": [round(float(v), 4) for v in mid]})
+    return out
+
+
+OTHERS_BGR = (255, 0, 255)  # tape seen but not the path: magenta, as in the viewer
+
+
+def _draw_overlay(
+    image: np.ndarray,
+    camera,
+    det: MarkerDetection | None,
+    line: PathLine | None,
+    others: tuple[np.ndarray, ...] = (),
+):
     out = image.copy() if image.ndim == 3 else cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)
+    for piece in others:
+        px = camera.project(np.column_stack([piece, np.zeros(len(piece))]))
+        px = px[np.all(np.isfinite(px), axis=1)]
+        cv2.polylines(
+            out, [np.round(px * 4).astype(np.int32)], False, OTHERS_BGR, 2, cv2.LINE_AA, 2
+        )
     if line is not None:
         px = camera.project(np.column_stack([line.points_m, np.zeros(len(line.points_m))]))
         px = px[np.all(np.isfinite(px), axis=1)]
@@ -180,18 +224,20 @@ def run(args: argparse.Namespace) -> int:
     det = MarkerDetector(camera, marker_spec).detect(image, t_s=0.0)
     line = None
     path_error = None
+    others: tuple[np.ndarray, ...] = ()
     if not args.no_path:
         exclude = []
-        start = None
+        start = args.start
         if det is not None:
-            exclude = [
-                robot_exclusion_px(camera, det.centre_m, args.robot_radius, marker_spec.height_m)
-            ]
             start = (det.pose.x_m, det.pose.y_m)
+        if start is not None:
+            exclude = [robot_exclusion_px(camera, start, args.robot_radius, marker_spec.height_m)]
         try:
             line = detect_path(image, camera, tape, path_settings, start, exclude)
+            others = line.others_m
         except PathDetectionError as exc:
             path_error = str(exc)
+            others = exc.pieces_m
     result = {
         "robot": _robot_json(det),
         "marker": _marker_json(det),
@@ -200,20 +246,35 @@ def run(args: argparse.Namespace) -> int:
     if line is not None:
         result["path_length_m"] = line.length_m
         result["path_gaps_m"] = [list(g) for g in line.gaps_m]
+        result["tape"] = describe(line.tape) if line.tape is not None else None
+        result["path_others"] = _pieces_json(others)
     if path_error is not None:
         result["path_error"] = path_error
+        result["pieces_seen"] = _pieces_json(others)
     print(json.dumps(result))
     if args.overlay is not None:
         try:
-            written = cv2.imwrite(str(args.overlay), _draw_overlay(image, camera, det, line))
+            written = cv2.imwrite(
+                str(args.overlay), _draw_overlay(image, camera, det, line, others)
+            )
         except cv2.error:
             written = False
         if not written:
             raise UserError(f"{args.overlay}: cannot write the overlay image")
+    code = 0
+    if line is not None and tape.polarity == "auto":
+        print(f"wmrtrack detect: tape looks {describe(line.tape)} (auto)", file=sys.stderr)
+    if line is not None and others:
+        print(f"wmrtrack detect: {len(others)} other piece(s) of tape ignored", file=sys.stderr)
+    if path_error is not None:
+        print(f"wmrtrack detect: no path: {path_error}", file=sys.stderr)
+        code = EXIT_NO_MARKER
     if det is None:
+        hint = "" if args.start is not None else " (--start X,Y says where the robot is)"
         print(
-            f"wmrtrack detect: no marker {marker_spec.dictionary} id {marker_spec.marker_id} found",
+            f"wmrtrack detect: no marker {marker_spec.dictionary} id {marker_spec.marker_id} "
+            f"found{hint}",
             file=sys.stderr,
         )
-        return EXIT_NO_MARKER
-    return 0
+        code = EXIT_NO_MARKER
+    return code
