@@ -130,6 +130,8 @@ RANGES: dict[str, Range] = {
     "safety.settle_at_end_s": _pos(60.0, "s"),
     "safety.end_speed_mps": _pos(1.0, "m/s"),
     "safety.max_wheel_speed_radps": Range(0.0, 1000.0, "rad/s"),  # 0: from the limits
+    "safety.path_check_period_s": Range(0.0, 60.0, "s"),  # 0: no re-check
+    "safety.path_moved_m": _pos(0.1, "m"),
     # sim
     "sim.seed": Range(0, 2**32 - 1),
     "sim.pose_noise_m": Range(0.0, 1.0, "m"),
@@ -245,12 +247,17 @@ class Safety:
     # [rad/s] telemetry with a faster wheel is implausible; 0: derived from the limits,
     # see wheel_speed_limit_radps
     max_wheel_speed_radps: float = 0.0
+    # live runs re-check the path against the frame this often [s] (0: never), and stop
+    # (path_moved) when the visible tape lies farther than path_moved_m from it
+    path_check_period_s: float = 1.0
+    path_moved_m: float = 0.005
 
     def __post_init__(self) -> None:
         for name, value in self.__dict__.items():
-            if name == "max_wheel_speed_radps":
+            if name in ("max_wheel_speed_radps", "path_check_period_s"):
                 if not (math.isfinite(value) and value >= 0):
-                    raise ValueError(f"{name} must be ≥ 0 (0: from the limits), got {value!r}")
+                    zero = "off" if name == "path_check_period_s" else "from the limits"
+                    raise ValueError(f"{name} must be ≥ 0 (0: {zero}), got {value!r}")
             elif not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be > 0, got {value!r}")
 

@@ -54,6 +54,7 @@ class LiveStats:
     latency_s: dict[str, list[float]] = field(
         default_factory=lambda: {"exposure_to_grab": [], "grab_to_pose": [], "pose_to_command": []}
     )
+    path_check_s: list[float] = field(default_factory=list)  # how long each re-check took
 
 
 class LiveRunner:
@@ -71,6 +72,7 @@ class LiveRunner:
         clock: Callable[[], float] = time.monotonic,
         truth: Callable[[], Pose | None] | None = None,
         on_start: Callable[[float], None] | None = None,
+        path_check: Callable[[Frame], str] | None = None,
     ) -> None:
         self.cfg = cfg
         self.frames = frames
@@ -79,6 +81,10 @@ class LiveRunner:
         self.clock = clock
         self.on_frame = on_frame
         self.on_start = on_start  # told the loop's start time (a recording needs it)
+        # why the path can no longer be trusted in this frame ("" when it can): called every
+        # safety.path_check_period_s, after the frame's command is out
+        self.path_check = path_check
+        self._next_check_t = math.inf
         self.stats = LiveStats()
         self._lock = threading.Lock()
         self._done = threading.Event()
@@ -98,6 +104,9 @@ class LiveRunner:
             t0 = self.clock()
             with self._lock:
                 self.loop.start(t0)
+            check_period = self.cfg.safety.path_check_period_s
+            if self.path_check is not None and check_period > 0:
+                self._next_check_t = t0 + check_period
             if self.on_start is not None:
                 self.on_start(t0)
             inner.start()
@@ -165,6 +174,19 @@ class LiveRunner:
             s.latency_s["grab_to_pose"].append(t_pose - t_grab)
         if self.on_frame is not None:
             self.on_frame(frame, result, t_cmd)
+        if t_cmd >= self._next_check_t and self.path_check is not None:
+            self._check_path(frame, t_cmd)
+
+    def _check_path(self, frame: Frame, t_cmd: float) -> None:
+        """The path against this frame (DESIGN.md: detect once, re-check periodically). It
+        runs after the frame's command went out, and takes a few ms of the frame period."""
+        self._next_check_t = t_cmd + self.cfg.safety.path_check_period_s
+        t0 = self.clock()
+        problem = self.path_check(frame)
+        self.stats.path_check_s.append(self.clock() - t0)
+        if problem:
+            with self._lock:
+                self.loop.stop("path_moved", problem)
 
     def _stop(self, reason: str) -> None:
         with self._lock:

@@ -47,6 +47,7 @@ SAFETY_STOPS = frozenset(
         "camera_stalled",
         "board_disarmed",
         "odometry_error",
+        "path_moved",
     }
 )
 

@@ -26,7 +26,8 @@ from wmrtrack.vision.marker import (
     MarkerDetector,
     roi_around,
 )
-from wmrtrack.vision.path_line import PathLine, detect_path, robot_exclusion_px
+from wmrtrack.vision.path_check import PathCheck, check_path
+from wmrtrack.vision.path_line import PathLine, detect_path, robot_exclusion_px, tape_width_px_max
 
 # a detection carrying one of these is logged but never steers the robot. High residual:
 # corners that do not make the marker's square on the floor (a clean detection fits to
@@ -64,6 +65,8 @@ class Perception:
         self.cfg = cfg
         self.detector = MarkerDetector(camera, cfg.marker)
         self._last: MarkerDetection | None = None
+        self._tape = None  # the tape's appearance as found by find_path
+        self._tape_px = tape_width_px_max(camera, cfg.tape.width_m)
 
     def reset(self) -> None:
         self._last = None
@@ -76,17 +79,33 @@ class Perception:
     ) -> PathLine:
         """The tape centreline, starting at the end nearest ``near_xy_m`` (the robot).
 
-        With ``robot_in_view`` the robot's body, standing at ``near_xy_m``, is masked out of
-        the tape search and the tape it hides is bridged; a survey of the empty floor needs
-        no mask.
+        With ``robot_in_view`` the robot's body is masked out of the tape search and the
+        tape it hides is bridged: at ``near_xy_m`` (from the marker, or the start position a
+        user gave), else at the last accepted pose. A survey of the empty floor needs no
+        mask. The tape's appearance found ("auto") is kept for :meth:`check_path`.
         """
+        if near_xy_m is None and robot_in_view and self._last is not None:
+            near_xy_m = (self._last.pose.x_m, self._last.pose.y_m)
         exclude = None
         if robot_in_view and near_xy_m is not None:
-            h = self.cfg.marker.height_m
-            exclude = [robot_exclusion_px(self.camera, near_xy_m, ROBOT_RADIUS_M, h)]
-        return detect_path(
+            exclude = [self._robot_px(near_xy_m)]
+        line = detect_path(
             image, self.camera, self.cfg.tape, self.cfg.path_detection, near_xy_m, exclude
         )
+        self._tape = line.tape
+        return line
+
+    def check_path(self, image: np.ndarray, line: PathLine) -> PathCheck:
+        """The tape in ``image`` measured along ``line`` where the robot (at its last
+        accepted pose) does not hide it; see :mod:`wmrtrack.vision.path_check`."""
+        tape = self._tape or line.tape or self.cfg.tape
+        exclude = None
+        if self._last is not None:
+            exclude = [self._robot_px((self._last.pose.x_m, self._last.pose.y_m))]
+        return check_path(image, self.camera, tape, line.points_m, self._tape_px, exclude)
+
+    def _robot_px(self, xy_m: tuple[float, float]) -> np.ndarray:
+        return robot_exclusion_px(self.camera, xy_m, ROBOT_RADIUS_M, self.cfg.marker.height_m)
 
     def reference_path(self, line: PathLine) -> ReferencePath:
         return ReferencePath.from_polyline(line.points_m, smooth_m=REFERENCE_SMOOTH_M)

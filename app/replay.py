@@ -21,7 +21,7 @@ import numpy as np
 from wmrtrack.app.config import Config, short_repr
 from wmrtrack.app.errors import UserError
 from wmrtrack.app.loop import PoseMeasurement, TickRecord, TrackingLoop
-from wmrtrack.app.perception import Perception
+from wmrtrack.app.perception import FrameResult, Perception
 from wmrtrack.app.recording import (
     RecordingError,
     RecordingReader,
@@ -177,8 +177,10 @@ def replay(
     perception: Perception,
     sink: Callable[[TickRecord], None] | None = None,
     progress: Callable[[int, int], None] | None = None,
+    on_vision: Callable[[Frame, FrameResult], None] | None = None,
 ) -> ReplayResult:
-    """Re-run perception and control over a recording (see the module docstring)."""
+    """Re-run perception and control over a recording (see the module docstring);
+    ``on_vision`` sees what vision made of each recorded frame."""
     run = read_run_info(reader)
     line = survey_path(reader, perception, run.start_near_xy_m)
     path = perception.reference_path(line)
@@ -204,7 +206,13 @@ def replay(
             break
         if kind == 0:
             n_frames += 1
-            meas = perception.locate(item).measurement if isinstance(item, Frame) else item
+            if isinstance(item, Frame):
+                seen = perception.locate(item)
+                meas = seen.measurement
+                if on_vision is not None:
+                    on_vision(item, seen)
+            else:
+                meas = item
             loop.on_frame(meas, t)
             if progress is not None:
                 progress(n_frames, total)
@@ -220,6 +228,7 @@ def replay_video(
     cfg: Config,
     perception: Perception,
     sink: Callable[[TickRecord], None] | None = None,
+    on_vision: Callable[[Frame, FrameResult], None] | None = None,
 ) -> ReplayResult:
     """Replay a bare video (no log): open loop with no wheel speeds at all.
 
@@ -253,7 +262,10 @@ def replay_video(
     frame, n, t_tel = first, 0, first.t_s
     while frame is not None and loop.running:
         n += 1
-        loop.on_frame(perception.locate(frame).measurement, frame.t_s)
+        seen = perception.locate(frame)
+        if on_vision is not None:
+            on_vision(frame, seen)
+        loop.on_frame(seen.measurement, frame.t_s)
         nxt = frames.read()
         if nxt is not None:
             check_image_size(

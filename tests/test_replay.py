@@ -12,6 +12,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from wmrtrack.app.cli import main
@@ -186,6 +187,19 @@ def test_bare_video_replays_open_loop(recording: Path, tmp_path: Path) -> None:
     assert len(cols["t_s"]) >= 6 * (len(reader) - 1)  # 200 Hz ticks between 30 Hz frames
     assert abs(cols["e2_m"][-1]) < 0.01  # vision found the robot near the path throughout
     assert _cli("replay", str(video), "--out", str(tmp_path / "x")).returncode == 2  # no --calib
+    # what vision saw in the video, against the renderer's truth of the sim that made it
+    from wmrtrack.app.sim.scenario import load_scenario
+    from wmrtrack.app.vision_log import read_vision_csv
+
+    seen = read_vision_csv(out / "vision.csv")
+    truth = read_vision_csv(recording.parent / "sim" / "vision.csv")
+    assert len(seen["index"]) == len(reader) and seen["marker_found"].all()
+    n = len(seen["index"])
+    err = np.hypot(seen["x_m"] - truth["true_x_m"][:n], seen["y_m"] - truth["true_y_m"][:n])
+    assert np.median(err) < 0.5e-3 and err.max() < 2e-3  # MJPG-compressed frames
+    path = np.loadtxt(out / "path.csv", delimiter=",", skiprows=1)
+    d = load_scenario("paper").path.distance_to(path[:, 0], path[:, 1])
+    assert np.median(d) < 1e-3 and len(path) > 100
 
 
 @pytest.mark.parametrize(

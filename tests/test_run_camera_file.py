@@ -135,6 +135,19 @@ def test_run_with_a_video_file_as_the_camera(clip, board, tmp_path) -> None:
     assert board.board.state is not BoardState.ARMED
     assert board.board.tau == Torques(0.0, 0.0)
     assert math.isfinite(summary["tau_max_nm"]) and summary["tau_max_nm"] > 0.0
+    assert timing["path_checks"] >= 1  # the path was re-checked, and held
+    # what vision saw, frame by frame, against the poses the clip was rendered at
+    from wmrtrack.app.vision_log import read_vision_csv
+
+    seen = read_vision_csv(out / "vision.csv")
+    assert len(seen["index"]) == timing["frames"] and seen["marker_found"].all()
+    for k in range(len(seen["index"])):
+        true = _robot_along_path(seen["index"][k] / VIDEO_FPS)
+        err = math.hypot(seen["x_m"][k] - true.x_m, seen["y_m"][k] - true.y_m)
+        assert err < 2e-3, (k, err)  # MJPG frames
+    path = np.loadtxt(out / "path.csv", delimiter=",", skiprows=1)
+    d = SCENARIO.path.distance_to(path[:, 0], path[:, 1])
+    assert np.median(d) < 1e-3 and len(path) > 100
 
 
 def test_run_with_a_file_of_another_size_than_the_calibration(clip, board, tmp_path) -> None:
@@ -200,3 +213,55 @@ def test_run_refuses_a_survey_that_is_not_a_file(clip, board, tmp_path) -> None:
     )
     assert res.returncode == 2 and "not a regular file" in res.stderr
     assert board.board.state is not BoardState.ARMED
+
+
+@pytest.fixture(scope="module")
+def clip_tape_pulled(tmp_path_factory) -> tuple[Path, Path]:
+    """The same clip, but 1.2 s in the tape is pulled 12 mm sideways (a foot caught it)."""
+    folder = tmp_path_factory.mktemp("pulled")
+    camera = synthetic_camera_model(CFG)
+    scene = synthetic_scene(CFG, camera, SCENARIO.path.points_m)
+    pts = SCENARIO.path.points_m
+    shifted = synthetic_scene(CFG, camera, pts + np.array([0.0, PULLED_M]))
+    video = folder / "pulled.avi"
+    w, h = camera.image_size
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter.fourcc(*"MJPG"), VIDEO_FPS, (w, h))
+    for i in range(round(VIDEO_SECONDS * VIDEO_FPS)):
+        t = i / VIDEO_FPS
+        image, _ = (shifted if t >= PULLED_AT_S else scene).render(_robot_along_path(t), t)
+        writer.write(image)
+    writer.release()
+    calib = folder / "calibration.yaml"
+    _save(calib, camera.camera_matrix, camera.image_size)
+    return video, calib
+
+
+PULLED_AT_S = 1.2
+PULLED_M = 0.012
+
+
+def test_a_path_that_moves_stops_the_run(clip_tape_pulled, board, tmp_path) -> None:
+    """Re-checked every 0.5 s: the run tracks until the tape moves, then stops with
+    path_moved (exit 5) instead of following a path that is no longer there. The unmoved
+    clip (test_run_with_a_video_file_as_the_camera) runs its 2 s with the same checks."""
+    video, calib = clip_tape_pulled
+    out = tmp_path / "out"
+    res = _wmrtrack(
+        "run",
+        *("--camera", str(video), "--calib", str(calib), "--port", board.path),
+        *("--out", str(out), "--seconds", "2.8", "--quiet"),
+        *("--set", "safety.path_check_period_s=0.5"),
+    )
+    assert res.returncode == 5, res.stderr
+    assert "path_moved" in res.stderr and "mm from the path" in res.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["stop_reason"] == "path_moved"
+    assert summary["timing"]["path_checks"] >= 2  # at least one check passed before
+    from wmrtrack.app.vision_log import read_vision_csv
+
+    # stopped by the first check after the pull (the file's frame index is its time; the
+    # pacing may skip frames on a busy machine): frames up to it, none much past it
+    last_frame_t = read_vision_csv(out / "vision.csv")["index"][-1] / VIDEO_FPS
+    assert PULLED_AT_S <= last_frame_t <= PULLED_AT_S + 0.5 + 0.3, summary["timing"]
+    assert board.board.state is not BoardState.ARMED
+    assert board.board.tau == Torques(0.0, 0.0)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from wmrtrack.app.cli import main
@@ -48,7 +49,22 @@ def test_vision_figures_against_the_renderers_truth(summary: dict) -> None:
     assert summary["latency"]["pose_age_max_ms"] <= age_bound_ms
 
 
-def test_writes_one_score_row_per_frame(out: Path, summary: dict) -> None:
-    rows = (out / "frames.csv").read_text().strip().splitlines()
-    assert rows[0].startswith("index,t_s,marker_visible")
-    assert len(rows) - 1 == summary["vision"]["frames"]
+def test_writes_what_vision_saw(out: Path, summary: dict) -> None:
+    """vision.csv: one row per frame, the pose and the truth; path.csv: the centreline."""
+    from wmrtrack.app.sim.scenario import load_scenario
+    from wmrtrack.app.vision_log import read_vision_csv
+
+    v = read_vision_csv(out / "vision.csv")
+    assert len(v["index"]) == summary["vision"]["frames"]
+    assert np.all(np.diff(v["t_capture_s"]) > 0)
+    found = v["marker_found"]
+    assert found.all()
+    err = np.hypot(v["x_m"] - v["true_x_m"], v["y_m"] - v["true_y_m"]) * 1e3
+    assert np.allclose(err, v["pos_err_mm"], atol=1e-6)
+    assert np.nanmax(err) <= 2.0
+    path = np.loadtxt(out / "path.csv", delimiter=",", skiprows=1)
+    truth = load_scenario("paper").path
+    d = truth.distance_to(path[:, 0], path[:, 1])
+    assert d.mean() <= 1e-3 and len(path) > 100
+    # ordered from the start: the first point is the end nearest the robot's start
+    assert np.hypot(*(path[0] - (truth.points_m[0]))) < np.hypot(*(path[-1] - truth.points_m[0]))

@@ -143,7 +143,7 @@ class Sampler:
         return out
 
 
-def _centre_profile(
+def centre_profile(
     sampler: Sampler, points: np.ndarray, width_m: float, floor_level: float
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Recentre each point on the tape: (centres (n,2), widths (n,), valid (n,)).
@@ -271,7 +271,7 @@ def measure_chain(
         return []
     pts = smooth(pts, 2.0)
     floor_level = 0.15 * tape.contrast
-    centres, width, valid = _centre_profile(sampler, pts, tape.width_m, floor_level)
+    centres, width, valid = centre_profile(sampler, pts, tape.width_m, floor_level)
     pts = np.where(valid[:, None], centres, pts)
     pieces = []
     run_start = None

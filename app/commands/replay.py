@@ -24,6 +24,7 @@ from wmrtrack.app.replay import (
 from wmrtrack.app.runlog import RunLogError, RunLogWriter, read_run_log
 from wmrtrack.app.session import CALIBRATION_FILE
 from wmrtrack.app.summary import control_summary
+from wmrtrack.app.vision_log import PATH_CSV, VISION_CSV, VisionLog, write_path_csv
 from wmrtrack.calibration.calib_file import load_calibration
 from wmrtrack.calibration.errors import CalibrationError
 
@@ -69,12 +70,15 @@ def _replay_video(args: argparse.Namespace, folder: OutputFolder) -> int:
     cfg = dataclasses.replace(cfg, rates=dataclasses.replace(cfg.rates, camera_hz=frames.fps))
     out = folder.path
     log = RunLogWriter(out / "log.csv")
+    seen = VisionLog(out / VISION_CSV)
     wall0 = time.perf_counter()
     try:
-        result = replay_video(frames, cfg, Perception(camera, cfg), sink=log)
+        result = replay_video(frames, cfg, Perception(camera, cfg), sink=log, on_vision=seen.add)
     finally:
         log.close()
+        seen.close()
         frames.close()
+    write_path_csv(out / PATH_CSV, result.line.points_m)
     wall = time.perf_counter() - wall0
     cols = read_run_log(out / "log.csv")
     summary = {
@@ -160,12 +164,15 @@ def _replay_recording(args: argparse.Namespace, folder: OutputFolder) -> int:
     perception = Perception(camera, cfg)
     progress = _FrameProgress(args.quiet)
     log = RunLogWriter(log_path)
+    seen = VisionLog(out / VISION_CSV)
     wall0 = time.perf_counter()
     try:
-        result = replay(reader, cfg, perception, sink=log, progress=progress)
+        result = replay(reader, cfg, perception, sink=log, progress=progress, on_vision=seen.add)
     finally:
         log.close()
+        seen.close()
         progress.finish()
+    write_path_csv(out / PATH_CSV, result.line.points_m)
     wall = time.perf_counter() - wall0
     cols = read_run_log(log_path)
     summary = {
@@ -197,7 +204,10 @@ def _replay_recording(args: argparse.Namespace, folder: OutputFolder) -> int:
             f"({summary['frames_per_s']} frames/s); stop: {result.stop_reason}"
         )
         shown = folder.shown
-        print(f"wrote {shown / 'summary.json'}, {shown / 'log.csv'}, {shown / 'recording.rrd'}")
+        print(
+            f"wrote {shown / 'summary.json'}, {shown / 'log.csv'}, {shown / VISION_CSV}, "
+            f"{shown / PATH_CSV}, {shown / 'recording.rrd'}"
+        )
     if problems:
         for p in problems:
             print(f"replay --check: {p}", file=sys.stderr)

@@ -33,6 +33,7 @@ from wmrtrack.app.outputs import OutputFolder
 from wmrtrack.app.perception import Perception
 from wmrtrack.app.runlog import RunLogWriter, TeeLog, read_run_log
 from wmrtrack.app.summary import control_summary, latency_summary
+from wmrtrack.app.vision_log import PATH_CSV, VISION_CSV, VisionLog, write_path_csv
 from wmrtrack.vision.path_line import PathDetectionError
 
 FIND_MARKER_TIMEOUT_S = 5.0
@@ -252,6 +253,9 @@ def _run(args: argparse.Namespace, folder: OutputFolder) -> int:
         except (PathDetectionError, ValueError) as exc:
             raise UserError(f"no usable path: {exc}; not arming", 3) from None
         path = perception.reference_path(line)
+        write_path_csv(out / PATH_CSV, line.points_m)
+        seen = VisionLog(out / VISION_CSV)
+        stack.callback(seen.close)
         rec = viz.open_recording(
             out / "recording.rrd", spawn=args.viewer, connect_url=args.connect, with_camera=True
         )
@@ -272,13 +276,25 @@ def _run(args: argparse.Namespace, folder: OutputFolder) -> int:
             def on_start(t0: float) -> None:
                 record_start(recorder, t0, near)
 
+        def path_problem(frame) -> str:
+            return perception.check_path(frame.image, line).problem(cfg.safety.path_moved_m)
+
         runner = LiveRunner(
-            cfg, path, frames, link, perception, sink=log, truth=true_pose, on_start=on_start
+            cfg,
+            path,
+            frames,
+            link,
+            perception,
+            sink=log,
+            truth=true_pose,
+            on_start=on_start,
+            path_check=path_problem,
         )
         # R is drawn from the loop's own reference (its clock starts when the loop does)
         view = CameraView(rec, camera, cfg, line.points_m, runner.loop.reference)
 
         def on_frame(frame, result, t_cmd: float) -> None:
+            seen.add(frame, result)
             if recorder is not None:
                 meas = result.measurement
                 recorder.write_frame(frame, t_cmd, None if meas is None else meas.pose)
@@ -322,6 +338,10 @@ def _run(args: argparse.Namespace, folder: OutputFolder) -> int:
                 frames, "dropped", getattr(frames, "frames_dropped", None)
             ),
             "camera_timestamps": getattr(frames, "timestamp_source", "simulated"),
+            "path_checks": len(st.path_check_s),
+            "path_check_ms_max": (
+                round(max(st.path_check_s) * 1e3, 3) if st.path_check_s else None
+            ),
         },
         "latency_ms": latency_summary(st.latency_s),
         "link": {

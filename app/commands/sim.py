@@ -150,12 +150,11 @@ def _overrides(args: argparse.Namespace) -> list[str]:
     return o
 
 
-def _vision_setup(cfg, scenario, rec, recorder=None):
+def _vision_setup(cfg, scenario, rec, out: Path, recorder=None):
     """Camera model, scene, perception; the path found in the survey frame; the hook."""
     from wmrtrack.app.camera_view import CameraView
     from wmrtrack.app.perception import Perception
     from wmrtrack.app.sim.camera import (
-        FrameStats,
         detect_start,
         synthetic_camera_model,
         synthetic_scene,
@@ -183,7 +182,10 @@ def _vision_setup(cfg, scenario, rec, recorder=None):
             recorder.write_frame(frame, frame.t_s + latency_s, None if meas is None else meas.pose)
         view(frame, result)
 
-    stats = FrameStats()
+    from wmrtrack.app.vision_log import PATH_CSV, VISION_CSV, VisionLog, write_path_csv
+
+    write_path_csv(out / PATH_CSV, start.line.points_m)
+    stats = VisionLog(out / VISION_CSV)
     return start, stats, vision_measure(scene, perception, stats, on_frame)
 
 
@@ -242,7 +244,7 @@ def _simulate(args: argparse.Namespace, out: Path) -> tuple[dict, list[Path]]:
         with_camera=args.camera != "none",
     )
     if args.camera == "synthetic":
-        start, stats, measure = _vision_setup(cfg, scenario, rec, recorder)
+        start, stats, measure = _vision_setup(cfg, scenario, rec, out, recorder)
         path = start.path
     progress = report.Progress("sim", args.quiet)
     log = RunLogWriter(out / "log.csv")
@@ -255,6 +257,8 @@ def _simulate(args: argparse.Namespace, out: Path) -> tuple[dict, list[Path]]:
         )
     finally:
         log.close()
+        if stats is not None:
+            stats.close()
         progress.finish()
         if recorder is not None:
             recorder.close()
@@ -277,7 +281,6 @@ def _simulate(args: argparse.Namespace, out: Path) -> tuple[dict, list[Path]]:
         summary["recording"] = {"folder": str(args.record), **recorder.stats().__dict__}
     if stats is not None:
         summary["vision"] = {**stats.summary(), "path_error_mm": start.path_error_mm}
-        stats.write_csv(out / "frames.csv")
     outputs = report.write_outputs(
         out,
         summary,

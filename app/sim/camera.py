@@ -5,15 +5,16 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from wmrtrack.app.config import Config
 from wmrtrack.app.errors import UserError
 from wmrtrack.app.loop import PoseMeasurement
-from wmrtrack.app.perception import FrameResult, Perception, pose_error
+from wmrtrack.app.perception import FrameResult, Perception
 from wmrtrack.app.sim.scenario import Scenario
+from wmrtrack.app.vision_log import VisionLog
 from wmrtrack.calibration.camera import CameraModel
 from wmrtrack.control.path import ReferencePath
 from wmrtrack.drivers.interfaces import Frame
@@ -51,84 +52,6 @@ def synthetic_scene(cfg: Config, camera: CameraModel, path_xy_m: np.ndarray) -> 
         ),
         seed=cfg.sim.seed,
     )
-
-
-@dataclass
-class FrameStats:
-    """Per-frame ground-truth scoring of vision (rows of frames.csv)."""
-
-    rows: list[tuple] = field(default_factory=list)
-
-    HEADER = (
-        "index",
-        "t_s",
-        "marker_visible",
-        "detected",
-        "used",
-        "pos_err_mm",
-        "heading_err_deg",
-        "size_px",
-        "residual_mm",
-        "flags",
-    )
-
-    def add(self, frame: Frame, result: FrameResult) -> None:
-        truth = frame.truth
-        det = result.detection
-        pos = head = size = res = math.nan
-        if det is not None and truth is not None and truth.pose is not None:
-            e_pos, e_head = pose_error(det, truth.pose.x_m, truth.pose.y_m, truth.pose.heading_rad)
-            pos, head = e_pos * 1e3, math.degrees(e_head)
-            size, res = det.quality.size_px, det.quality.residual_m * 1e3
-        flags = "|".join(sorted(det.flags)) if det is not None else ""
-        visible = bool(truth.marker_visible) if truth is not None else False
-        self.rows.append(
-            (
-                frame.index,
-                frame.t_s,
-                visible,
-                det is not None,
-                result.measurement is not None,
-                pos,
-                head,
-                size,
-                res,
-                flags,
-            )
-        )
-
-    def write_csv(self, path) -> None:
-        import csv
-
-        with open(path, "w", newline="", encoding="utf-8") as fh:
-            w = csv.writer(fh, lineterminator="\n")
-            w.writerow(self.HEADER)
-            w.writerows(self.rows)
-
-    def summary(self) -> dict:
-        n = len(self.rows)
-        visible = [r for r in self.rows if r[2]]
-        pos = np.array([r[5] for r in self.rows if math.isfinite(r[5])])
-        head = np.abs(np.array([r[6] for r in self.rows if math.isfinite(r[6])]))
-
-        def stats(a: np.ndarray) -> dict:
-            if not len(a):
-                return {"mean": None, "median": None, "max": None}
-            return {
-                "mean": round(float(a.mean()), 4),
-                "median": round(float(np.median(a)), 4),
-                "max": round(float(a.max()), 4),
-            }
-
-        return {
-            "frames": n,
-            "frames_marker_visible": len(visible),
-            "frames_no_marker": sum(1 for r in self.rows if not r[3]),
-            "frames_visible_but_missed": sum(1 for r in visible if not r[3]),
-            "frames_rejected": sum(1 for r in self.rows if r[3] and not r[4]),
-            "marker_position_error_mm": stats(pos),
-            "marker_heading_error_deg": stats(head),
-        }
 
 
 @dataclass(frozen=True)
@@ -180,7 +103,7 @@ def detect_start(
 def vision_measure(
     scene: SyntheticScene,
     perception: Perception,
-    stats: FrameStats,
+    stats: VisionLog,
     on_frame: Callable[[Frame, FrameResult], None] | None = None,
 ) -> Callable[[RobotPlant, float], PoseMeasurement | None]:
     """run_sim's measure hook: render the plant's true pose, run vision, score it.
