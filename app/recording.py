@@ -309,8 +309,10 @@ class RecordingWriter:
             if item is None:
                 return
             seq, frame, t_processed_s, pose = item
-            xyh = ["", "", ""] if pose is None else [repr(v) for v in pose_fields(pose)]
-            row = [frame.index, repr(frame.t_s), repr(t_processed_s)]
+            # repr of a float: every digit; float() first, or a numpy scalar writes itself
+            # as "np.float64(…)" (numpy 2), which no reader takes for a number
+            xyh = ["", "", ""] if pose is None else [repr(float(v)) for v in pose_fields(pose)]
+            row = [frame.index, repr(float(frame.t_s)), repr(float(t_processed_s))]
             try:
                 if seq is None:  # a dropped image: its row keeps the pose the loop used
                     self._csv.writerow([*row, "", *xyh])

@@ -85,6 +85,22 @@ def test_png_round_trip_is_bit_identical_with_times(
     assert times.index.tolist() == list(range(10, 15))
 
 
+def test_numpy_scalars_are_written_as_numbers(tmp_path) -> None:
+    """A pose or time that is a numpy scalar (vision's arithmetic makes them) reads back
+    exactly: repr(np.float64) is "np.float64(…)" under numpy 2, which no reader parses."""
+    from wmrtrack.control.types import Pose
+
+    writer = RecordingWriter(tmp_path / "rec")
+    pose = Pose(np.float64(0.25), np.float64(-1.0 / 3.0), np.float64(0.1))
+    frame = Frame(image(0), np.float64(12.5), 3)
+    assert writer.write_frame(frame, np.float64(12.504), pose)
+    writer.close()
+    reader = RecordingReader(tmp_path / "rec")
+    (row,) = reader.rows
+    assert row.pose == Pose(0.25, -1.0 / 3.0, 0.1)
+    assert row.t_capture_s == 12.5 and row.t_processed_s == 12.504
+
+
 def test_jpg_round_trip_keeps_the_image_close(tmp_path) -> None:
     images = [image(i, (120, 160, 3)) for i in range(3)]
     _record(tmp_path / "rec", images, image_format="jpg", jpeg_quality=95)
