@@ -79,6 +79,9 @@ class LinkHealth:
     board_rx_errors: int  # frames the board says it dropped
     torque_refused: int  # send_torque calls that did not go out
     reconnects: int
+    # times the board's RESET bit came back after this host saw it clear: board restarts
+    # (docs/protocol.md, "Reset report")
+    board_resets: int
     refusal: str
     disconnect_reason: str
     versions: HelloAck | None
@@ -123,6 +126,9 @@ class LinkHost:
         # unwrapping does too; a board that did reset shows up as a step backwards
         self._board_us_raw: int | None = None  # the last raw 32-bit board time
         self._board_us = 0  # the same, unwrapped
+        # the RESET bit has been seen clear since it was last seen set (also board-lifetime)
+        self._reset_seen_clear = False
+        self.board_resets = 0
         self._reset_session()
 
     def _reset_session(self) -> None:
@@ -279,6 +285,7 @@ class LinkHost:
                 board_rx_errors=latest.rx_errors if latest else 0,
                 torque_refused=self.torque_refused,
                 reconnects=max(0, self.reconnects),
+                board_resets=self.board_resets,
                 refusal=self._refusal(now),
                 disconnect_reason=self.disconnect_reason,
                 versions=self.versions,
@@ -350,6 +357,13 @@ class LinkHost:
             self._tx_time[msg.last_seq] = math.nan
         self._arrivals.append(now)
         self._latest = msg
+        if msg.faults & FaultBits.RESET:
+            if self._reset_seen_clear:  # cleared once, set again: the board restarted
+                self.board_resets += 1
+                self._revoke("the board restarted (RESET reported); clear_fault() then arm()")
+            self._reset_seen_clear = False
+        else:
+            self._reset_seen_clear = True
         # the board has seen our ARM (or later) and is still not armed: it took arming away
         if (
             self._want_armed

@@ -74,6 +74,7 @@ class FaultBits(IntFlag):
     WATCHDOG = 0x0001  # armed and no TORQUE for the watchdog time
     BAD_TORQUE = 0x0002  # a TORQUE carried NaN or ±Inf
     SESSION_LOST = 0x0004  # armed and no valid frame at all for the session timeout
+    RESET = 0x0008  # the board has (re)started since the last CLEAR_FAULT; blocks nothing
     OVERCURRENT = 0x0100  # reserved for the real board's current sense
     UNDERVOLTAGE = 0x0200  # reserved for the real board's supply monitor
 

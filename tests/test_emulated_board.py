@@ -77,7 +77,9 @@ def test_watchdog_trips_exactly_after_the_last_torque(watchdog_s: float) -> None
     assert not [m for m in h.update(0.01 + watchdog_s - 1e-6) if isinstance(m, FaultMsg)]
     assert h.board.state is BoardState.ARMED
     faults = [m for m in h.update(0.01 + watchdog_s) if isinstance(m, FaultMsg)]
-    assert faults == [FaultMsg(round((0.01 + watchdog_s) * 1e6), 1, int(FaultBits.WATCHDOG))]
+    # latched on top of the RESET bit the board has reported since it started
+    latched = int(FaultBits.WATCHDOG | FaultBits.RESET)
+    assert faults == [FaultMsg(round((0.01 + watchdog_s) * 1e6), latched, int(FaultBits.WATCHDOG))]
     assert h.board.state is BoardState.FAULT
     assert h.wheels.applied[-1] == Torques(0.0, 0.0)
 
@@ -144,7 +146,7 @@ def test_non_finite_torque_latches_a_fault(bad) -> None:
     h.send(Torque(0.5, 0.5), 0.0)
     replies = h.send(Torque(*bad), 0.01)
     assert [type(m) for m in replies] == [FaultMsg]
-    assert h.board.faults == FaultBits.BAD_TORQUE
+    assert h.board.faults == FaultBits.BAD_TORQUE | FaultBits.RESET
     assert h.board.tau == Torques(0.0, 0.0)
 
 
@@ -232,3 +234,16 @@ def test_garbage_and_malformed_frames_are_counted_in_telemetry() -> None:
     assert replies == [Nack(9, TelemetryMsg.TYPE, NackReason.UNKNOWN_TYPE)]
     (tel,) = h.update(0.0)
     assert tel.rx_errors == 1  # only the undecodable frame; the misdirected one was nacked
+
+
+def test_a_started_board_reports_reset_until_clear_fault_and_it_blocks_nothing() -> None:
+    h = Host()
+    h.send(Hello(), 0.0)
+    (tel,) = h.update(0.0)
+    assert tel.faults == FaultBits.RESET and tel.state == BoardState.DISARMED
+    assert h.send(Arm(), 0.0) == [Ack(h.seq, Arm.TYPE)]  # RESET alone does not block ARM
+    h.send(Disarm(), 0.001)
+    h.send(ClearFault(), 0.002)
+    assert h.board.faults == FaultBits.NONE
+    off = Host(BoardConfig(report_reset=False))
+    assert off.board.faults == FaultBits.NONE

@@ -79,7 +79,7 @@ def test_watchdog_zeroes_torque_within_100ms_plus_one_telemetry_period(link) -> 
     assert zeroed_after_s <= 0.1 + TELEMETRY_PERIOD_S + SCHED_ALLOWANCE_S
     assert zeroed_after_s >= 0.1 - 0.002  # and not early: the board waited its 100 ms
     h = link.health()
-    assert h.board_state is BoardState.FAULT and h.faults == FaultBits.WATCHDOG
+    assert h.board_state is BoardState.FAULT and h.faults == FaultBits.WATCHDOG | FaultBits.RESET
     assert link.send_torque(0.2, 0.2) is False and "clear_fault" in h.refusal
 
 
@@ -148,4 +148,4 @@ def test_stale_telemetry_stops_torque(server, link) -> None:
     # with no torque coming, the board's own watchdog does its part
     time.sleep(0.15)
     assert server.board.state is BoardState.FAULT
-    assert server.board.faults == FaultBits.WATCHDOG
+    assert server.board.faults == FaultBits.WATCHDOG | FaultBits.RESET

@@ -66,7 +66,7 @@ def test_commands_stop_watchdog_zeroes_torque_and_rearming_needs_clear_fault() -
     assert link.t_s - t_last == pytest.approx(0.1, abs=0.0011)
     link.advance(0.01)
     h = link.health()
-    assert h.board_state is BoardState.FAULT and h.faults == FaultBits.WATCHDOG
+    assert h.board_state is BoardState.FAULT and h.faults == FaultBits.WATCHDOG | FaultBits.RESET
     assert "clear_fault" in h.refusal
     link.arm()  # without clear_fault: the board says no
     link.advance(0.01)
@@ -133,3 +133,27 @@ def test_rtt_in_sim_is_at_most_one_telemetry_period() -> None:
     h = link.health()
     assert 0.0 <= h.rtt_p50_s <= h.rtt_p99_s <= 0.005 + 1e-9
     assert h.lost_frames == 0 and h.bad_frames == 0
+
+
+def test_host_counts_a_board_restart_after_it_cleared_the_reset_bit() -> None:
+    from wmrtrack.drivers.protocol import TelemetryMsg
+
+    link = make()
+    link.advance(0.01)
+    assert link.health().faults & FaultBits.RESET and link.health().board_resets == 0
+    link.clear_fault()
+    link.advance(0.02)
+    assert not link.health().faults & FaultBits.RESET
+    link.arm()
+    link.advance(0.02)
+    assert link.health().armed
+    # a board that restarts: its next report carries RESET again
+    t = link.host.board_telemetry()
+    link.host._on_telemetry(
+        TelemetryMsg(
+            t.board_time_us + 5000, 0.0, 0.0, 0.0, 0.0, 0, int(FaultBits.RESET), t.last_seq, 0
+        ),
+        0.0,
+    )
+    h = link.health()
+    assert h.board_resets == 1 and not h.armed and "restarted" in h.refusal

@@ -13,7 +13,7 @@ import time
 from wmrtrack.app.config import Range, ranged
 from wmrtrack.app.errors import UserError
 from wmrtrack.drivers.link_host import percentile
-from wmrtrack.drivers.protocol import fault_names
+from wmrtrack.drivers.protocol import FaultBits, fault_names
 from wmrtrack.drivers.serial_link import LinkUnavailable, SerialLink
 
 # ranges of the options: a measurement that ends, at a rate the link can carry
@@ -88,6 +88,8 @@ def run(args: argparse.Namespace) -> int:
     state = h.board_state.name if h.board_state is not None else "unknown"
     faults = fault_names(h.faults)
     print(f"board       {state}, faults {faults}, board rx errors {h.board_rx_errors}")
+    if h.faults & FaultBits.RESET:
+        print("reset       the board reports a start since its faults were last cleared")
     print(f"host        bad frames {h.bad_frames}, lost frames {h.lost_frames}")
     if not rtts or h.telemetry_rate_hz <= 0.0:
         raise UserError("the board answered HELLO but sent no telemetry", exit_code=4)

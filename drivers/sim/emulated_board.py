@@ -57,6 +57,9 @@ class BoardConfig:
     # 0: report the wheels' speeds as they are; N: count N edges a revolution and report
     # counts per telemetry period, as a real board does (wheels need ``wheel_angles_rad``)
     encoder_counts_per_rev: int = 0
+    # the reset report (docs/protocol.md, section 4): a board that has just started says so
+    # with the latched RESET bit until CLEAR_FAULT
+    report_reset: bool = True
 
 
 # PARAM_SET ranges (inclusive); outside them the board answers NACK BAD_VALUE
@@ -98,7 +101,7 @@ class EmulatedBoard:
         self.config = config or BoardConfig()
         self.wheels = wheels
         self.state = BoardState.DISARMED
-        self.faults = FaultBits.NONE
+        self.faults = FaultBits.RESET if self.config.report_reset else FaultBits.NONE
         self.tau = Torques(0.0, 0.0)
         self.params = {
             Param.TORQUE_LIMIT_NM: self.config.torque_limit_nm,
