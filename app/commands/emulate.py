@@ -1,13 +1,17 @@
 """`wmrtrack emulate`: the emulated STM32 board and simulated robot on a pseudo-terminal.
 
 It serves the board (or stdin/stdout) on wall time, so any serial client -- `wmrtrack run`,
-`link-check`, a terminal program -- can talk to it as to a real board.
+`link-check`, a terminal program -- can talk to it as to a real board. With `--firmware` the
+board is the C firmware's hw=sim build running in QEMU instead of the Python board
+(drivers/sim/qemu_board.py): its own robot dynamics, its pose republished on --pose-socket.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
+import os
 import signal
 import sys
 import threading
@@ -60,6 +64,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         help=f"torque clamp per wheel, {RANGES['sim.motor_torque_max_nm']} "
         "(sim.motor_torque_max_nm)",
     )
+    e.add_argument(
+        "--firmware",
+        nargs="?",
+        const="",
+        metavar="ELF",
+        help="serve the C firmware's hw=sim build in QEMU instead of the Python board "
+        "(default image firmware/build/sim.elf; `make -C firmware` builds it)",
+    )
     e.add_argument("--scenario", help="start the robot where this scenario starts it")
     e.add_argument(
         "--pose-socket",
@@ -70,9 +82,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     e.set_defaults(func=run)
 
 
+# options of the Python board that the firmware does not take (it has its own defaults,
+# and a host changes them with PARAM_SET)
+_PYTHON_BOARD_ONLY = ("seed", "noise_radps", "telemetry_hz", "torque_limit_nm")
+
+
 def run(args: argparse.Namespace) -> int:
     if args.stdio and args.link:
         raise UserError("--link needs a pty; drop --stdio")
+    if args.firmware is not None:
+        return run_firmware(args)
     over = list(args.overrides)
     if args.seed is not None:
         over.append(f"sim.seed={args.seed}")
@@ -150,6 +169,93 @@ def run(args: argparse.Namespace) -> int:
     print(
         f"emulate: stopped; state {b.state.name}, faults {fault_names(b.faults)}, "
         f"rx errors {b.rx_errors}",
+        file=sys.stderr,
+    )
+    return 0
+
+
+def run_firmware(args: argparse.Namespace) -> int:
+    """`emulate --firmware`: QEMU with the hw=sim image, its link pty printed like --pty."""
+    from wmrtrack.control.types import Twist
+    from wmrtrack.drivers.sim.qemu_board import SIM_ELF, QemuBoard, QemuError
+
+    if args.stdio:
+        raise UserError("--firmware serves on a pty; drop --stdio")
+    for name in _PYTHON_BOARD_ONLY:
+        if getattr(args, name) is not None:
+            flag = "--" + name.replace("_", "-")
+            raise UserError(f"{flag} is an option of the Python board; the firmware has its own")
+    if args.watchdog_ms != 100.0:
+        raise UserError(
+            "--watchdog-ms is an option of the Python board; the firmware's is a PARAM_SET"
+        )
+    cfg = load_config(args.config, list(args.overrides))
+    start = Pose(0.0, 0.0, 0.0)
+    if args.scenario:
+        from wmrtrack.app.sim.scenario import load_scenario
+
+        start = load_scenario(args.scenario).start_pose(cfg.robot.point_offset_m)
+    if args.link:
+        try:
+            check_link_path(args.link)
+        except LinkPathError as exc:
+            raise UserError(f"--link {exc}") from None
+    on_pose = None
+    if args.pose_socket:
+        import time
+
+        from wmrtrack.drivers.sim.pose_channel import PoseChannelError, PosePublisher
+
+        try:
+            publisher = PosePublisher(args.pose_socket)
+        except PoseChannelError as exc:
+            raise UserError(f"--pose-socket {exc}") from None
+
+        def on_pose(t_s: float, x: float, y: float, phi: float, v: float, w: float) -> None:
+            # stamped on the host's monotonic clock, as the Python emulator does, so that
+            # the synthetic camera in another process can look the pose up by its own time
+            publisher.publish(time.monotonic(), Pose(x, y, phi), Twist(v, w))
+
+    elf = args.firmware or str(SIM_ELF)
+    board = QemuBoard(elf, start_pose=start, on_pose=on_pose)
+    stop = threading.Event()
+
+    def _on_signal(signum: int, frame: FrameType | None) -> None:
+        stop.set()
+
+    old = signal.signal(signal.SIGTERM, _on_signal)
+    try:
+        try:
+            board.start()
+        except QemuError as exc:
+            raise UserError(f"--firmware: {exc}", exit_code=4) from None
+        path = board.link_path
+        if args.link:
+            os.symlink(board.link_path, args.link)
+            path = args.link
+        print(path, flush=True)
+        print(
+            f"firmware {elf} in QEMU on {board.link_path} (pose on {board.pose_path}); "
+            "Ctrl-C or SIGTERM to stop",
+            file=sys.stderr,
+            flush=True,
+        )
+        while not stop.wait(0.05) and board.running():
+            pass
+    except KeyboardInterrupt:
+        pass
+    finally:
+        signal.signal(signal.SIGTERM, old)
+        crashed = not board.running() and not stop.is_set()
+        board.stop()
+        if args.link and os.path.islink(args.link):
+            with contextlib.suppress(OSError):
+                if os.readlink(args.link) == board.link_path:
+                    os.unlink(args.link)
+    if crashed:
+        raise UserError("emulate: QEMU ended by itself", exit_code=4)
+    print(
+        f"emulate: stopped; QEMU ended by {board.stop_how}, {board.poses_received} poses read",
         file=sys.stderr,
     )
     return 0
