@@ -16,6 +16,7 @@ B := build
 
 COMMON := wmr_link.c src/wmr_board.c src/main.c src/startup.c src/hw_common.c
 SIM := $(COMMON) src/hw_sim.c
+SIM_FLAGS := -DHW_TICK_US=5000u # see src/hw.h
 BOARD := $(COMMON) src/hw_board.c src/motor_model.c
 HEADERS := $(wildcard *.h src/*.h) src/stm32f405.ld Makefile
 
@@ -23,10 +24,10 @@ all: $(B)/sim.elf $(B)/board.elf $(B)/sim-right-backwards.elf $(B)/board.bin
 	@$(SIZE) $(B)/sim.elf $(B)/board.elf
 
 $(B)/sim.elf: $(SIM) $(HEADERS) | $(B)
-	$(CC) $(CFLAGS) $(LDFLAGS) -o $@ $(SIM) $(LDLIBS)
+	$(CC) $(CFLAGS) $(SIM_FLAGS) $(LDFLAGS) -o $@ $(SIM) $(LDLIBS)
 
 $(B)/sim-right-backwards.elf: $(SIM) $(HEADERS) | $(B)
-	$(CC) $(CFLAGS) -DWMR_SIM_RIGHT_MOTOR_SIGN=-1 $(LDFLAGS) -o $@ $(SIM) $(LDLIBS)
+	$(CC) $(CFLAGS) $(SIM_FLAGS) -DWMR_SIM_RIGHT_MOTOR_SIGN=-1 $(LDFLAGS) -o $@ $(SIM) $(LDLIBS)
 
 $(B)/board.elf: $(BOARD) $(HEADERS) | $(B)
 	$(CC) $(CFLAGS) $(LDFLAGS) -o $@ $(BOARD) $(LDLIBS)

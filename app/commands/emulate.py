@@ -202,8 +202,6 @@ def run_firmware(args: argparse.Namespace) -> int:
             raise UserError(f"--link {exc}") from None
     on_pose = None
     if args.pose_socket:
-        import time
-
         from wmrtrack.drivers.sim.pose_channel import PoseChannelError, PosePublisher
 
         try:
@@ -212,9 +210,9 @@ def run_firmware(args: argparse.Namespace) -> int:
             raise UserError(f"--pose-socket {exc}") from None
 
         def on_pose(t_s: float, x: float, y: float, phi: float, v: float, w: float) -> None:
-            # stamped on the host's monotonic clock, as the Python emulator does, so that
-            # the synthetic camera in another process can look the pose up by its own time
-            publisher.publish(time.monotonic(), Pose(x, y, phi), Twist(v, w))
+            # dated on the host's monotonic clock, as the Python emulator does, so that the
+            # synthetic camera in another process can look the pose up by its own time
+            publisher.publish(t_s, Pose(x, y, phi), Twist(v, w))
 
     elf = args.firmware or str(SIM_ELF)
     board = QemuBoard(elf, start_pose=start, on_pose=on_pose)

@@ -38,6 +38,7 @@ SIM_POSE = 0xF0  # board → host: u32 t_us, f32 x, y, φ, v, ω (firmware/src/h
 SIM_SET_POSE = 0xF1  # host → board: f32 x, y, φ
 _POSE = struct.Struct("<Ifffff")
 _START_TIMEOUT_S = 10.0
+_PTY_TIMER_S = 1.05  # [s] QEMU's pty "is anyone there" timer (1 s), and a little margin
 
 
 class QemuError(RuntimeError):
@@ -66,8 +67,9 @@ class QemuBoard:
         on_pose: PoseCallback | None = None,
     ) -> None:
         """``icount_shift`` = N runs the guest on instruction counting (-icount shift=N): a
-        deterministic guest timeline, 2^N ns an instruction. ``on_pose(t_board_s, x, y, φ,
-        v, ω)`` is called from the reader thread for every pose the firmware sends."""
+        deterministic guest timeline, 2^N ns an instruction. ``on_pose(t_host_s, x, y, φ,
+        v, ω)`` is called from the reader thread for every pose the firmware sends, dated
+        on the host's monotonic clock (``t_host_s``)."""
         self.elf = Path(elf)
         self.start_pose = start_pose
         self.icount_shift = icount_shift
@@ -82,8 +84,10 @@ class QemuBoard:
         self._qmp: socket.socket | None = None
         self._qmp_buf = b""
         self._pose_fd: int | None = None
+        self._link_hold_fd: int | None = None
         self._reader: threading.Thread | None = None
         self._stopping = threading.Event()
+        self._started_s = 0.0
 
     # ------------------------------------------------------------------ life cycle
 
@@ -103,6 +107,7 @@ class QemuBoard:
         ]
         if self.icount_shift is not None:
             cmd += ["-icount", f"shift={self.icount_shift}"]
+        self._started_s = time.monotonic()
         try:
             self._proc = subprocess.Popen(
                 cmd,
@@ -116,13 +121,23 @@ class QemuBoard:
             self.link_path, self.pose_path = ptys["serial0"], ptys["serial1"]
             self._pose_fd = os.open(self.pose_path, os.O_RDWR | os.O_NOCTTY)
             tty.setraw(self._pose_fd)
+            # Held open (never read) for QEMU's life: QEMU looks at a pty it thinks nobody
+            # holds only once a second, reading nothing and dropping what it writes
+            # meanwhile, and would do so again after every host that closes the port. Held,
+            # the line stays "connected"; while no host reads, at most one session timeout
+            # of telemetry (1 s, ~9 KB) waits in the pty, far from QEMU's ~20 KB stall.
+            self._link_hold_fd = os.open(self.link_path, os.O_RDWR | os.O_NOCTTY)
+            tty.setraw(self._link_hold_fd)
+            start_frame = b""
             if self.start_pose is not None:
                 p = self.start_pose
                 payload = struct.pack("<fff", p.x_m, p.y_m, p.heading_rad)
-                os.write(self._pose_fd, encode_frame(SIM_SET_POSE, 0, payload))
+                start_frame = encode_frame(SIM_SET_POSE, 0, payload)
+            os.write(self._pose_fd, b"\x00" + start_frame)
             self._reader = threading.Thread(target=self._drain, name="qemu-pose", daemon=True)
             self._reader.start()
             self._qmp_command("cont")
+            self._wait_connected()
         except BaseException:
             self.stop()
             raise
@@ -148,10 +163,11 @@ class QemuBoard:
         self._stopping.set()
         if self._reader is not None:
             self._reader.join(timeout=1.0)
-        if self._pose_fd is not None:
-            with contextlib.suppress(OSError):
-                os.close(self._pose_fd)
-            self._pose_fd = None
+        for fd in (self._pose_fd, self._link_hold_fd):
+            if fd is not None:
+                with contextlib.suppress(OSError):
+                    os.close(fd)
+        self._pose_fd = self._link_hold_fd = None
         if self._qmp is not None:
             self._qmp.close()
             self._qmp = None
@@ -228,6 +244,27 @@ class QemuBoard:
             raise QemuError(f"QEMU gave no ptys for serial0/serial1: {out}")
         return out
 
+    def _wait_connected(self) -> None:
+        """Until QEMU reads both ptys. QEMU 7.2 starts reading a pty only when a timer,
+        armed for 1 s when it creates the pty, finds the other side held (writing works
+        earlier: the firmware's output triggers its own check). So: 1 s of QEMU's life and
+        then the start pose coming back; a host that opens the link then is answered at once.
+        """
+        deadline = time.monotonic() + _START_TIMEOUT_S
+        p = self.start_pose
+        while True:
+            pose = self.latest_pose
+            aged = time.monotonic() - self._started_s >= _PTY_TIMER_S
+            if (
+                aged
+                and pose is not None
+                and (p is None or (abs(pose[1] - p.x_m) < 1e-3 and abs(pose[2] - p.y_m) < 1e-3))
+            ):
+                return
+            if time.monotonic() > deadline or not self.running():
+                raise QemuError("QEMU never opened its ptys")
+            time.sleep(0.01)
+
     # ------------------------------------------------------------------ pose reader
 
     def _drain(self) -> None:
@@ -247,11 +284,20 @@ class QemuBoard:
                     return
                 time.sleep(0.01)
                 continue
-            for frame in decoder.feed(data):
-                if frame.msg_type != SIM_POSE or len(frame.payload) != _POSE.size:
-                    continue
-                t_us, x, y, phi, v, w = _POSE.unpack(frame.payload)
+            poses = [
+                _POSE.unpack(f.payload)
+                for f in decoder.feed(data)
+                if f.msg_type == SIM_POSE and len(f.payload) == _POSE.size
+            ]
+            if not poses:
+                continue
+            # a tick's poses (one per 1 ms step) arrive together; each is dated on the host
+            # clock by its board-time distance from the newest, which is "now"
+            now = time.monotonic()
+            newest_us = poses[-1][0]
+            for t_us, x, y, phi, v, w in poses:
                 self.poses_received += 1
-                self.latest_pose = (t_us * 1e-6, x, y, phi, v, w)
+                t_host = now - ((newest_us - t_us) & 0xFFFFFFFF) * 1e-6
+                self.latest_pose = (t_host, x, y, phi, v, w)
                 if self.on_pose is not None:
-                    self.on_pose(t_us * 1e-6, x, y, phi, v, w)
+                    self.on_pose(t_host, x, y, phi, v, w)

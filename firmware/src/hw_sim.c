@@ -24,7 +24,7 @@
 #define CORE_HZ 168000000u /* QEMU's STM32F405 runs SysTick at this fixed rate */
 #define SIM_POSE 0xF0u     /* board → emulator: u32 t_us, f32 x, y, φ [m, rad], v, ω */
 #define SIM_SET_POSE 0xF1u /* emulator → board: f32 x, y, φ: the robot is put there, at rest */
-#define POSE_EVERY_TICKS 2u
+#define SUBSTEP_US 1000u /* [µs] RK4 step, as drivers/sim/plant.py's default 1 kHz */
 
 /* Table 1 of the paper (control/model.py, RobotParams) */
 #define R_WHEEL_M 0.025f
@@ -52,7 +52,6 @@ typedef struct {
 static body_t body;
 static float tau_r, tau_l; /* at the wheels, after the wiring */
 static wmr_parser_t pose_parser;
-static uint32_t pose_tick;
 
 static void usart_tx_polled(usart_t *u, const uint8_t *data, size_t len)
 {
@@ -149,23 +148,29 @@ static void pose_channel_poll(void)
     }
 }
 
+static void send_pose(uint32_t t_us)
+{
+    uint8_t p[24];
+    uint8_t wire[WMR_MAX_WIRE_LEN];
+    wmr_put_u32(p, t_us);
+    wmr_put_f32(&p[4], body.x);
+    wmr_put_f32(&p[8], body.y);
+    wmr_put_f32(&p[12], body.phi);
+    wmr_put_f32(&p[16], body.v);
+    wmr_put_f32(&p[20], body.w);
+    size_t n = wmr_frame_encode(SIM_POSE, (uint16_t)(t_us / SUBSTEP_US), p, sizeof p, wire,
+                                sizeof wire);
+    usart_tx_polled(USART2, wire, n);
+}
+
+/* the tick (now_us - HW_TICK_US, now_us] in 1 ms RK4 steps, a pose after each */
 void hw_step(uint32_t now_us)
 {
     pose_channel_poll();
-    rk4_step((float)HW_TICK_US * 1e-6f);
-    if (++pose_tick >= POSE_EVERY_TICKS) {
-        pose_tick = 0;
-        uint8_t p[24];
-        uint8_t wire[WMR_MAX_WIRE_LEN];
-        wmr_put_u32(p, now_us);
-        wmr_put_f32(&p[4], body.x);
-        wmr_put_f32(&p[8], body.y);
-        wmr_put_f32(&p[12], body.phi);
-        wmr_put_f32(&p[16], body.v);
-        wmr_put_f32(&p[20], body.w);
-        size_t n = wmr_frame_encode(SIM_POSE, (uint16_t)(now_us / HW_TICK_US), p, sizeof p,
-                                    wire, sizeof wire);
-        usart_tx_polled(USART2, wire, n);
+    for (uint32_t t = now_us - HW_TICK_US + SUBSTEP_US; (int32_t)(now_us - t) >= 0;
+         t += SUBSTEP_US) {
+        rk4_step((float)SUBSTEP_US * 1e-6f);
+        send_pose(t);
     }
 }
 
