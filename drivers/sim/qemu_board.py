@@ -107,6 +107,7 @@ class QemuBoard:
         ]
         if self.icount_shift is not None:
             cmd += ["-icount", f"shift={self.icount_shift}"]
+        cmd += os.environ.get("WMR_QEMU_EXTRA", "").split()
         self._started_s = time.monotonic()
         try:
             self._proc = subprocess.Popen(
@@ -115,6 +116,7 @@ class QemuBoard:
                 stdout=subprocess.DEVNULL,
                 stderr=subprocess.PIPE,
                 start_new_session=True,  # Ctrl-C in a terminal reaches us, not QEMU
+                preexec_fn=_tight_timers if os.environ.get("WMR_SLACK") else None,
             )
             self._qmp_connect(qmp_path)
             ptys = self._ptys()
@@ -291,8 +293,8 @@ class QemuBoard:
             ]
             if not poses:
                 continue
-            # a tick's poses (one per 1 ms step) arrive together; each is dated on the host
-            # clock by its board-time distance from the newest, which is "now"
+            # poses read together (one a tick; several after a pause of this thread) are
+            # dated on the host clock by their board-time distance from the newest: "now"
             now = time.monotonic()
             newest_us = poses[-1][0]
             for t_us, x, y, phi, v, w in poses:
@@ -301,3 +303,9 @@ class QemuBoard:
                 self.latest_pose = (t_host, x, y, phi, v, w)
                 if self.on_pose is not None:
                     self.on_pose(t_host, x, y, phi, v, w)
+
+
+def _tight_timers() -> None:
+    import ctypes
+
+    ctypes.CDLL(None).prctl(29, 1, 0, 0, 0)  # PR_SET_TIMERSLACK: 1 ns instead of 50 µs

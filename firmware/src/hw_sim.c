@@ -163,15 +163,16 @@ static void send_pose(uint32_t t_us)
     usart_tx_polled(USART2, wire, n);
 }
 
-/* the tick (now_us - HW_TICK_US, now_us] in 1 ms RK4 steps, a pose after each */
+/* the tick (now_us - HW_TICK_US, now_us] in 1 ms RK4 steps, and the pose at its end: one
+ * pose a tick (200 Hz, 6.6 KB/s), because every byte a QEMU USART sends is a system call of
+ * the emulator's, and a pose a millisecond made QEMU lag on a busy host */
 void hw_step(uint32_t now_us)
 {
     pose_channel_poll();
-    for (uint32_t t = now_us - HW_TICK_US + SUBSTEP_US; (int32_t)(now_us - t) >= 0;
-         t += SUBSTEP_US) {
+    for (uint32_t k = 0; k < HW_TICK_US / SUBSTEP_US; k++) {
         rk4_step((float)SUBSTEP_US * 1e-6f);
-        send_pose(t);
     }
+    send_pose(now_us);
 }
 
 /* eq. 18: ω_R = (v + bω)/r, ω_L = (v − bω)/r (the encoders see the wheels, not the wiring) */
