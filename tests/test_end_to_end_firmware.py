@@ -13,7 +13,7 @@ the host's clock asks, and the kinematic law (eq. 23, v_p = v_r cos e3 + k1 e1) 
 difference as e1 ≈ lag · v_r / k1. The bound is that prediction from the guest clock's
 measured rate (the board's telemetry rate against its 200 Hz), times 1.5, plus 10 mm.
 
-Below 90 % the emulator is too starved for tracking to be judged (at 60 % the reference runs
+Below 70 % the emulator is too starved for tracking to be judged (at 60 % the reference runs
 40 % ahead of the robot): the test then skips saying so, except where the firmware tests
 are required (CI, WMR_REQUIRE_FIRMWARE=1), where it fails.
 """
@@ -92,7 +92,7 @@ def test_run_synthetic_against_the_firmware_tracks_the_paper_path(tmp_path: Path
     v_r_mps, k1 = 0.1, 0.5  # the paper scenario's speed and the gain of eq. 23
     e1_bound_mm = 10.0 + 1.5 * 1e3 * lag * v_r_mps / k1
     print(f"guest clock {100 * (1 - lag):.0f} % of wall: |e1| bound {e1_bound_mm:.0f} mm")
-    if 1.0 - lag < 0.9 and not os.environ.get("WMR_REQUIRE_FIRMWARE"):
+    if 1.0 - lag < 0.7 and not os.environ.get("WMR_REQUIRE_FIRMWARE"):
         pytest.skip(f"QEMU starved by this machine's load: guest clock at {1 - lag:.0%} of wall")
     assert e2_rms_mm <= 2.0
     assert e1_max_mm <= e1_bound_mm

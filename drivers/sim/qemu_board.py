@@ -107,7 +107,6 @@ class QemuBoard:
         ]
         if self.icount_shift is not None:
             cmd += ["-icount", f"shift={self.icount_shift}"]
-        cmd += os.environ.get("WMR_QEMU_EXTRA", "").split()
         self._started_s = time.monotonic()
         try:
             self._proc = subprocess.Popen(
@@ -116,7 +115,7 @@ class QemuBoard:
                 stdout=subprocess.DEVNULL,
                 stderr=subprocess.PIPE,
                 start_new_session=True,  # Ctrl-C in a terminal reaches us, not QEMU
-                preexec_fn=_tight_timers if os.environ.get("WMR_SLACK") else None,
+                preexec_fn=_tight_timers,
             )
             self._qmp_connect(qmp_path)
             ptys = self._ptys()
@@ -306,6 +305,10 @@ class QemuBoard:
 
 
 def _tight_timers() -> None:
+    """In the child, before exec: timer slack 1 ns instead of Linux's 50 µs (inherited by
+    QEMU), so its SysTick is restarted a little less late each period (the guest clock's
+    lag, see firmware/src/hw.h; a small gain, measured 1-2 % on a busy host)."""
     import ctypes
 
-    ctypes.CDLL(None).prctl(29, 1, 0, 0, 0)  # PR_SET_TIMERSLACK: 1 ns instead of 50 µs
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL(None).prctl(29, 1, 0, 0, 0)  # PR_SET_TIMERSLACK
