@@ -10,8 +10,10 @@ error e1 does not settle to the 2 mm of `wmrtrack sim`: QEMU's guest clock runs 
 busy host (2-5 % with QEMU alone, up to 30 % seen with run's renderer and vision beside it
 on 2 shared cores; drivers/sim/qemu_board.py), so the robot drives that much slower than
 the host's clock asks, and the kinematic law (eq. 23, v_p = v_r cos e3 + k1 e1) holds the
-difference as e1 ≈ lag · v_r / k1. The bound is that prediction from the guest clock's
-measured rate (the board's telemetry rate against its 200 Hz), times 1.5, plus 10 mm.
+difference as e1 ≈ lag · v_r / k1. The bound is twice that prediction plus 10 mm, the lag
+measured as the board's telemetry rate against its 200 Hz (over the run's last second, as
+the summary reports it): the lag varies during the run, and the bound is on the largest
+|e1|.
 
 Below 70 % the emulator is too starved for tracking to be judged (at 60 % the reference runs
 40 % ahead of the robot): the test then skips saying so, except where the firmware tests
@@ -90,7 +92,7 @@ def test_run_synthetic_against_the_firmware_tracks_the_paper_path(tmp_path: Path
     )
     lag = max(0.0, 1.0 - s["link"]["telemetry_rate_hz"] / 200.0)
     v_r_mps, k1 = 0.1, 0.5  # the paper scenario's speed and the gain of eq. 23
-    e1_bound_mm = 10.0 + 1.5 * 1e3 * lag * v_r_mps / k1
+    e1_bound_mm = 10.0 + 2.0 * 1e3 * lag * v_r_mps / k1
     print(f"guest clock {100 * (1 - lag):.0f} % of wall: |e1| bound {e1_bound_mm:.0f} mm")
     if 1.0 - lag < 0.7 and not os.environ.get("WMR_REQUIRE_FIRMWARE"):
         pytest.skip(f"QEMU starved by this machine's load: guest clock at {1 - lag:.0%} of wall")
