@@ -37,7 +37,8 @@ def port(request) -> Iterator[str]:
 
 
 def test_a_rightly_wired_robot_passes_and_ends_disarmed(port: str) -> None:
-    res = link_check(port, "--seconds", "0.3", "--torque-test", "0.2")
+    # heartbeats at 50 Hz while measuring: QEMU's USART takes 3-30 KB/s on a busy machine
+    res = link_check(port, "--seconds", "0.3", "--rate-hz", "50", "--torque-test", "0.2")
     assert res.returncode == 0, res.stdout + res.stderr
     lines = [ln for ln in res.stdout.splitlines() if ln.startswith("torque test")]
     assert len(lines) == 3 and all("ok" in ln for ln in lines)
@@ -48,7 +49,7 @@ def test_a_rightly_wired_robot_passes_and_ends_disarmed(port: str) -> None:
 
 def test_the_right_motor_wired_backwards_is_exit_5_naming_the_wheel() -> None:
     with QemuBoard(require_firmware() / "sim-right-backwards.elf") as q:
-        res = link_check(q.link_path, "--seconds", "0.2", "--torque-test", "0.2")
+        res = link_check(q.link_path, "--seconds", "0.2", "--rate-hz", "50", "--torque-test", "0.2")
     assert res.returncode == 5, res.stdout + res.stderr
     assert "right wheel wrong sign" in res.stderr and "left wheel" not in res.stderr
     assert res.stderr.count("\n") == 1  # one line, no traceback

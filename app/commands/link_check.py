@@ -145,7 +145,15 @@ def torque_test(link: SerialLink, torque_nm: float) -> None:
     "First power-on"). Always ends with zero torque and DISARM."""
     link.clear_fault()  # the reset report, or a fault of an earlier session
     link.arm()
-    if not link.wait_for(lambda: link.health().armed, 1.0):
+    # an ARM that never left (a write that timed out and reopened the port) is asked again;
+    # one the board refused is not
+    for _ in range(4):
+        if link.wait_for(lambda: link.health().armed, 0.5):
+            break
+        if "call arm()" in link.health().refusal:
+            link.clear_fault()
+            link.arm()
+    if not link.health().armed:
         raise UserError(
             f"torque test: the board did not arm ({link.health().refusal})", exit_code=WRONG_WIRING
         )
