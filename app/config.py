@@ -107,6 +107,12 @@ RANGES: dict[str, Range] = {
     "robot.wheel_inertia_axle_kgm2": _pos(10.0, "kg·m²"),
     "robot.body_inertia_kgm2": _pos(1000.0, "kg·m²"),
     "robot.wheel_inertia_diam_kgm2": _pos(10.0, "kg·m²"),
+    "robot.wheel_radius_right_m": _pos(0.5, "m"),
+    "robot.wheel_radius_left_m": _pos(0.5, "m"),
+    "robot.viscous_right_nmsprad": Range(0.0, 10.0, "N·m·s/rad"),
+    "robot.viscous_left_nmsprad": Range(0.0, 10.0, "N·m·s/rad"),
+    "robot.coulomb_right_nm": Range(0.0, 10.0, "N·m"),
+    "robot.coulomb_left_nm": Range(0.0, 10.0, "N·m"),
     # gains (eq. 23, 25)
     "gains.k1": _pos(1e3, "1/s"),
     "gains.k2": _pos(1e6, "1/m²"),

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 
-from wmrtrack.control.model import ReducedDynamics, RobotParams
+from wmrtrack.control.model import ReducedDynamics, RobotParams, wheel_friction_nm
 from wmrtrack.control.types import (
     Gains,
     Pose,
@@ -127,27 +127,40 @@ def acceleration_law(command: Twist, command_rate: Twist, twist: Twist, gains: G
 
 
 def computed_torque(u: Twist, twist: Twist, p: RobotParams) -> Torques:
-    """Computed-torque law, eq. 11–12: τ = B̄⁻¹ [M̄ u + V̄ v] (friction not modelled).
+    """Computed-torque law, eq. 11–12: τ = B̄⁻¹ [M̄ u + V̄ v + F̄].
 
     Written out (eq. 12), with m = m_c + 2m_w and I = m_c d² + 2m_w b² + I_c + 2I_m:
 
     .. math:: τ_R = (\\tfrac{r}{2}m + \\tfrac{I_w}{r}) u_1
                     + (\\tfrac{r}{2b}I + \\tfrac{b}{r}I_w) u_2
-                    + \\tfrac{r}{2b} m_c d ω (v - b ω)
+                    + \\tfrac{r}{2b} m_c d ω (v - b ω) + τ_{f,R}
 
               τ_L = (\\tfrac{r}{2}m + \\tfrac{I_w}{r}) u_1
                     - (\\tfrac{r}{2b}I + \\tfrac{b}{r}I_w) u_2
-                    + \\tfrac{r}{2b} m_c d ω (-v - b ω)
+                    + \\tfrac{r}{2b} m_c d ω (-v - b ω) + τ_{f,L}
+
+    Each wheel's line holds with its own radius (r_R in τ_R, r_L in τ_L): wheel i must push
+    the body with its share of the force and moment, times r_i, and spin up its own
+    inertia, I_w (u_1 ± b u_2)/r_i. F̄ is the wheel friction (:func:`wheel_friction_nm`) at
+    the wheel speeds of the measured twist (eq. 18), zero in Table 1 and then not added.
     """
-    r, b = p.wheel_radius_m, p.half_axle_m
-    a_lin = 0.5 * r * p.mass_kg + p.wheel_inertia_axle_kgm2 / r
-    a_rot = 0.5 * r / b * p.inertia_kgm2 + b / r * p.wheel_inertia_axle_kgm2
-    c = 0.5 * r / b * p.body_mass_kg * p.com_offset_m * twist.omega_radps
+    b, iw = p.half_axle_m, p.wheel_inertia_axle_kgm2
     v, w = twist.v_mps, twist.omega_radps
-    return Torques(
-        a_lin * u.v_mps + a_rot * u.omega_radps + c * (v - b * w),
-        a_lin * u.v_mps - a_rot * u.omega_radps + c * (-v - b * w),
-    )
+
+    def wheel(r: float) -> tuple[float, float, float]:
+        a_lin = 0.5 * r * p.mass_kg + iw / r
+        a_rot = 0.5 * r / b * p.inertia_kgm2 + b / r * iw
+        return a_lin, a_rot, 0.5 * r / b * p.body_mass_kg * p.com_offset_m * w
+
+    lin_r, rot_r, c_r = wheel(p.radius_right_m)
+    lin_l, rot_l, c_l = wheel(p.radius_left_m)
+    tau_r = lin_r * u.v_mps + rot_r * u.omega_radps + c_r * (v - b * w)
+    tau_l = lin_l * u.v_mps - rot_l * u.omega_radps + c_l * (-v - b * w)
+    if p.has_friction:
+        ws = wheel_speeds_from_twist(twist, p)
+        tau_r += wheel_friction_nm(ws.right_radps, p.viscous_right_nmsprad, p.coulomb_right_nm)
+        tau_l += wheel_friction_nm(ws.left_radps, p.viscous_left_nmsprad, p.coulomb_left_nm)
+    return Torques(tau_r, tau_l)
 
 
 def forward_dynamics(
@@ -162,29 +175,50 @@ def forward_dynamics(
     """Accelerations (v̇, ω̇) from eq. 9: M̄ v̇ = B̄ τ − V̄ v − F̄ − τ̄_d.
 
     ``force_n`` and ``moment_nm`` are the sum of friction F̄ and disturbance τ̄_d (generalised
-    force [N], yaw moment [N·m]). Scalars in and out: the plant calls this four times per
-    millisecond of simulated time.
+    force [N], yaw moment [N·m]) outside the model; the model's own wheel friction is added
+    here. Scalars in and out: the plant calls this four times per millisecond of simulated
+    time.
     """
-    force = (tau_r_nm + tau_l_nm) / dyn.wheel_radius_m
-    moment = dyn.half_axle_m * (tau_r_nm - tau_l_nm) / dyn.wheel_radius_m
     c = dyn.coriolis * omega_radps
-    return (
-        (force + c * omega_radps - force_n) / dyn.mass_v,
-        (moment - c * v_mps - moment_nm) / dyn.inertia_w,
-    )
+    p = dyn.params
+    if p is None:
+        # equal radii, no wheel friction: eq. 9 as printed, M̄ diagonal
+        force = (tau_r_nm + tau_l_nm) / dyn.wheel_radius_m
+        moment = dyn.half_axle_m * (tau_r_nm - tau_l_nm) / dyn.wheel_radius_m
+        return (
+            (force + c * omega_radps - force_n) / dyn.mass_v,
+            (moment - c * v_mps - moment_nm) / dyn.inertia_w,
+        )
+    rr, rl, b = p.radius_right_m, p.radius_left_m, p.half_axle_m
+    wr, wl = (v_mps + b * omega_radps) / rr, (v_mps - b * omega_radps) / rl  # eq. 18
+    # the friction torque at each wheel takes away from that wheel's drive torque
+    tr = tau_r_nm - wheel_friction_nm(wr, p.viscous_right_nmsprad, p.coulomb_right_nm)
+    tl = tau_l_nm - wheel_friction_nm(wl, p.viscous_left_nmsprad, p.coulomb_left_nm)
+    f = tr / rr + tl / rl + c * omega_radps - force_n
+    m = b * (tr / rr - tl / rl) - c * v_mps - moment_nm
+    # M̄ = [[mass_v, k], [k, inertia_w]] solved by Cramer's rule
+    k = dyn.coupling
+    det = dyn.mass_v * dyn.inertia_w - k * k
+    return (dyn.inertia_w * f - k * m) / det, (dyn.mass_v * m - k * f) / det
 
 
 def wheel_speeds_from_twist(twist: Twist, p: RobotParams) -> WheelSpeeds:
-    """Wheel speeds from body velocities, eq. 18: ω_R = (v + bω)/r, ω_L = (v − bω)/r."""
-    r, b = p.wheel_radius_m, p.half_axle_m
+    """Wheel speeds from body velocities, eq. 18: ω_R = (v + bω)/r_R, ω_L = (v − bω)/r_L."""
+    b = p.half_axle_m
     return WheelSpeeds(
-        (twist.v_mps + b * twist.omega_radps) / r, (twist.v_mps - b * twist.omega_radps) / r
+        (twist.v_mps + b * twist.omega_radps) / p.radius_right_m,
+        (twist.v_mps - b * twist.omega_radps) / p.radius_left_m,
     )
 
 
 def twist_from_wheel_speeds(w: WheelSpeeds, p: RobotParams) -> Twist:
-    """Inverse of eq. 18: v = r(ω_R + ω_L)/2, ω = r(ω_R − ω_L)/(2b)."""
-    r, b = p.wheel_radius_m, p.half_axle_m
-    return Twist(
-        0.5 * r * (w.right_radps + w.left_radps), 0.5 * r / b * (w.right_radps - w.left_radps)
-    )
+    """Inverse of eq. 18: v = (r_R ω_R + r_L ω_L)/2, ω = (r_R ω_R − r_L ω_L)/(2b)."""
+    b = p.half_axle_m
+    if p.equal_radii:
+        # as printed, one r: the same figures, bit for bit, as before per-wheel radii
+        r = p.wheel_radius_m
+        return Twist(
+            0.5 * r * (w.right_radps + w.left_radps), 0.5 * r / b * (w.right_radps - w.left_radps)
+        )
+    sr, sl = p.radius_right_m * w.right_radps, p.radius_left_m * w.left_radps
+    return Twist(0.5 * (sr + sl), 0.5 / b * (sr - sl))

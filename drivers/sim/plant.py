@@ -65,8 +65,8 @@ class RobotPlant:
         self._dyn = ReducedDynamics.from_params(config.params)
         self.t_s = 0.0
         p = config.params
-        self._r_right = p.wheel_radius_m * (1.0 + config.wheel_radius_error_right)
-        self._r_left = p.wheel_radius_m * (1.0 + config.wheel_radius_error_left)
+        self._r_right = p.radius_right_m * (1.0 + config.wheel_radius_error_right)
+        self._r_left = p.radius_left_m * (1.0 + config.wheel_radius_error_left)
         self._b = p.half_axle_m * (1.0 + config.half_axle_error)
         self._angles = [0.0, 0.0]  # wheel angles (right, left) [rad], as the encoders see them
         self._slip = [0.0, 0.0]
