@@ -1,0 +1,270 @@
+"""Identification of the robot's model from a run: the regressors and the fits, pure math.
+
+Three fits, each of one part of the paper's model (Lam & Dat) against measured signals:
+
+- **Dynamics** (eq. 9): M̄ v̇ + V̄ v + F̄ = B̄ τ is linear in the total mass m = m_c + 2 m_w,
+  the yaw inertia I about the axle and m_c·d (the only combinations of Table 1 that torques
+  and wheel speeds can tell apart), and in each wheel's viscous and Coulomb friction. The
+  wheel inertia I_w and the geometry (r_R, r_L, b) are held known. :func:`dynamics_regressor`
+  writes eq. 9 as y = Φ θ, :func:`least_squares` fits θ with standard errors.
+- **Odometry geometry** (eq. 6 with eq. 18): the camera's displacement over a stretch of
+  time is linear in the two wheel radii (:func:`radius_regressor`), its heading change in
+  1/(2b) once the radii are known (:func:`half_axle_regressor`).
+- **Camera latency**: the time shift δ that best lines up the camera's heading increments
+  with the odometry's (:func:`fit_time_shift`), a nonlinear fit in δ (scipy).
+
+Accelerations come from filtered wheel angles (:func:`smoothed_derivative`), and the torque
+through the same filter, so that both sides of eq. 9 see the same smoothing.
+
+Standard errors: residuals of filtered signals are correlated over the filter's window, so
+the textbook σ²(ΦᵀΦ)⁻¹ would claim several times too much precision; :func:`least_squares`
+uses the Newey–West (Bartlett-weighted) covariance over ``lag`` samples instead.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import least_squares as _nonlinear_least_squares
+from scipy.signal import savgol_filter
+
+from wmrtrack.control.model import COULOMB_SMOOTHING_RADPS
+
+DYNAMICS_PARAMETERS = (
+    "mass_kg",  # m = m_c + 2 m_w                        [kg]
+    "inertia_kgm2",  # I = m_c d² + 2 m_w b² + I_c + 2 I_m  [kg·m²] about P_o
+    "mc_d_kgm",  # m_c·d                                  [kg·m]
+    "viscous_right_nmsprad",  # [N·m/(rad/s)] at the wheel
+    "viscous_left_nmsprad",
+    "coulomb_right_nm",  # [N·m] at the wheel
+    "coulomb_left_nm",
+)
+
+
+@dataclass(frozen=True)
+class WheelGeometry:
+    """Each wheel's radius and the half axle [m] (eq. 18)."""
+
+    radius_right_m: float
+    radius_left_m: float
+    half_axle_m: float
+
+
+@dataclass(frozen=True)
+class WheelSignals:
+    """Uniformly sampled wheel signals, shape (n,) each: speed [rad/s], acceleration
+    [rad/s²] and drive torque [N·m] per wheel, all through the same smoothing filter."""
+
+    speed_right_radps: np.ndarray
+    speed_left_radps: np.ndarray
+    accel_right_radps2: np.ndarray
+    accel_left_radps2: np.ndarray
+    torque_right_nm: np.ndarray
+    torque_left_nm: np.ndarray
+
+
+@dataclass(frozen=True)
+class LinearFit:
+    """θ of y ≈ Φ θ with standard errors; ``residual_rms`` in the unit of y."""
+
+    names: tuple[str, ...]
+    values: np.ndarray  # (p,)
+    stderr: np.ndarray  # (p,)
+    residual_rms: float
+    rows: int
+
+    def value(self, name: str) -> float:
+        return float(self.values[self.names.index(name)])
+
+    def error(self, name: str) -> float:
+        return float(self.stderr[self.names.index(name)])
+
+
+def smoothed_derivative(x: np.ndarray, dt_s: float, window: int, deriv: int) -> np.ndarray:
+    """The ``deriv``-th derivative of uniformly sampled ``x`` by a Savitzky–Golay filter
+    (cubic, ``window`` samples, odd): a local polynomial fit, so a signal that is smooth over
+    the window passes undistorted while the encoders' one-count steps are averaged away."""
+    return savgol_filter(x, window, 3, deriv=deriv, delta=dt_s, mode="interp")
+
+
+def dynamics_regressor(
+    w: WheelSignals, geometry: WheelGeometry, wheel_inertia_axle_kgm2: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Eq. 9, M̄ v̇ + V̄ v + F̄ = B̄ τ, rearranged to be linear in :data:`DYNAMICS_PARAMETERS`.
+
+    With ω_i, ω̇_i the wheel speeds and accelerations, v = (r_R ω_R + r_L ω_L)/2 and
+    ω = (r_R ω_R − r_L ω_L)/(2b) (eq. 18), and the wheel inertia's share moved to the known
+    side, the force row and the yaw-moment row (divided by b, so that both rows are forces
+    [N] and weigh alike) are
+
+    .. math:: \\frac{τ_R - I_w \\dot ω_R}{r_R} + \\frac{τ_L - I_w \\dot ω_L}{r_L}
+              = m \\dot v - (m_c d) ω^2 + \\frac{τ_{f,R}}{r_R} + \\frac{τ_{f,L}}{r_L}
+
+              \\frac{τ_R - I_w \\dot ω_R}{r_R} - \\frac{τ_L - I_w \\dot ω_L}{r_L}
+              = \\frac{I \\dot ω + (m_c d) ω v}{b} + \\frac{τ_{f,R}}{r_R} - \\frac{τ_{f,L}}{r_L}
+
+    with τ_f,i = c_v,i ω_i + c_c,i sign(ω_i) (the smoothed sign of control/model.py).
+
+    Returns
+    -------
+    phi : (2n, 7) array, rows alternating force, moment/b per sample
+    y : (2n,) array [N]
+    """
+    rr, rl, b = geometry.radius_right_m, geometry.radius_left_m, geometry.half_axle_m
+    iw = wheel_inertia_axle_kgm2
+    wr, wl = w.speed_right_radps, w.speed_left_radps
+    v = 0.5 * (rr * wr + rl * wl)
+    om = 0.5 * (rr * wr - rl * wl) / b
+    v_dot = 0.5 * (rr * w.accel_right_radps2 + rl * w.accel_left_radps2)
+    om_dot = 0.5 * (rr * w.accel_right_radps2 - rl * w.accel_left_radps2) / b
+    fr = (w.torque_right_nm - iw * w.accel_right_radps2) / rr  # net push of each wheel [N]
+    fl = (w.torque_left_nm - iw * w.accel_left_radps2) / rl
+    sr, sl = np.tanh(wr / COULOMB_SMOOTHING_RADPS), np.tanh(wl / COULOMB_SMOOTHING_RADPS)
+    zero = np.zeros_like(wr)
+    force = np.column_stack([v_dot, zero, -(om**2), wr / rr, wl / rl, sr / rr, sl / rl])
+    moment = np.column_stack([zero, om_dot / b, om * v / b, wr / rr, -wl / rl, sr / rr, -sl / rl])
+    n = len(wr)
+    phi = np.empty((2 * n, len(DYNAMICS_PARAMETERS)))
+    phi[0::2], phi[1::2] = force, moment
+    y = np.empty(2 * n)
+    y[0::2], y[1::2] = fr + fl, fr - fl
+    return phi, y
+
+
+def least_squares(
+    phi: np.ndarray,
+    y: np.ndarray,
+    names: tuple[str, ...],
+    rows_per_sample: int = 1,
+    lag: int = 0,
+) -> LinearFit:
+    """Ordinary least squares θ = argmin |y − Φθ|² with Newey–West standard errors.
+
+    The covariance is A⁻¹ S A⁻¹, A = ΦᵀΦ, S = Σ_l (1 − |l|/(lag+1)) Σ_t g_t g_{t−l}ᵀ with
+    g_t the score (φ e summed over the ``rows_per_sample`` rows of sample t); ``lag`` = 0 is
+    the heteroscedasticity-robust form. Columns are scaled to unit norm for the solve, so
+    parameters of very different size do not lose digits.
+
+    Raises
+    ------
+    ValueError
+        Fewer rows than parameters.
+    """
+    n_rows, p = phi.shape
+    if n_rows <= p:
+        raise ValueError(f"{n_rows} rows cannot fit {p} parameters")
+    scale = np.linalg.norm(phi, axis=0)
+    scale[scale == 0.0] = 1.0
+    a = phi / scale
+    theta_s, *_ = np.linalg.lstsq(a, y, rcond=None)
+    resid = y - a @ theta_s
+    ata_inv = np.linalg.pinv(a.T @ a)
+    g = (a * resid[:, None]).reshape(-1, rows_per_sample, p).sum(axis=1)
+    s = g.T @ g
+    for lag_i in range(1, min(lag, len(g) - 1) + 1):
+        c = g[lag_i:].T @ g[:-lag_i]
+        s += (1.0 - lag_i / (lag + 1.0)) * (c + c.T)
+    cov = ata_inv @ s @ ata_inv * (n_rows / (n_rows - p))  # small-sample correction
+    stderr = np.sqrt(np.clip(np.diag(cov), 0.0, None)) / scale
+    return LinearFit(
+        tuple(names),
+        theta_s / scale,
+        stderr,
+        float(np.sqrt(np.mean(resid**2))),
+        n_rows,
+    )
+
+
+def radius_regressor(
+    dtheta_right_rad: np.ndarray,
+    dtheta_left_rad: np.ndarray,
+    heading_rad: np.ndarray,
+    segment: np.ndarray,
+    n_segments: int,
+) -> np.ndarray:
+    """Eq. 6 with eq. 18 summed over stretches of time, linear in (r_R, r_L).
+
+    Over one odometry step a wheel turning by Δθ_i carries the axle midpoint by r_i Δθ_i / 2
+    along the heading φ, so a stretch's displacement is
+
+    .. math:: Δx = r_R \\sum \\tfrac12 Δθ_R \\cos φ + r_L \\sum \\tfrac12 Δθ_L \\cos φ
+
+    (and Δy with sin φ). ``segment`` gives each step's stretch (0 … n_segments − 1, −1:
+    none). Returns the (2·n_segments, 2) regressor, rows alternating x, y per stretch.
+    """
+    keep = segment >= 0
+    idx, c, s = segment[keep], np.cos(heading_rad[keep]), np.sin(heading_rad[keep])
+    half_r, half_l = 0.5 * dtheta_right_rad[keep], 0.5 * dtheta_left_rad[keep]
+    phi = np.zeros((n_segments, 2, 2))
+    np.add.at(phi[:, 0, 0], idx, half_r * c)
+    np.add.at(phi[:, 0, 1], idx, half_l * c)
+    np.add.at(phi[:, 1, 0], idx, half_r * s)
+    np.add.at(phi[:, 1, 1], idx, half_l * s)
+    return phi.reshape(2 * n_segments, 2)
+
+
+def half_axle_regressor(
+    dtheta_right_rad: np.ndarray,
+    dtheta_left_rad: np.ndarray,
+    geometry_radii: tuple[float, float],
+    segment: np.ndarray,
+    n_segments: int,
+) -> np.ndarray:
+    """Eq. 18's ω = (r_R ω_R − r_L ω_L)/(2b) summed over each stretch: Δφ = q·Σ(r_R Δθ_R −
+    r_L Δθ_L), linear in q = 1/(2b). Returns the (n_segments, 1) regressor."""
+    rr, rl = geometry_radii
+    keep = segment >= 0
+    col = np.zeros(n_segments)
+    np.add.at(col, segment[keep], rr * dtheta_right_rad[keep] - rl * dtheta_left_rad[keep])
+    return col[:, None]
+
+
+@dataclass(frozen=True)
+class ShiftFit:
+    """The camera's time shift against the odometry: camera time − shift_s = odometry time."""
+
+    shift_s: float
+    stderr_s: float
+    scale: float  # camera heading rate / odometry heading rate (≈ 1 with the right b)
+    residual_rad: float  # RMS of the per-frame heading increments' misfit
+    frames: int
+
+
+def fit_time_shift(
+    t_camera_s: np.ndarray,
+    heading_camera_rad: np.ndarray,
+    t_odometry_s: np.ndarray,
+    heading_odometry_rad: np.ndarray,
+    max_shift_s: float,
+) -> ShiftFit:
+    """The shift δ and scale k that best line up the camera's heading increments with the
+    odometry's: min Σ_k [Δφ_cam,k − k (Φ(t_k+1 − δ) − Φ(t_k − δ))]², Φ the odometry heading
+    interpolated linearly. Heading *increments* (rates), so that neither a constant heading
+    offset nor odometry drift matters. A grid over ±``max_shift_s`` finds the basin, scipy's
+    least squares the optimum; the standard error is from its Jacobian.
+    """
+    phi_cam = np.unwrap(heading_camera_rad)
+    d_cam = np.diff(phi_cam)
+
+    def residual(x: np.ndarray) -> np.ndarray:
+        shift, k = x
+        phi = np.interp(t_camera_s - shift, t_odometry_s, heading_odometry_rad)
+        return d_cam - k * np.diff(phi)
+
+    grid = np.arange(-max_shift_s, max_shift_s + 1e-12, 0.002)
+    costs = [np.sum(residual(np.array([g, 1.0])) ** 2) for g in grid]
+    start = np.array([grid[int(np.argmin(costs))], 1.0])
+    sol = _nonlinear_least_squares(residual, start, x_scale=np.array([0.01, 0.1]))
+    r = sol.fun
+    dof = max(1, len(r) - 2)
+    sigma2 = float(r @ r) / dof
+    cov = np.linalg.pinv(sol.jac.T @ sol.jac) * sigma2
+    return ShiftFit(
+        float(sol.x[0]),
+        float(math.sqrt(max(cov[0, 0], 0.0))),
+        float(sol.x[1]),
+        float(math.sqrt(np.mean(r**2))),
+        len(d_cam),
+    )
