@@ -27,10 +27,18 @@ from enum import Enum
 from wmrtrack.app.config import Config, wheel_speed_limit_radps
 from wmrtrack.app.odometry_buffer import OdometryBuffer
 from wmrtrack.app.wheel_speed import TwistObserver
+from wmrtrack.control.excitation import (
+    Excitation,
+    MultiSine,
+    distance_from_start_m,
+    excitation_torque,
+    hold_torque,
+)
 from wmrtrack.control.laws import tracking_point, twist_from_wheel_speeds
 from wmrtrack.control.odometry import OdometryError
 from wmrtrack.control.path import ReferencePath
 from wmrtrack.control.reference import reference_at, time_to_stop
+from wmrtrack.control.saturation import limit_torques
 from wmrtrack.control.tracker import STOP_COMMAND, OuterCommand, inner_step, outer_step
 from wmrtrack.control.types import Pose, ReferenceState, Torques, Twist, WheelSpeeds
 from wmrtrack.drivers.interfaces import MotorLink, Telemetry
@@ -47,6 +55,7 @@ SAFETY_STOPS = frozenset(
         "camera_stalled",
         "board_disarmed",
         "odometry_error",
+        "left_area",  # an excitation run (--excite) whose point P left its radius
     }
 )
 
@@ -137,8 +146,14 @@ class TrackingLoop:
         link: MotorLink,
         sink: Callable[[TickRecord], None] | None = None,
         truth: Callable[[], Pose | None] | None = None,
+        excitation: Excitation | None = None,
     ) -> None:
         self.cfg = cfg
+        # --excite: no tracking; a hold law plus a multi-sine torque for `identify`, for
+        # excitation.seconds from the first pose, stopped if P leaves excitation.radius_m
+        self.excitation = excitation
+        self._multisine = MultiSine.from_excitation(excitation) if excitation else None
+        self._start_pose: Pose | None = None
         self.path = path
         self.link = link
         self._sink = sink
@@ -222,6 +237,7 @@ class TrackingLoop:
         if self.phase is Phase.ACQUIRING:
             self.phase = Phase.TRACKING
             self._t0 = t_s  # the run begins: R starts moving now
+            self._start_pose = meas.pose
         if not self._outer_each_tick:
             self._outer_step(t_s)
         self.supervise(t_s)
@@ -266,6 +282,15 @@ class TrackingLoop:
             except OdometryError as exc:
                 self.stop("odometry_error", str(exc))
         self.supervise(t_s)
+        if self.excitation is not None and self.running:
+            u, tau = Twist(0.0, 0.0), self._excite_step(t_s)
+            if self.running:
+                self.link.send_torque(tau.right_nm, tau.left_nm)
+            else:
+                tau = Torques(0.0, 0.0)
+            self._applied = tau
+            self._log(t_s, u, tau, tel)
+            return tau
         if self._outer_each_tick and self.running:
             self._outer_step(t_s)
         if self.phase is Phase.ACQUIRING:
@@ -281,6 +306,28 @@ class TrackingLoop:
         self._applied = tau
         self._log(t_s, u, tau, tel)
         return tau
+
+    def _excite_step(self, t_s: float) -> Torques:
+        """--excite: hold P near its start plus the multi-sine (control/excitation.py), on
+        the latest pose carried to t_s; until the first pose, held still like a run."""
+        c = self.cfg
+        if self.phase is Phase.ACQUIRING or self._pose is None or self._start_pose is None:
+            _, tau = inner_step(STOP_COMMAND, self._twist, c.gains, c.limits, c.robot)
+            return tau
+        meas = self._pose
+        pose = meas.pose
+        if self._compensate:
+            try:
+                pose = self._odometry.predict(meas.pose, meas.t_capture_s, t_s)
+            except OdometryError as exc:
+                self.stop("odometry_error", str(exc))
+                return Torques(0.0, 0.0)
+        hold = hold_torque(pose, self._start_pose, self._twist, c.robot)
+        assert self._multisine is not None
+        ex = excitation_torque(t_s - self._t0, self._multisine)
+        return limit_torques(
+            Torques(hold.right_nm + ex.right_nm, hold.left_nm + ex.left_nm), c.limits
+        )
 
     def _plausible(self, tel: Telemetry) -> Telemetry | None:
         """``tel`` if it may be believed; else None, after stopping the run."""
@@ -316,6 +363,8 @@ class TrackingLoop:
             # the board disarmed itself (watchdog, fault, reset): it will not re-arm on its
             # own, and tracking on as if it had would log commands no motor obeys
             self.stop("board_disarmed")
+        elif self.excitation is not None:
+            self._supervise_excitation(t_s)
         elif self.phase is Phase.TRACKING and t_s - self._t0 >= self._ref_stop_s:
             self.phase = Phase.ENDING
             self._end_t = t_s
@@ -326,6 +375,20 @@ class TrackingLoop:
             )
             if still or t_s - self._end_t >= s.settle_at_end_s:
                 self.stop("path_end")
+
+    def _supervise_excitation(self, t_s: float) -> None:
+        """--excite ends after its time, or when P (as last measured) leaves the radius."""
+        e = self.excitation
+        if e is None or self.phase is not Phase.TRACKING or self._start_pose is None:
+            return
+        assert self._pose is not None
+        away = distance_from_start_m(
+            self._pose.pose, self._start_pose, self.cfg.robot.point_offset_m
+        )
+        if away > e.radius_m:
+            self.stop("left_area", f"P is {away:.3f} m from its start (radius {e.radius_m} m)")
+        elif t_s - self._t0 >= e.seconds:
+            self.stop("duration")
 
     def _camera_problem(self, t_s: float) -> tuple[str, str] | None:
         """A stalled camera or a lost marker, as (reason, detail); None when all is well."""

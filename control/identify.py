@@ -55,7 +55,11 @@ class WheelGeometry:
 @dataclass(frozen=True)
 class WheelSignals:
     """Uniformly sampled wheel signals, shape (n,) each: speed [rad/s], acceleration
-    [rad/s²] and drive torque [N·m] per wheel, all through the same smoothing filter."""
+    [rad/s²] and drive torque [N·m] per wheel, all through the same smoothing filter.
+
+    ``sign_*``: sign(ω_i) for the Coulomb columns, through that filter too (the filter of a
+    sign is not the sign of the filtered speed near a reversal); None: the smoothed sign of
+    the speed given."""
 
     speed_right_radps: np.ndarray
     speed_left_radps: np.ndarray
@@ -63,6 +67,8 @@ class WheelSignals:
     accel_left_radps2: np.ndarray
     torque_right_nm: np.ndarray
     torque_left_nm: np.ndarray
+    sign_right: np.ndarray | None = None
+    sign_left: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -121,7 +127,8 @@ def dynamics_regressor(
     om_dot = 0.5 * (rr * w.accel_right_radps2 - rl * w.accel_left_radps2) / b
     fr = (w.torque_right_nm - iw * w.accel_right_radps2) / rr  # net push of each wheel [N]
     fl = (w.torque_left_nm - iw * w.accel_left_radps2) / rl
-    sr, sl = np.tanh(wr / COULOMB_SMOOTHING_RADPS), np.tanh(wl / COULOMB_SMOOTHING_RADPS)
+    sr = np.tanh(wr / COULOMB_SMOOTHING_RADPS) if w.sign_right is None else w.sign_right
+    sl = np.tanh(wl / COULOMB_SMOOTHING_RADPS) if w.sign_left is None else w.sign_left
     zero = np.zeros_like(wr)
     force = np.column_stack([v_dot, zero, -(om**2), wr / rr, wl / rl, sr / rr, sl / rl])
     moment = np.column_stack([zero, om_dot / b, om * v / b, wr / rr, -wl / rl, sr / rr, -sl / rl])

@@ -21,6 +21,7 @@ from wmrtrack.app.config import (
     with_assumed_latency,
 )
 from wmrtrack.app.errors import EXIT_SAFETY_STOP, UserError
+from wmrtrack.app.excite import add_excite_arguments, excitation_from_args
 from wmrtrack.app.loop import SAFETY_STOPS
 from wmrtrack.app.outputs import OutputFolder
 from wmrtrack.app.runlog import RunLogWriter, TeeLog, read_run_log
@@ -105,6 +106,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         type=ranged(RANGES["sim.inertia_factor"]),
         help=f"plant inertia / model inertia, {RANGES['sim.inertia_factor']}",
     )
+    p.add_argument(
+        "--plant",
+        type=Path,
+        metavar="FILE",
+        help="TOML of the simulated robot's true values ([robot], sim.camera_latency_s); "
+        "the controller keeps its config",
+    )
+    add_excite_arguments(p)
     p.add_argument("--no-plots", action="store_true", help="skip plots/ (faster)")
     p.add_argument(
         "--record",
@@ -209,6 +218,7 @@ def run(args: argparse.Namespace) -> int:
         (args.record, "the --record folder"),
         (args.config, "the --config file"),
         (scenario_file, "the --scenario file"),
+        (args.plant, "the --plant file"),
     ]
     with OutputFolder(args.out, "sim", inputs=inputs) as folder:
         summary, outputs = _simulate(args, folder.path)
@@ -230,11 +240,19 @@ def _simulate(args: argparse.Namespace, out: Path) -> tuple[dict, list[Path]]:
     # resolved here, so that a recording's config.json holds the latency the loop assumed
     cfg = with_assumed_latency(_load(args), simulated=True)
     scenario = load_scenario(args.scenario)
+    truth = None
+    if args.plant is not None:
+        from wmrtrack.app.sim.plant_file import load_plant
+
+        truth = load_plant(args.plant, cfg)
+    excitation = excitation_from_args(args, cfg.sim.seed)
     measure = path = start = stats = recorder = None
     if args.record is not None:
         from wmrtrack.app.session import open_recorder
 
         recorder = open_recorder(args.record, cfg, simulated_time=True)
+        if excitation is not None:
+            recorder.write_json("excitation", excitation)
     rec = viz.open_recording(
         out / "recording.rrd",
         spawn=args.viewer,
@@ -251,7 +269,15 @@ def _simulate(args: argparse.Namespace, out: Path) -> tuple[dict, list[Path]]:
     wall0 = time.perf_counter()
     try:
         result = run_sim(
-            cfg, scenario, args.seconds, measure=measure, sink=log, progress=progress, path=path
+            cfg,
+            scenario,
+            args.seconds,
+            measure=measure,
+            sink=log,
+            progress=progress,
+            path=path,
+            truth=truth,
+            excitation=excitation,
         )
     finally:
         log.close()

@@ -12,6 +12,8 @@ import numpy as np
 from wmrtrack.app.config import Config, assumed_latency_s, with_assumed_latency
 from wmrtrack.app.loop import PoseMeasurement, TickRecord, TrackingLoop
 from wmrtrack.app.sim.scenario import Scenario
+from wmrtrack.control.excitation import Excitation
+from wmrtrack.control.model import RobotParams
 from wmrtrack.control.path import ReferencePath
 from wmrtrack.control.reference import time_to_stop
 from wmrtrack.control.types import Pose
@@ -47,12 +49,21 @@ class SimResult:
     latency_s: dict[str, list[float]] = field(default_factory=dict)
 
 
-def plant_config(cfg: Config) -> PlantConfig:
+@dataclass(frozen=True)
+class PlantTruth:
+    """`sim --plant FILE`: the simulated robot's true values, apart from the controller's
+    model (its ``[robot]``) and the camera's true latency (``sim.camera_latency_s``)."""
+
+    robot: RobotParams
+    camera_latency_s: float
+
+
+def plant_config(cfg: Config, truth: PlantTruth | None = None) -> PlantConfig:
     """The simulated robot: the configured model, scaled by the configured mismatch, with
-    the configured odometry errors."""
+    the configured odometry errors; or, with a plant file, the robot it describes."""
     s = cfg.sim
     return PlantConfig(
-        params=cfg.robot.scaled(s.mass_factor, s.inertia_factor),
+        params=truth.robot if truth else cfg.robot.scaled(s.mass_factor, s.inertia_factor),
         viscous_v_nspm=s.viscous_v_nspm,
         viscous_omega_nmsprad=s.viscous_omega_nmsprad,
         disturbance_force_n=s.disturbance_force_n,
@@ -93,11 +104,11 @@ class CameraTiming:
     assumed_latency_s: float
 
 
-def camera_timing(cfg: Config) -> CameraTiming:
+def camera_timing(cfg: Config, truth: PlantTruth | None = None) -> CameraTiming:
     s = cfg.sim
     return CameraTiming(
         1.0 / cfg.rates.camera_hz,
-        s.camera_latency_s,
+        truth.camera_latency_s if truth else s.camera_latency_s,
         s.frame_jitter_s,
         s.frame_drop,
         assumed_latency_s(cfg, simulated=True),
@@ -156,6 +167,8 @@ def run_sim(
     sink: Callable[[TickRecord], None] | None = None,
     progress: Callable[[float, float], None] | None = None,
     path: ReferencePath | None = None,
+    truth: PlantTruth | None = None,
+    excitation: Excitation | None = None,
 ) -> SimResult:
     """Run the scenario on simulated time.
 
@@ -167,7 +180,7 @@ def run_sim(
     """
     cfg = with_assumed_latency(cfg, simulated=True)
     rng = np.random.default_rng(cfg.sim.seed)
-    plant = RobotPlant(plant_config(cfg), scenario.start_pose(cfg.robot.point_offset_m))
+    plant = RobotPlant(plant_config(cfg, truth), scenario.start_pose(cfg.robot.point_offset_m))
     link = link_factory(plant) if link_factory else default_link(cfg, plant)
     measure = measure or noisy_truth(cfg, rng)
     records: list[TickRecord] = []
@@ -177,13 +190,22 @@ def run_sim(
         if sink is not None:
             sink(rec)
 
-    loop = TrackingLoop(cfg, path or scenario.path, link, sink=keep, truth=lambda: plant.pose)
+    loop = TrackingLoop(
+        cfg,
+        path or scenario.path,
+        link,
+        sink=keep,
+        truth=lambda: plant.pose,
+        excitation=excitation,
+    )
     duration = scenario.duration_s if duration_s is None else duration_s
+    if excitation is not None and duration_s is None:
+        duration = excitation.seconds + 1.0  # the first pose arrives after the latency
     # for the progress display: the run usually ends when the robot has settled at the end
     expected = min(
         duration, time_to_stop(loop.path.length_m, cfg.reference) + cfg.safety.settle_at_end_s
     )
-    timing = camera_timing(cfg)
+    timing = camera_timing(cfg, truth)
     frame_rng = np.random.default_rng([cfg.sim.seed, 1])  # apart from the pose noise's
     cam_dt, tel_dt = timing.period_s, 1.0 / cfg.rates.telemetry_hz
     pending: list[tuple[float, int, float, PoseMeasurement | None]] = []  # heap by arrival
