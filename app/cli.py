@@ -20,6 +20,7 @@ COMMAND_MODULES = (
     "sim",
     "run",
     "replay",
+    "identify",
     "calibrate",
     "detect",
     "emulate",
