@@ -33,7 +33,7 @@ from wmrtrack.control.identify import (
     WheelSignals,
     dynamics_regressor,
     fit_time_shift,
-    half_axle_regressor,
+    heading_regressor,
     least_squares,
     radius_regressor,
     smoothed_derivative,
@@ -75,7 +75,7 @@ class RunSignals:
 @dataclass(frozen=True)
 class Geometry:
     fit_radii: LinearFit
-    fit_q: LinearFit
+    fit_ratios: LinearFit  # a_i = r_i/(2b) from the heading rows
     geometry: WheelGeometry
     half_axle_stderr_m: float
     residual_m: float
@@ -216,8 +216,9 @@ def _shift(s: RunSignals, g: WheelGeometry) -> ShiftFit:
 
 
 def _geometry(s: RunSignals, shift_s: float, start: WheelGeometry) -> Geometry:
-    """Radii from the camera's displacements over stretches of STRETCH_FRAMES frames, then
-    the half axle from its heading changes (control/identify.py)."""
+    """Wheel radii and half axle over stretches of STRETCH_FRAMES frames: the camera's
+    heading changes give r_R/(2b) and r_L/(2b), its displacements the scale 2b
+    (control/identify.py)."""
     t_cam = s.t_camera_s - shift_s  # the frames' true exposure times
     inside = (t_cam > s.t_s[s.excited][0]) & (t_cam < s.t_s[s.excited][-1])
     idx = np.nonzero(inside)[0][::STRETCH_FRAMES]
@@ -235,17 +236,36 @@ def _geometry(s: RunSignals, shift_s: float, start: WheelGeometry) -> Geometry:
     heading = np.interp(mid, t_cam, np.unwrap(s.heading_camera_rad))
     n = len(bounds) - 1
     d_r, d_l = np.diff(a_r), np.diff(a_l)
-    phi = radius_regressor(d_r, d_l, heading, seg, n)
-    obs = np.column_stack([np.diff(s.x_camera_m[idx]), np.diff(s.y_camera_m[idx])]).reshape(-1)
-    radii = least_squares(phi, obs, ("wheel_radius_right_m", "wheel_radius_left_m"))
-    rr, rl = float(radii.values[0]), float(radii.values[1])
+    # heading rows: a_i = r_i / (2b), the ratio of the three lengths
     dphi = np.diff(np.unwrap(s.heading_camera_rad)[idx])
-    q = least_squares(half_axle_regressor(d_r, d_l, (rr, rl), seg, n), dphi, ("q",))
-    qv, qs = float(q.values[0]), float(q.stderr[0])
-    if not (qv > 0 and rr > 0 and rl > 0):
+    ratios = least_squares(heading_regressor(d_r, d_l, seg, n), dphi, ("a_right", "a_left"))
+    a = ratios.values
+    if not (a[0] > 0 and a[1] > 0):
         raise UserError("too little excitation to identify the wheel geometry (no turning)")
-    b = 1.0 / (2.0 * qv)
-    return Geometry(radii, q, WheelGeometry(rr, rl, b), qs / (2.0 * qv**2), radii.residual_rms, n)
+    # displacement rows: their scale 2b (r_i = 2b·a_i)
+    phi = radius_regressor(d_r, d_l, heading, seg, n) @ a
+    obs = np.column_stack([np.diff(s.x_camera_m[idx]), np.diff(s.y_camera_m[idx])]).reshape(-1)
+    scale = least_squares(phi[:, None], obs, ("two_b",))
+    two_b, e_two_b = float(scale.values[0]), float(scale.stderr[0])
+    if not two_b > 0:
+        raise UserError("too little excitation to identify the wheel geometry (no driving)")
+    # errors of a product, the two fits' errors independent (heading vs position noise)
+    e_r = np.hypot(a * e_two_b, two_b * ratios.stderr)
+    radii = LinearFit(
+        ("wheel_radius_right_m", "wheel_radius_left_m"),
+        two_b * a,
+        e_r,
+        scale.residual_rms,
+        scale.rows,
+    )
+    return Geometry(
+        radii,
+        ratios,
+        WheelGeometry(float(two_b * a[0]), float(two_b * a[1]), 0.5 * two_b),
+        0.5 * e_two_b,
+        scale.residual_rms,
+        n,
+    )
 
 
 def _dynamics(s: RunSignals, g: WheelGeometry) -> tuple[LinearFit, np.ndarray, np.ndarray]:

@@ -9,7 +9,7 @@ Three fits, each of one part of the paper's model (Lam & Dat) against measured s
   writes eq. 9 as y = Φ θ, :func:`least_squares` fits θ with standard errors.
 - **Odometry geometry** (eq. 6 with eq. 18): the camera's displacement over a stretch of
   time is linear in the two wheel radii (:func:`radius_regressor`), its heading change in
-  1/(2b) once the radii are known (:func:`half_axle_regressor`).
+  r_R/(2b) and r_L/(2b) (:func:`heading_regressor`).
 - **Camera latency**: the time shift δ that best lines up the camera's heading increments
   with the odometry's (:func:`fit_time_shift`), a nonlinear fit in δ (scipy).
 
@@ -212,20 +212,25 @@ def radius_regressor(
     return phi.reshape(2 * n_segments, 2)
 
 
-def half_axle_regressor(
+def heading_regressor(
     dtheta_right_rad: np.ndarray,
     dtheta_left_rad: np.ndarray,
-    geometry_radii: tuple[float, float],
     segment: np.ndarray,
     n_segments: int,
 ) -> np.ndarray:
-    """Eq. 18's ω = (r_R ω_R − r_L ω_L)/(2b) summed over each stretch: Δφ = q·Σ(r_R Δθ_R −
-    r_L Δθ_L), linear in q = 1/(2b). Returns the (n_segments, 1) regressor."""
-    rr, rl = geometry_radii
+    """Eq. 18's ω = (r_R ω_R − r_L ω_L)/(2b) summed over each stretch:
+
+    .. math:: Δφ = a_R \\sum Δθ_R - a_L \\sum Δθ_L,\\quad a_i = r_i / (2b)
+
+    linear in (a_R, a_L). The camera's heading is far more precise than its position, so
+    these rows fix the ratio r_R : r_L : b, and the displacements (:func:`radius_regressor`)
+    only the common scale 2b. Returns the (n_segments, 2) regressor.
+    """
     keep = segment >= 0
-    col = np.zeros(n_segments)
-    np.add.at(col, segment[keep], rr * dtheta_right_rad[keep] - rl * dtheta_left_rad[keep])
-    return col[:, None]
+    phi = np.zeros((n_segments, 2))
+    np.add.at(phi[:, 0], segment[keep], dtheta_right_rad[keep])
+    np.add.at(phi[:, 1], segment[keep], -dtheta_left_rad[keep])
+    return phi
 
 
 @dataclass(frozen=True)

@@ -11,7 +11,7 @@ from wmrtrack.control.identify import (
     WheelSignals,
     dynamics_regressor,
     fit_time_shift,
-    half_axle_regressor,
+    heading_regressor,
     least_squares,
     radius_regressor,
 )
@@ -112,7 +112,7 @@ def test_correlated_residuals_widen_the_errors() -> None:
 
 
 def test_radius_and_half_axle_regressors() -> None:
-    """A robot driving an arc: the displacements give the radii, the heading change b."""
+    """A robot driving an arc: the displacements give the radii, the heading changes r_i/(2b)."""
     rr, rl, b, dt = 0.0255, 0.025, 0.105, 0.005
     n = 2000
     wr = 4.0 + np.sin(np.arange(n) * dt * 3.0)
@@ -127,10 +127,8 @@ def test_radius_and_half_axle_regressors() -> None:
     obs = np.column_stack([np.diff(x[k]), np.diff(y[k])]).reshape(-1)
     fit = least_squares(phi, obs, ("r_R", "r_L"))
     assert fit.values == pytest.approx([rr, rl], rel=1e-9)
-    q = least_squares(
-        half_axle_regressor(wr * dt, wl * dt, (rr, rl), seg, 20), np.diff(heading[k]), ("q",)
-    )
-    assert 1.0 / (2.0 * q.values[0]) == pytest.approx(b, rel=1e-9)
+    a = least_squares(heading_regressor(wr * dt, wl * dt, seg, 20), np.diff(heading[k]), ("R", "L"))
+    assert a.values == pytest.approx([rr / (2 * b), rl / (2 * b)], rel=1e-9)
 
 
 def test_time_shift_found() -> None:

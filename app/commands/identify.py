@@ -72,7 +72,7 @@ def report(ident: Identified) -> str:
         f"  {'m_c·d':28s} {dyn.value('mc_d_kgm'):10.4f} ± {dyn.error('mc_d_kgm'):.4f} kg·m"
         + ("" if ident.com_offset_constrained else "  (not constrained: com_offset_m kept)"),
         f"odometry geometry, eq. 6/18 ({g.stretches} stretches; residual "
-        f"{g.residual_m * 1e3:.2f} mm RMS per stretch, {g.fit_q.residual_rms * 1e3:.2f} mrad)",
+        f"{g.residual_m * 1e3:.2f} mm RMS per stretch, {g.fit_ratios.residual_rms * 1e3:.2f} mrad)",
         f"camera latency: {ident.latency_s * 1e3:.1f} ± {ident.shift.stderr_s * 1e3:.1f} ms "
         f"(configured {ident.configured_latency_s * 1e3:.1f} + shift "
         f"{ident.shift.shift_s * 1e3:+.1f}; {ident.shift.frames} frames, residual "
