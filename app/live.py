@@ -27,6 +27,7 @@ from types import FrameType
 from wmrtrack.app.config import Config
 from wmrtrack.app.loop import TickRecord, TrackingLoop
 from wmrtrack.app.perception import FrameResult, Perception
+from wmrtrack.control.excitation import Excitation
 from wmrtrack.control.path import ReferencePath
 from wmrtrack.control.types import Pose
 from wmrtrack.drivers.interfaces import Frame, MotorLink
@@ -71,6 +72,7 @@ class LiveRunner:
         clock: Callable[[], float] = time.monotonic,
         truth: Callable[[], Pose | None] | None = None,
         on_start: Callable[[float], None] | None = None,
+        excitation: Excitation | None = None,
     ) -> None:
         self.cfg = cfg
         self.frames = frames
@@ -84,7 +86,7 @@ class LiveRunner:
         self._done = threading.Event()
         self._signalled: str | None = None  # the stop a signal asked for
         self._pose_waiting_since: float | None = None  # a pose no torque was computed with
-        self.loop = TrackingLoop(cfg, path, link, sink=sink, truth=truth)
+        self.loop = TrackingLoop(cfg, path, link, sink=sink, truth=truth, excitation=excitation)
 
     # ------------------------------------------------------------------ main thread
     def run(self, max_seconds: float | None = None) -> str:

@@ -29,6 +29,7 @@ from wmrtrack.app.recording import (
     check_image_size,
 )
 from wmrtrack.app.runlog import read_run_log
+from wmrtrack.control.excitation import Excitation
 from wmrtrack.control.path import ReferencePath
 from wmrtrack.drivers.interfaces import Frame, Telemetry
 from wmrtrack.vision.path_line import PathDetectionError, PathLine
@@ -143,6 +144,24 @@ def read_run_info(reader: RecordingReader) -> RunInfo:
     )
 
 
+def read_excitation(reader: RecordingReader) -> Excitation | None:
+    """excitation.json of an `--excite` run (None for a tracking run), checked."""
+    raw = reader.read_json("excitation")
+    if raw is None:
+        return None
+    path = reader.folder / "excitation.json"
+    try:
+        e = Excitation(**raw)
+        values = (e.seconds, e.torque_nm, e.radius_m)
+        if not all(isinstance(v, int | float) and math.isfinite(v) and v > 0 for v in values):
+            raise ValueError("seconds, torque_nm and radius_m must be finite and > 0")
+        if not isinstance(e.seed, int):
+            raise ValueError("seed must be an integer")
+    except (TypeError, ValueError) as exc:
+        raise RecordingError(f"{path}: {exc}") from None
+    return e
+
+
 def survey_path(reader: RecordingReader, perception: Perception, near_xy_m) -> PathLine:
     """The path from the recording's survey image (or, without one, its first frame)."""
     image, in_view = None, False
@@ -182,7 +201,7 @@ def replay(
     run = read_run_info(reader)
     line = survey_path(reader, perception, run.start_near_xy_m)
     path = perception.reference_path(line)
-    loop = TrackingLoop(cfg, path, ReplayLink(), sink=sink)
+    loop = TrackingLoop(cfg, path, ReplayLink(), sink=sink, excitation=read_excitation(reader))
     log = recorded_log(reader)
     frames = frame_events(reader, perception.camera.image_size)
     first = next(frames, None)

@@ -167,13 +167,7 @@ def least_squares(
     a = phi / scale
     theta_s, *_ = np.linalg.lstsq(a, y, rcond=None)
     resid = y - a @ theta_s
-    ata_inv = np.linalg.pinv(a.T @ a)
-    g = (a * resid[:, None]).reshape(-1, rows_per_sample, p).sum(axis=1)
-    s = g.T @ g
-    for lag_i in range(1, min(lag, len(g) - 1) + 1):
-        c = g[lag_i:].T @ g[:-lag_i]
-        s += (1.0 - lag_i / (lag + 1.0)) * (c + c.T)
-    cov = ata_inv @ s @ ata_inv * (n_rows / (n_rows - p))  # small-sample correction
+    cov = newey_west_covariance(a, resid, rows_per_sample, lag)
     stderr = np.sqrt(np.clip(np.diag(cov), 0.0, None)) / scale
     return LinearFit(
         tuple(names),
@@ -182,6 +176,22 @@ def least_squares(
         float(np.sqrt(np.mean(resid**2))),
         n_rows,
     )
+
+
+def newey_west_covariance(
+    jac: np.ndarray, resid: np.ndarray, rows_per_sample: int = 1, lag: int = 0
+) -> np.ndarray:
+    """Covariance of a least-squares estimate with Jacobian ``jac`` (rows × p) and
+    residuals ``resid``, robust to residuals correlated over ``lag`` samples:
+    A⁻¹ S A⁻¹, A = JᵀJ, S = Σ_l (1 − |l|/(lag+1)) Σ_t g_t g_{t−l}ᵀ, g_t = Σ_rows J e."""
+    n_rows, p = jac.shape
+    ata_inv = np.linalg.pinv(jac.T @ jac)
+    g = (jac * resid[:, None]).reshape(-1, rows_per_sample, p).sum(axis=1)
+    s = g.T @ g
+    for lag_i in range(1, min(lag, len(g) - 1) + 1):
+        c = g[lag_i:].T @ g[:-lag_i]
+        s += (1.0 - lag_i / (lag + 1.0)) * (c + c.T)
+    return ata_inv @ s @ ata_inv * (n_rows / max(1, n_rows - p))  # small-sample correction
 
 
 def radius_regressor(
@@ -250,12 +260,14 @@ def fit_time_shift(
     t_odometry_s: np.ndarray,
     heading_odometry_rad: np.ndarray,
     max_shift_s: float,
+    lag: int = 30,
 ) -> ShiftFit:
     """The shift δ and scale k that best line up the camera's heading increments with the
     odometry's: min Σ_k [Δφ_cam,k − k (Φ(t_k+1 − δ) − Φ(t_k − δ))]², Φ the odometry heading
     interpolated linearly. Heading *increments* (rates), so that neither a constant heading
     offset nor odometry drift matters. A grid over ±``max_shift_s`` finds the basin, scipy's
-    least squares the optimum; the standard error is from its Jacobian.
+    least squares the optimum; the standard error is from its Jacobian, Newey–West over
+    ``lag`` frames (vision's heading errors follow the robot's slow motion: not white).
     """
     phi_cam = np.unwrap(heading_camera_rad)
     d_cam = np.diff(phi_cam)
@@ -270,9 +282,7 @@ def fit_time_shift(
     start = np.array([grid[int(np.argmin(costs))], 1.0])
     sol = _nonlinear_least_squares(residual, start, x_scale=np.array([0.01, 0.1]))
     r = sol.fun
-    dof = max(1, len(r) - 2)
-    sigma2 = float(r @ r) / dof
-    cov = np.linalg.pinv(sol.jac.T @ sol.jac) * sigma2
+    cov = newey_west_covariance(sol.jac, r, 1, lag)
     return ShiftFit(
         float(sol.x[0]),
         float(math.sqrt(max(cov[0, 0], 0.0))),

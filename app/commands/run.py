@@ -27,12 +27,14 @@ from wmrtrack.app.config import (
     with_assumed_latency,
 )
 from wmrtrack.app.errors import EXIT_SAFETY_STOP, UserError
+from wmrtrack.app.excite import add_excite_arguments, excitation_from_args
 from wmrtrack.app.live import LiveRunner
 from wmrtrack.app.loop import SAFETY_STOPS
 from wmrtrack.app.outputs import OutputFolder
 from wmrtrack.app.perception import Perception
 from wmrtrack.app.runlog import RunLogWriter, TeeLog, read_run_log
 from wmrtrack.app.summary import control_summary, latency_summary
+from wmrtrack.control.path import Line, ReferencePath
 from wmrtrack.vision.path_line import PathDetectionError
 
 FIND_MARKER_TIMEOUT_S = 5.0
@@ -65,6 +67,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="PATH",
         help="synthetic camera only: where `wmrtrack emulate` publishes the pose",
     )
+    add_excite_arguments(p)
     p.add_argument("--record", type=Path, metavar="DIR", help="record the run for replay")
     p.add_argument("--out", type=Path, default=Path("out/run"), help="output folder")
     p.add_argument(
@@ -214,6 +217,17 @@ def run(args: argparse.Namespace) -> int:
         return _run(args, folder)
 
 
+def _excite_line(pose):
+    """The stand-in path of an --excite run: 0.1 m straight ahead, as vision gives lines."""
+    import numpy as np
+
+    from wmrtrack.vision.path_line import PathLine
+
+    ahead = np.array([np.cos(pose.heading_rad), np.sin(pose.heading_rad)])
+    start = np.array([pose.x_m, pose.y_m])
+    return PathLine(np.array([start, start + 0.1 * ahead]), 0.1, (), 0.0)
+
+
 def _run(args: argparse.Namespace, folder: OutputFolder) -> int:
     from wmrtrack.app import viz
     from wmrtrack.app.session import open_recorder, record_setup, record_start
@@ -245,13 +259,22 @@ def _run(args: argparse.Namespace, folder: OutputFolder) -> int:
             survey = scene.render(None, first.t_s)[0]
         else:
             survey = first.image
-        try:
-            # the survey shows the robot unless it came from --survey or the renderer
-            in_view = args.survey is None and scene is None
-            line = perception.find_path(survey, (robot.pose.x_m, robot.pose.y_m), in_view)
-        except (PathDetectionError, ValueError) as exc:
-            raise UserError(f"no usable path: {exc}; not arming", 3) from None
-        path = perception.reference_path(line)
+        excitation = excitation_from_args(args, cfg.sim.seed)
+        if excitation is not None:
+            # no path needed: the loop holds P near its start (a line ahead of the robot
+            # stands in for the path in the log and the views)
+            line = _excite_line(robot.pose)
+            path = ReferencePath.from_segments(
+                (robot.pose.x_m, robot.pose.y_m), robot.pose.heading_rad, [Line(0.1)]
+            )
+        else:
+            try:
+                # the survey shows the robot unless it came from --survey or the renderer
+                in_view = args.survey is None and scene is None
+                line = perception.find_path(survey, (robot.pose.x_m, robot.pose.y_m), in_view)
+            except (PathDetectionError, ValueError) as exc:
+                raise UserError(f"no usable path: {exc}; not arming", 3) from None
+            path = perception.reference_path(line)
         rec = viz.open_recording(
             out / "recording.rrd", spawn=args.viewer, connect_url=args.connect, with_camera=True
         )
@@ -262,6 +285,8 @@ def _run(args: argparse.Namespace, folder: OutputFolder) -> int:
             recorder = open_recorder(args.record, cfg)
             stack.callback(recorder.close)
             record_setup(recorder, cfg, camera, survey, first.t_s, (robot.pose.x_m, robot.pose.y_m))
+            if excitation is not None:
+                recorder.write_json("excitation", excitation)
             log = TeeLog(log, RunLogWriter(recorder.log_path))
             stack.callback(log.close)
         true_pose = None if truth is None else (lambda: (truth.latest() or (0, None))[1])
@@ -273,7 +298,15 @@ def _run(args: argparse.Namespace, folder: OutputFolder) -> int:
                 record_start(recorder, t0, near)
 
         runner = LiveRunner(
-            cfg, path, frames, link, perception, sink=log, truth=true_pose, on_start=on_start
+            cfg,
+            path,
+            frames,
+            link,
+            perception,
+            sink=log,
+            truth=true_pose,
+            on_start=on_start,
+            excitation=excitation,
         )
         # R is drawn from the loop's own reference (its clock starts when the loop does)
         view = CameraView(rec, camera, cfg, line.points_m, runner.loop.reference)

@@ -2,17 +2,20 @@
 
 The file holds a ``[robot]`` table (any of its keys: masses, inertias, each wheel's radius
 and friction, ...) and optionally ``[sim] camera_latency_s``, the camera's true latency.
-Keys it leaves out are the controller's. The controller keeps its own configuration, so the
-plant differs from the model by values alone. The older ways of making the plant differ
-(``sim.mass_factor``, ``sim.inertia_factor``, the relative odometry-error keys) would say
-the same thing twice, so with a plant file they are an error.
+Robot keys it leaves out are Table 1's (data/default.toml), never the controller's: the
+plant must stay the same robot whatever model the controller is given (`--config` with
+what `identify` measured); a latency it leaves out is the simulated camera's of the
+controller's configuration (``--latency-frames`` and the like). The controller keeps its
+own configuration, so the plant differs from the model by values alone. The older ways of
+making the plant differ (``sim.mass_factor``, ``sim.inertia_factor``, the relative
+odometry-error keys) would say the same thing twice, so with a plant file they are an error.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from wmrtrack.app.config import Config, config_as_dict, load_config, read_toml
+from wmrtrack.app.config import Config, load_config, read_toml
 from wmrtrack.app.errors import UserError
 from wmrtrack.app.sim.loop import PlantTruth
 
@@ -55,6 +58,8 @@ def load_plant(path: Path, cfg: Config) -> PlantTruth:
             f"{path}: sim.{bad[0]} has no place in a plant file (its [sim] holds only "
             f"{', '.join(PLANT_SIM_KEYS)})"
         )
-    base = config_as_dict(cfg)
-    plant = load_config(path, base=base, base_name="the controller's config")
-    return PlantTruth(plant.robot, plant.sim.camera_latency_s)
+    plant = load_config(path)
+    latency_s = (
+        plant.sim.camera_latency_s if "camera_latency_s" in sim else cfg.sim.camera_latency_s
+    )
+    return PlantTruth(plant.robot, latency_s)
