@@ -11,7 +11,7 @@ Three fits, each of one part of the paper's model (Lam & Dat) against measured s
   time is linear in the two wheel radii (:func:`radius_regressor`), its heading change in
   r_R/(2b) and r_L/(2b) (:func:`heading_regressor`).
 - **Camera latency**: the time shift δ that best lines up the camera's heading increments
-  with the odometry's (:func:`fit_time_shift`), a nonlinear fit in δ (scipy).
+  with the odometry's (:func:`fit_time_shift`), nonlinear in δ: a grid, then a parabola.
 
 Accelerations come from filtered wheel angles (:func:`smoothed_derivative`), and the torque
 through the same filter, so that both sides of eq. 9 see the same smoothing.
@@ -27,10 +27,11 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import least_squares as _nonlinear_least_squares
 from scipy.signal import savgol_filter
 
 from wmrtrack.control.model import COULOMB_SMOOTHING_RADPS
+
+PARABOLA_HALF_WIDTH_S = 0.015  # [s] of the latency fit's cost around its minimum
 
 DYNAMICS_PARAMETERS = (
     "mass_kg",  # m = m_c + 2 m_w                        [kg]
@@ -264,29 +265,42 @@ def fit_time_shift(
 ) -> ShiftFit:
     """The shift δ and scale k that best line up the camera's heading increments with the
     odometry's: min Σ_k [Δφ_cam,k − k (Φ(t_k+1 − δ) − Φ(t_k − δ))]², Φ the odometry heading
-    interpolated linearly. Heading *increments* (rates), so that neither a constant heading
-    offset nor odometry drift matters. A grid over ±``max_shift_s`` finds the basin, scipy's
-    least squares the optimum; the standard error is from its Jacobian, Newey–West over
-    ``lag`` frames (vision's heading errors follow the robot's slow motion: not white).
-    """
-    phi_cam = np.unwrap(heading_camera_rad)
-    d_cam = np.diff(phi_cam)
+    interpolated linearly, k solved for each δ. Heading *increments* (rates), so that
+    neither a constant heading offset nor odometry drift matters.
 
-    def residual(x: np.ndarray) -> np.ndarray:
-        shift, k = x
-        phi = np.interp(t_camera_s - shift, t_odometry_s, heading_odometry_rad)
-        return d_cam - k * np.diff(phi)
+    The cost in δ is a broad bowl with a ripple of a few milliseconds on it (the encoders'
+    counts and the 200 Hz ticks beating against the 30 Hz frames); a local optimiser stops
+    in a ripple's dip, off by up to 5 ms. So: a grid over ±``max_shift_s`` finds the bowl, and
+    a parabola fitted to the cost over ±PARABOLA_HALF_WIDTH_S around it gives δ (its
+    vertex) and the standard error (its curvature, A = JᵀJ, times the residual variance),
+    widened by the Newey–West factor over ``lag`` frames (vision's heading errors follow the
+    robot's slow motion and are not white).
+    """
+    d_cam = np.diff(np.unwrap(heading_camera_rad))
+
+    def profile(shift: float) -> tuple[float, float, np.ndarray, np.ndarray]:
+        x = np.diff(np.interp(t_camera_s - shift, t_odometry_s, heading_odometry_rad))
+        k = float(x @ d_cam / (x @ x)) if x @ x > 0 else 0.0
+        r = d_cam - k * x
+        return float(r @ r), k, r, x
 
     grid = np.arange(-max_shift_s, max_shift_s + 1e-12, 0.002)
-    costs = [np.sum(residual(np.array([g, 1.0])) ** 2) for g in grid]
-    start = np.array([grid[int(np.argmin(costs))], 1.0])
-    sol = _nonlinear_least_squares(residual, start, x_scale=np.array([0.01, 0.1]))
-    r = sol.fun
-    cov = newey_west_covariance(sol.jac, r, 1, lag)
-    return ShiftFit(
-        float(sol.x[0]),
-        float(math.sqrt(max(cov[0, 0], 0.0))),
-        float(sol.x[1]),
-        float(math.sqrt(np.mean(r**2))),
-        len(d_cam),
-    )
+    best = float(grid[int(np.argmin([profile(g)[0] for g in grid]))])
+    near = best + np.arange(-PARABOLA_HALF_WIDTH_S, PARABOLA_HALF_WIDTH_S + 1e-12, 0.0005)
+    cost = np.array([profile(g)[0] for g in near])
+    a, b, _ = np.polyfit(near - best, cost, 2)
+    if not a > 0:
+        raise ValueError("the heading increments do not determine a time shift")
+    shift = best - b / (2.0 * a)
+    c_min, k, r, x = profile(shift)
+    n = len(r)
+    sigma2 = c_min / max(1, n - 2)
+    var = sigma2 / a  # cost ≈ C_min + A (δ − δ*)², A = JᵀJ of the shift
+    # Newey–West widening: the robust over the plain variance of the same fit, at δ*
+    h = 1e-4
+    jac = -k * (profile(shift + h)[3] - profile(shift - h)[3]) / (2.0 * h)
+    jac = np.column_stack([jac, x])
+    plain = np.linalg.pinv(jac.T @ jac)[0, 0] * sigma2
+    robust = newey_west_covariance(jac, r, 1, lag)[0, 0]
+    var *= max(1.0, robust / plain) if plain > 0 else 1.0
+    return ShiftFit(shift, float(math.sqrt(var)), k, float(math.sqrt(c_min / n)), n)
