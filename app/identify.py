@@ -27,6 +27,7 @@ from wmrtrack.app.recording import RecordingError, RecordingReader
 from wmrtrack.app.runlog import read_run_log
 from wmrtrack.control.identify import (
     DYNAMICS_PARAMETERS,
+    MOUNT_PARAMETERS,
     LinearFit,
     ShiftFit,
     WheelGeometry,
@@ -35,6 +36,7 @@ from wmrtrack.control.identify import (
     fit_time_shift,
     heading_regressor,
     least_squares,
+    mount_regressor,
     radius_regressor,
     smoothed_derivative,
 )
@@ -53,6 +55,7 @@ MIN_FRAMES = 60
 MAX_RELATIVE_ERROR = {"mass_kg": 0.1, "inertia_kgm2": 0.1, "radius": 0.01, "half_axle": 0.02}
 MAX_FRICTION_ERROR_NM = 0.05
 MAX_SHIFT_ERROR_S = 0.02
+MAX_MOUNT_ERROR = (0.02, 0.01, 0.01)  # [rad, m, m] yaw, forward, left
 
 
 @dataclass(frozen=True)
@@ -96,6 +99,7 @@ class Identified:
     measured_n: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0))
     predicted_n: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0))
     com_offset_constrained: bool = False
+    mount: LinearFit | None = None  # the marker mount's error (yaw, forward, left)
 
     @property
     def latency_s(self) -> float:
@@ -215,10 +219,21 @@ def _shift(s: RunSignals, g: WheelGeometry) -> ShiftFit:
     )
 
 
-def _geometry(s: RunSignals, shift_s: float, start: WheelGeometry) -> Geometry:
-    """Wheel radii and half axle over stretches of STRETCH_FRAMES frames: the camera's
-    heading changes give r_R/(2b) and r_L/(2b), its displacements the scale 2b
-    (control/identify.py)."""
+@dataclass(frozen=True)
+class Stretches:
+    """The run cut into stretches of STRETCH_FRAMES camera frames, for eq. 6's fits: the
+    frames at the bounds (``idx``), and the odometry steps cut at those bounds, each with
+    its stretch (``segment``), the camera's heading at its middle and each wheel's turn."""
+
+    idx: np.ndarray
+    segment: np.ndarray
+    heading: np.ndarray
+    n: int
+    d_r: np.ndarray
+    d_l: np.ndarray
+
+
+def _stretches(s: RunSignals, shift_s: float) -> Stretches:
     t_cam = s.t_camera_s - shift_s  # the frames' true exposure times
     inside = (t_cam > s.t_s[s.excited][0]) & (t_cam < s.t_s[s.excited][-1])
     idx = np.nonzero(inside)[0][::STRETCH_FRAMES]
@@ -234,8 +249,26 @@ def _geometry(s: RunSignals, shift_s: float, start: WheelGeometry) -> Geometry:
     mid = 0.5 * (t_all[1:] + t_all[:-1])
     seg = np.searchsorted(bounds, mid) - 1
     heading = np.interp(mid, t_cam, np.unwrap(s.heading_camera_rad))
-    n = len(bounds) - 1
-    d_r, d_l = np.diff(a_r), np.diff(a_l)
+    return Stretches(idx, seg, heading, len(bounds) - 1, np.diff(a_r), np.diff(a_l))
+
+
+def _mount(s: RunSignals, shift_s: float, g: WheelGeometry) -> LinearFit:
+    """The marker mount's error (control/identify.py, mount_regressor) with the measured
+    geometry: yaw, forward and left offset."""
+    st = _stretches(s, shift_s)
+    v_dt = 0.5 * (g.radius_right_m * st.d_r + g.radius_left_m * st.d_l)  # eq. 18
+    w_dt = 0.5 * (g.radius_right_m * st.d_r - g.radius_left_m * st.d_l) / g.half_axle_m
+    phi, base = mount_regressor(v_dt, w_dt, st.heading, st.segment, st.n)
+    dp = np.column_stack([np.diff(s.x_camera_m[st.idx]), np.diff(s.y_camera_m[st.idx])])
+    return least_squares(phi, dp.reshape(-1) - base, MOUNT_PARAMETERS)
+
+
+def _geometry(s: RunSignals, shift_s: float, start: WheelGeometry) -> Geometry:
+    """Wheel radii and half axle over stretches of STRETCH_FRAMES frames: the camera's
+    heading changes give r_R/(2b) and r_L/(2b), its displacements the scale 2b
+    (control/identify.py)."""
+    st = _stretches(s, shift_s)
+    idx, seg, heading, n, d_r, d_l = st.idx, st.segment, st.heading, st.n, st.d_r, st.d_l
     # heading rows: a_i = r_i / (2b), the ratio of the three lengths
     dphi = np.diff(np.unwrap(s.heading_camera_rad)[idx])
     ratios = least_squares(heading_regressor(d_r, d_l, seg, n), dphi, ("a_right", "a_left"))
@@ -340,6 +373,15 @@ def _check(ident: Identified) -> None:
         raise UserError(
             f"too little excitation to identify half_axle_m: {b:.4g} ± {g.half_axle_stderr_m:.2g} m"
         )
+    m = ident.mount
+    if m is not None:
+        for name, limit in zip(MOUNT_PARAMETERS, MAX_MOUNT_ERROR, strict=True):
+            if not m.error(name) <= limit:
+                key = "marker.yaw_rad" if name.startswith("yaw") else "marker.offset_m"
+                raise UserError(
+                    f"too little turning to identify {key} ({name}: ± {m.error(name):.2g}); "
+                    "the excitation must turn the robot on the spot"
+                )
     if not ident.shift.stderr_s <= MAX_SHIFT_ERROR_S:
         raise UserError(
             "too little excitation to identify the camera latency: "
@@ -359,6 +401,7 @@ def identify(folder: Path) -> Identified:
     after = _shift(s, geo.geometry)
     geo = _geometry(s, after.shift_s, geo.geometry)
     dyn, measured, predicted = _dynamics(s, geo.geometry)
+    mount = _mount(s, after.shift_s, geo.geometry)
     mcd, mcd_err = dyn.value("mc_d_kgm"), dyn.error("mc_d_kgm")
     ident = Identified(
         s,
@@ -370,13 +413,38 @@ def identify(folder: Path) -> Identified:
         measured,
         predicted,
         com_offset_constrained=bool(mcd_err < 0.2 * abs(mcd)),
+        mount=mount,
     )
     _check(ident)
     return ident
 
 
+def marker_values(ident: Identified) -> dict[str, tuple[object, object]]:
+    """marker.offset_m and marker.yaw_rad, the configured mount corrected by the fit, with
+    standard errors ((forward, left) for the offset)."""
+    m, cfg = ident.mount, ident.signals.cfg.marker
+    assert m is not None
+    off = (
+        cfg.offset_m[0] + m.value("offset_error_forward_m"),
+        cfg.offset_m[1] + m.value("offset_error_left_m"),
+    )
+    err = (m.error("offset_error_forward_m"), m.error("offset_error_left_m"))
+    return {
+        "offset_m": (off, err),
+        "yaw_rad": (cfg.yaw_rad + m.value("yaw_error_rad"), m.error("yaw_error_rad")),
+    }
+
+
 def overlay(ident: Identified) -> dict:
-    """The config overlay: the measured [robot] keys and camera.latency_s, as `--config`
-    takes them (same names as data/default.toml)."""
+    """The config overlay: the measured [robot] keys, the marker mount and
+    camera.latency_s, as `--config` takes them (same names as data/default.toml)."""
     robot = {k: v for k, (v, _) in ident.robot_values().items()}
-    return {"robot": robot, "camera": {"latency_s": float(ident.latency_s)}}
+    marker = marker_values(ident)
+    return {
+        "robot": robot,
+        "marker": {
+            "offset_m": [float(v) for v in marker["offset_m"][0]],
+            "yaw_rad": float(marker["yaw_rad"][0]),
+        },
+        "camera": {"latency_s": float(ident.latency_s)},
+    }

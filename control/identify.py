@@ -244,6 +244,48 @@ def heading_regressor(
     return phi
 
 
+MOUNT_PARAMETERS = ("yaw_error_rad", "offset_error_forward_m", "offset_error_left_m")
+
+
+def mount_regressor(
+    v_dt_m: np.ndarray,
+    w_dt_rad: np.ndarray,
+    heading_rad: np.ndarray,
+    segment: np.ndarray,
+    n_segments: int,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The marker mount's error, linear in (Δψ, Δa, Δl), from eq. 6 over stretches.
+
+    Vision turns the marker's pose into the robot's with the configured mount (offset (a, l)
+    from P_o, yaw ψ). If the true mount is off by (Δa, Δl, Δψ), the measured heading is
+    φ + Δψ and the measured P_o is the true one plus R(φ)(Δa, Δl). Over a stretch, with
+    e = (cos φ, sin φ), e⊥ = (−sin φ, cos φ) at the measured heading and v dt, ω dt from
+    the wheels (eq. 18):
+
+    .. math:: Δp_{cam} - \\sum v\\,dt\\,e = -Δψ \\sum v\\,dt\\,e_⊥
+              + Δa \\sum ω\\,dt\\,e_⊥ - Δl \\sum ω\\,dt\\,e
+
+    (small Δψ): a yaw error shows as sideways driving, an offset error as the marker
+    circling P_o when the robot turns on the spot. Returns (Φ (2n, 3), base (2n,)) with the
+    rows alternating x, y per stretch and base = Σ v dt e, to subtract from Δp_cam.
+    """
+    keep = segment >= 0
+    idx = segment[keep]
+    c, s_ = np.cos(heading_rad[keep]), np.sin(heading_rad[keep])
+    v, w = v_dt_m[keep], w_dt_rad[keep]
+    phi = np.zeros((n_segments, 2, 3))
+    base = np.zeros((n_segments, 2))
+    np.add.at(base[:, 0], idx, v * c)
+    np.add.at(base[:, 1], idx, v * s_)
+    np.add.at(phi[:, 0, 0], idx, v * s_)  # −Δψ Σ v e⊥: e⊥ = (−s, c)
+    np.add.at(phi[:, 1, 0], idx, -v * c)
+    np.add.at(phi[:, 0, 1], idx, -w * s_)  # Δa Σ ω e⊥
+    np.add.at(phi[:, 1, 1], idx, w * c)
+    np.add.at(phi[:, 0, 2], idx, -w * c)  # −Δl Σ ω e
+    np.add.at(phi[:, 1, 2], idx, -w * s_)
+    return phi.reshape(2 * n_segments, 3), base.reshape(2 * n_segments)
+
+
 @dataclass(frozen=True)
 class ShiftFit:
     """The camera's time shift against the odometry: camera time − shift_s = odometry time."""

@@ -9,6 +9,7 @@ benchmarks/bench_identify.py.
 
 from __future__ import annotations
 
+import math
 import tomllib
 from pathlib import Path
 
@@ -47,6 +48,17 @@ def _record(folder: Path, overrides: list[str], excitation: Excitation, plant: P
     def measure(plant_, t_s: float, t_believed_s: float) -> PoseMeasurement:
         meas = inner(plant_, t_s, t_believed_s)
         p = meas.pose  # plain floats, as vision gives them (the noise is numpy's)
+        if truth is not None and truth.marker is not None:
+            # vision with the configured mount on a marker mounted elsewhere: P_o off by
+            # R(φ)·Δoffset, the heading by Δyaw
+            da = truth.marker.offset_m[0] - cfg.marker.offset_m[0]
+            dl = truth.marker.offset_m[1] - cfg.marker.offset_m[1]
+            c, s_ = math.cos(p.heading_rad), math.sin(p.heading_rad)
+            p = Pose(
+                p.x_m + c * da - s_ * dl,
+                p.y_m + s_ * da + c * dl,
+                p.heading_rad + truth.marker.yaw_rad - cfg.marker.yaw_rad,
+            )
         meas = PoseMeasurement(
             Pose(float(p.x_m), float(p.y_m), float(p.heading_rad)), meas.t_capture_s
         )
@@ -100,8 +112,11 @@ def test_identify_recovers_the_plant(excited, tmp_path: Path, capsys) -> None:
     ):
         assert getattr(got, name) == pytest.approx(getattr(want, name), rel=0.10), name
     assert cfg.camera.latency_s == pytest.approx(truth.camera_latency_s, abs=0.005)
+    # the marker mount: within 1 mm and 5 mrad of where it really sits
+    assert cfg.marker.offset_m == pytest.approx(truth.marker.offset_m, abs=0.001)
+    assert cfg.marker.yaw_rad == pytest.approx(truth.marker.yaw_rad, abs=0.005)
     raw = tomllib.loads(out.read_text())
-    assert set(raw) == {"robot", "camera"}
+    assert set(raw) == {"robot", "marker", "camera"}
 
 
 def test_identify_refuses_a_recording_without_telemetry(excited, tmp_path: Path, capsys) -> None:

@@ -7,12 +7,14 @@ import pytest
 
 from wmrtrack.control.identify import (
     DYNAMICS_PARAMETERS,
+    MOUNT_PARAMETERS,
     WheelGeometry,
     WheelSignals,
     dynamics_regressor,
     fit_time_shift,
     heading_regressor,
     least_squares,
+    mount_regressor,
     radius_regressor,
 )
 from wmrtrack.control.laws import forward_dynamics
@@ -142,3 +144,25 @@ def test_time_shift_found() -> None:
     assert fit.shift_s == pytest.approx(0.07, abs=3 * fit.stderr_s + 1e-4)
     assert fit.stderr_s < 0.005
     assert fit.scale == pytest.approx(1.0, abs=0.02)
+
+
+def test_mount_regressor_finds_a_mount_error() -> None:
+    """A robot rocking and turning whose marker sits 12 mm ahead and 7 mm left of where the
+    config says, turned by 0.02 rad: the stretches give back those three numbers."""
+    dt, n = 0.005, 6000
+    t = np.arange(n) * dt
+    v = 0.1 * np.sin(1.3 * t)
+    w = 0.8 * np.sin(2.1 * t + 0.5)
+    heading = np.concatenate([[0.3], 0.3 + np.cumsum(w * dt)])
+    x = np.concatenate([[0.0], np.cumsum(v * np.cos(heading[:-1]) * dt)])
+    y = np.concatenate([[0.0], np.cumsum(v * np.sin(heading[:-1]) * dt)])
+    da, dl, dpsi = 0.012, 0.007, 0.02
+    xm = x + np.cos(heading) * da - np.sin(heading) * dl  # measured P_o = P_o + R(φ)(Δa, Δl)
+    ym = y + np.sin(heading) * da + np.cos(heading) * dl
+    hm = heading + dpsi
+    seg = np.arange(n) // 60
+    k = np.arange(0, n + 1, 60)
+    phi, base = mount_regressor(v * dt, w * dt, hm[:-1], seg, n // 60)
+    obs = np.column_stack([np.diff(xm[k]), np.diff(ym[k])]).reshape(-1) - base
+    fit = least_squares(phi, obs, MOUNT_PARAMETERS)
+    assert fit.values == pytest.approx([dpsi, da, dl], rel=0.05, abs=2e-4)

@@ -15,7 +15,7 @@ import tomli_w
 
 from wmrtrack.app.config import load_config
 from wmrtrack.app.errors import UserError
-from wmrtrack.app.identify import Identified, identify, overlay
+from wmrtrack.app.identify import Identified, identify, marker_values, overlay
 
 HEADER = "# wmrtrack identify: measured from "
 UNITS = {  # printed unit and factor from SI
@@ -82,10 +82,18 @@ def report(ident: Identified) -> str:
     for key, (v, e) in ident.robot_values().items():
         unit, k = UNITS[key]
         lines.append(f"  {key:28s} {v * k:10.4f} ± {e * k:.4f} {unit}")
-    lines.append(
+    marker = marker_values(ident)
+    (fw, left), (efw, eleft) = marker["offset_m"]
+    yaw, eyaw = marker["yaw_rad"]
+    assert ident.mount is not None
+    lines += [
+        f"  {'marker.offset_m':28s} ({fw * 1e3:.2f} ± {efw * 1e3:.2f}, "
+        f"{left * 1e3:.2f} ± {eleft * 1e3:.2f}) mm  (mount fit residual "
+        f"{ident.mount.residual_rms * 1e3:.2f} mm)",
+        f"  {'marker.yaw_rad':28s} {yaw * 1e3:10.2f} ± {eyaw * 1e3:.2f} mrad",
         f"  {'camera.latency_s':28s} {ident.latency_s * 1e3:10.1f} ± "
-        f"{ident.shift.stderr_s * 1e3:.1f} ms"
-    )
+        f"{ident.shift.stderr_s * 1e3:.1f} ms",
+    ]
     return "\n".join(lines)
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import sys
 import time
@@ -159,8 +160,10 @@ def _overrides(args: argparse.Namespace) -> list[str]:
     return o
 
 
-def _vision_setup(cfg, scenario, rec, recorder=None):
-    """Camera model, scene, perception; the path found in the survey frame; the hook."""
+def _vision_setup(cfg, scenario, rec, recorder=None, marker=None):
+    """Camera model, scene, perception; the path found in the survey frame; the hook.
+    ``marker``: where the marker really sits (a plant file's), drawn there by the renderer
+    while vision assumes the configured mount."""
     from wmrtrack.app.camera_view import CameraView
     from wmrtrack.app.perception import Perception
     from wmrtrack.app.sim.camera import (
@@ -173,7 +176,8 @@ def _vision_setup(cfg, scenario, rec, recorder=None):
     from wmrtrack.control.reference import reference_at
 
     camera = synthetic_camera_model(cfg)
-    scene = synthetic_scene(cfg, camera, scenario.path.points_m)
+    drawn = cfg if marker is None else dataclasses.replace(cfg, marker=marker)
+    scene = synthetic_scene(drawn, camera, scenario.path.points_m)
     perception = Perception(camera, cfg)
     start = detect_start(cfg, scenario, camera, scene, perception)
     latency_s = assumed_latency_s(cfg, simulated=True)  # frame.t_s + this = its arrival
@@ -260,7 +264,8 @@ def _simulate(args: argparse.Namespace, out: Path) -> tuple[dict, list[Path]]:
         with_camera=args.camera != "none",
     )
     if args.camera == "synthetic":
-        start, stats, measure = _vision_setup(cfg, scenario, rec, recorder)
+        marker = truth.marker if truth is not None else None
+        start, stats, measure = _vision_setup(cfg, scenario, rec, recorder, marker)
         path = start.path
     progress = report.Progress("sim", args.quiet)
     log = RunLogWriter(out / "log.csv")

@@ -12,6 +12,7 @@ import numpy as np
 from wmrtrack.app.config import Config, assumed_latency_s, with_assumed_latency
 from wmrtrack.app.loop import PoseMeasurement, TickRecord, TrackingLoop
 from wmrtrack.app.sim.scenario import Scenario
+from wmrtrack.calibration.marker_spec import MarkerSpec
 from wmrtrack.control.excitation import Excitation
 from wmrtrack.control.model import RobotParams
 from wmrtrack.control.path import ReferencePath
@@ -56,6 +57,9 @@ class PlantTruth:
 
     robot: RobotParams
     camera_latency_s: float
+    # where the marker really sits on the robot (the renderer draws it there; vision
+    # assumes the controller's marker.offset_m / yaw_rad); None: where the config says
+    marker: MarkerSpec | None = None
 
 
 def plant_config(cfg: Config, truth: PlantTruth | None = None) -> PlantConfig:
