@@ -7,8 +7,9 @@ its believed exposure). The order of the fits matters:
 1. the camera's time shift against the odometry (with the configured geometry: a wrong
    radius scales the heading rate, which the fit's scale absorbs, but moves no peak);
 2. the wheel radii and the half axle, on camera poses re-dated by that shift;
-3. the shift again, with the measured geometry;
-4. eq. 9's dynamics and friction, with the measured geometry.
+3. the shift again, with the measured geometry, and the geometry again;
+4. the marker mount, the geometry without the mount's share, the mount again;
+5. eq. 9's dynamics and friction, with the measured geometry.
 
 Units: SI throughout; ms only where the command prints.
 """
@@ -263,10 +264,14 @@ def _mount(s: RunSignals, shift_s: float, g: WheelGeometry) -> LinearFit:
     return least_squares(phi, dp.reshape(-1) - base, MOUNT_PARAMETERS)
 
 
-def _geometry(s: RunSignals, shift_s: float, start: WheelGeometry) -> Geometry:
+def _geometry(
+    s: RunSignals, shift_s: float, start: WheelGeometry, mount: LinearFit | None = None
+) -> Geometry:
     """Wheel radii and half axle over stretches of STRETCH_FRAMES frames: the camera's
     heading changes give r_R/(2b) and r_L/(2b), its displacements the scale 2b
-    (control/identify.py)."""
+    (control/identify.py). ``mount``: a marker-mount error found before, whose share of the
+    displacements (the marker circling P_o as the robot turns) is taken out first; ``start``
+    the geometry to compute that share with."""
     st = _stretches(s, shift_s)
     idx, seg, heading, n, d_r, d_l = st.idx, st.segment, st.heading, st.n, st.d_r, st.d_l
     # heading rows: a_i = r_i / (2b), the ratio of the three lengths
@@ -278,6 +283,11 @@ def _geometry(s: RunSignals, shift_s: float, start: WheelGeometry) -> Geometry:
     # displacement rows: their scale 2b (r_i = 2b·a_i)
     phi = radius_regressor(d_r, d_l, heading, seg, n) @ a
     obs = np.column_stack([np.diff(s.x_camera_m[idx]), np.diff(s.y_camera_m[idx])]).reshape(-1)
+    if mount is not None:
+        g = start
+        v_dt = 0.5 * (g.radius_right_m * d_r + g.radius_left_m * d_l)
+        w_dt = 0.5 * (g.radius_right_m * d_r - g.radius_left_m * d_l) / g.half_axle_m
+        obs = obs - mount_regressor(v_dt, w_dt, heading, seg, n)[0] @ mount.values
     scale = least_squares(phi[:, None], obs, ("two_b",))
     two_b, e_two_b = float(scale.values[0]), float(scale.stderr[0])
     if not two_b > 0:
@@ -400,8 +410,12 @@ def identify(folder: Path) -> Identified:
     geo = _geometry(s, before.shift_s, configured)
     after = _shift(s, geo.geometry)
     geo = _geometry(s, after.shift_s, geo.geometry)
-    dyn, measured, predicted = _dynamics(s, geo.geometry)
+    # a mount error moves the camera's P_o as the robot turns, which the scale fit would
+    # take for wheel travel: mount, geometry without the mount's share, mount again
     mount = _mount(s, after.shift_s, geo.geometry)
+    geo = _geometry(s, after.shift_s, geo.geometry, mount)
+    mount = _mount(s, after.shift_s, geo.geometry)
+    dyn, measured, predicted = _dynamics(s, geo.geometry)
     mcd, mcd_err = dyn.value("mc_d_kgm"), dyn.error("mc_d_kgm")
     ident = Identified(
         s,

@@ -47,8 +47,14 @@ SCORED_FROM_S = 4.0  # [s] the paper scenario settles in ≈ 3.8 s with the righ
 
 
 def _quiet(argv: list[str]) -> int:
-    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
-        return wmrtrack(argv)
+    """`wmrtrack argv` in this process, its output swallowed; its error shown if it fails
+    (a safety stop, exit 5, is a result here, not a failure)."""
+    err = io.StringIO()
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(err):
+        code = wmrtrack(argv)
+    if code not in (0, 5):
+        print(f"wmrtrack {' '.join(argv[:1])}: exit {code}: {err.getvalue().strip()}")
+    return code
 
 
 def _figures(ident: Identified) -> dict[str, tuple[float, float]]:
@@ -98,6 +104,8 @@ def _scenario(work: Path, name: str, config: Path | None) -> dict:
     if config is not None:
         argv += ["--config", str(config)]
     code = _quiet(argv)
+    if not (out / "summary.json").exists():
+        raise SystemExit(f"the paper scenario ({name}) wrote no summary")
     summary = json.loads((out / "summary.json").read_text())
     cols = read_run_log(out / "log.csv")
     # cross-track of the true P from the true path from SCORED_FROM_S on (the summary's is
