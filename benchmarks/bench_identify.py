@@ -12,7 +12,8 @@ Coulomb friction at each wheel, the right wheel's radius +2 %, a camera latency 
 
 Tables:
 1. each recovered figure against the plant's value and the issue's bound, per seed; the
-   two seeds' agreement |a − b| / 3·√(σa² + σb²) (≤ 1 passes);
+   two seeds' agreement |a − b| / 3·√(σa² + σb²) (≤ 1 passes); the marker mount's bounds
+   (1 mm, 5 mrad) are this benchmark's, the issue sets none;
 2. the paper scenario: settle time, cross-track RMS / max and torque RMS from 4 s on (the
    true point P against the true path), Table 1's model vs identified.
 """
@@ -34,7 +35,7 @@ import numpy as np
 from wmrtrack.app.cli import main as wmrtrack
 from wmrtrack.app.commands.identify import write_overlay
 from wmrtrack.app.config import load_config
-from wmrtrack.app.identify import Identified, identify
+from wmrtrack.app.identify import Identified, identify, marker_values
 from wmrtrack.app.runlog import read_run_log, robot_track
 from wmrtrack.app.sim.plant_file import load_plant
 from wmrtrack.app.sim.scenario import load_scenario
@@ -70,6 +71,11 @@ def _figures(ident: Identified) -> dict[str, tuple[float, float]]:
     for name in DYN_FRICTION:
         out[name] = (d.value(name), d.error(name))
     out["latency [s]"] = (ident.latency_s, ident.shift.stderr_s)
+    marker = marker_values(ident)
+    (fw, left), (efw, eleft) = marker["offset_m"]
+    out["marker fwd [m]"] = (fw, efw)
+    out["marker left [m]"] = (left, eleft)
+    out["marker yaw [rad]"] = marker["yaw_rad"]
     return out
 
 
@@ -95,6 +101,12 @@ def _targets() -> dict[str, tuple[float, str, float]]:
     for name in DYN_FRICTION:
         out[name] = (getattr(p, name), "rel", 0.10)
     out["latency [s]"] = (truth.camera_latency_s, "abs", 0.005)
+    # the issue sets no bound on the mount: 1 mm and 5 mrad, as the fast test checks
+    m = truth.marker
+    assert m is not None
+    out["marker fwd [m]"] = (m.offset_m[0], "abs", 0.001)
+    out["marker left [m]"] = (m.offset_m[1], "abs", 0.001)
+    out["marker yaw [rad]"] = (m.yaw_rad, "abs", 0.005)
     return out
 
 
@@ -121,6 +133,7 @@ def _scenario(work: Path, name: str, config: Path | None) -> dict:
         "cross_track_rms_mm": float(np.sqrt(np.mean(cross**2))) * 1e3,
         "cross_track_max_mm": float(np.max(np.abs(cross))) * 1e3,
         "torque_rms_nm": float(np.sqrt(np.mean(tau**2))),
+        "torque_mean_abs_nm": float(np.mean(np.abs(tau))),
         "stop": summary.get("stop_reason"),
     }
 
@@ -171,11 +184,16 @@ def main(argv: list[str]) -> int:
         for seed in SEEDS:
             v, e = results[seed][name]
             err = v - true
-            shown = f"{err * 1e3:+.2f} ms" if kind == "abs" else f"{100 * err / true:+.2f} %"
+            unit = name.split("[")[1].rstrip("]")
+            if kind == "abs":
+                shown = f"{err * 1e3:+.2f} m{unit}"
+            else:
+                shown = f"{100 * err / true:+.2f} %"
             passed = abs(err) <= bound if kind == "abs" else abs(err) <= bound * abs(true)
             ok &= passed
             row += f" {v:11.5g} ± {e:6.2g} {shown:>9s}{'' if passed else '!'}"
-        bound_txt = f"{bound * 1e3:g} ms" if kind == "abs" else f"{100 * bound:g} %"
+        unit = name.split("[")[1].rstrip("]")
+        bound_txt = f"{bound * 1e3:g} m{unit}" if kind == "abs" else f"{100 * bound:g} %"
         (va, ea), (vb, eb) = results[a][name], results[b][name]
         agree = abs(va - vb) / (3.0 * math.hypot(ea, eb))
         ok &= agree <= 1.0
@@ -183,7 +201,8 @@ def main(argv: list[str]) -> int:
     print()
     print("paper scenario on that plant: Table 1's model (baseline) vs identified (seed 0)")
     print(f"{'figure':22s} {'Table 1':>10s} {'identified':>11s} {'ratio':>7s}")
-    for key in ("settle_s", "cross_track_rms_mm", "cross_track_max_mm", "torque_rms_nm"):
+    keys = ("settle_s", "cross_track_rms_mm", "cross_track_max_mm", "torque_rms_nm")
+    for key in (*keys, "torque_mean_abs_nm"):
         x, y = table1[key], identified[key]
         ratio = f"{y / x:7.3f}" if x and y is not None else "      —"
         xs = "—" if x is None else f"{x:.4g}"
