@@ -184,16 +184,18 @@ def main(argv: list[str]) -> int:
         for seed in SEEDS:
             v, e = results[seed][name]
             err = v - true
-            unit = name.split("[")[1].rstrip("]")
             if kind == "abs":
+                unit = name.split("[")[1].rstrip("]")
                 shown = f"{err * 1e3:+.2f} m{unit}"
             else:
                 shown = f"{100 * err / true:+.2f} %"
             passed = abs(err) <= bound if kind == "abs" else abs(err) <= bound * abs(true)
             ok &= passed
             row += f" {v:11.5g} ± {e:6.2g} {shown:>9s}{'' if passed else '!'}"
-        unit = name.split("[")[1].rstrip("]")
-        bound_txt = f"{bound * 1e3:g} m{unit}" if kind == "abs" else f"{100 * bound:g} %"
+        if kind == "abs":
+            bound_txt = f"{bound * 1e3:g} m{name.split('[')[1].rstrip(']')}"
+        else:
+            bound_txt = f"{100 * bound:g} %"
         (va, ea), (vb, eb) = results[a][name], results[b][name]
         agree = abs(va - vb) / (3.0 * math.hypot(ea, eb))
         ok &= agree <= 1.0
