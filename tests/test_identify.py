@@ -20,7 +20,7 @@ from wmrtrack.app.cli import main
 from wmrtrack.app.config import load_config, with_assumed_latency
 from wmrtrack.app.loop import PoseMeasurement
 from wmrtrack.app.recording import RecordingWriter
-from wmrtrack.app.runlog import RunLogWriter
+from wmrtrack.app.runlog import RunLogWriter, read_run_log
 from wmrtrack.app.sim.loop import noisy_truth, run_sim
 from wmrtrack.app.sim.plant_file import load_plant
 from wmrtrack.app.sim.scenario import load_scenario
@@ -182,3 +182,55 @@ def test_plant_file_refuses_the_factor_keys(tmp_path: Path, capsys) -> None:
     )
     err = capsys.readouterr().err
     assert code == 2 and "sim.seed" in err and err.count("\n") == 1
+
+
+# wall-time limits loosened: this test is about --excite's plumbing on a machine that may be
+# busy with other tests; the safety stops themselves are tested in test_safety_pty.py
+RELAXED = (
+    "--set", "safety.telemetry_stale_s=0.3",
+    "--set", "safety.camera_stall_periods=15",
+    "--set", "safety.marker_timeout_s=0.6",
+)  # fmt: skip
+
+
+def test_run_excite_against_the_emulated_board(tmp_path: Path) -> None:
+    """`wmrtrack run --excite` end to end on wall time (synthetic camera, the emulated board
+    on a pty): no path needed, the robot driven, the recording holds the excitation, the
+    run ends after its time."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    from wmrtrack.drivers.sim.board_server import BoardServer
+    from wmrtrack.drivers.sim.plant import PlantConfig, RobotPlant
+    from wmrtrack.drivers.sim.pose_channel import PosePublisher
+
+    cfg = load_config()
+    plant = RobotPlant(PlantConfig(), load_scenario("paper").start_pose(cfg.robot.point_offset_m))
+    sock = str(tmp_path / "pose.sock")
+    pub = PosePublisher(sock)
+    server = BoardServer(plant, on_advance=lambda t, p: pub.publish(t, p.pose, p.twist)).start()
+    try:
+        proc = subprocess.run(
+            [sys.executable, "-m", "wmrtrack.app.cli", "run", "--camera", "synthetic",
+             "--port", server.path, "--pose-socket", sock, "--excite", "--excite-seconds", "2",
+             "--record", str(tmp_path / "rec"), "--set", "record.image_format=jpg",
+             "--out", str(tmp_path / "out"), "--quiet",
+             "--set", "synthetic.motion_blur=false", *RELAXED],
+            capture_output=True, text=True, timeout=120,
+        )  # fmt: skip
+        assert proc.returncode == 0, proc.stderr
+        summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+        assert summary["stop_reason"] == "duration"
+        excitation = json.loads((tmp_path / "rec" / "excitation.json").read_text())
+        assert excitation["seconds"] == 2.0 and excitation["torque_nm"] == 0.3
+        cols = read_run_log(tmp_path / "out" / "log.csv")
+        excited = cols["phase"] == "tracking"
+        # the multi-sine on the wheels: torques swinging by a good part of ±0.3 N·m
+        assert np.ptp(cols["tau_r_nm"][excited] - cols["tau_l_nm"][excited]) > 0.1
+    finally:
+        server.stop()
+        pub.close()
+        if os.path.exists(sock):
+            os.unlink(sock)
