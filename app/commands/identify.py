@@ -126,7 +126,7 @@ def write_plots(ident: Identified, folder: Path) -> list[Path]:
         ax.grid(True, alpha=0.3)
     axes[0].legend(loc="best")
     axes[1].set_xlabel("sample (200 Hz)")
-    axes[0].set_title("Wheel accelerations' eq. 9: measured vs predicted")
+    axes[0].set_title("Eq. 9 from the wheel accelerations: measured vs fitted")
     fig.tight_layout()
     files.append(folder / "dynamics_fit.png")
     fig.savefig(files[-1], dpi=110)
