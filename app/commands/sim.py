@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import sys
 import time
@@ -21,6 +22,7 @@ from wmrtrack.app.config import (
     with_assumed_latency,
 )
 from wmrtrack.app.errors import EXIT_SAFETY_STOP, UserError
+from wmrtrack.app.excite import add_excite_arguments, excitation_from_args
 from wmrtrack.app.loop import SAFETY_STOPS
 from wmrtrack.app.outputs import OutputFolder
 from wmrtrack.app.runlog import RunLogWriter, TeeLog, read_run_log
@@ -105,6 +107,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         type=ranged(RANGES["sim.inertia_factor"]),
         help=f"plant inertia / model inertia, {RANGES['sim.inertia_factor']}",
     )
+    p.add_argument(
+        "--plant",
+        type=Path,
+        metavar="FILE",
+        help="TOML of the simulated robot's true values ([robot], sim.camera_latency_s); "
+        "the controller keeps its config",
+    )
+    add_excite_arguments(p)
     p.add_argument("--no-plots", action="store_true", help="skip plots/ (faster)")
     p.add_argument(
         "--record",
@@ -150,8 +160,10 @@ def _overrides(args: argparse.Namespace) -> list[str]:
     return o
 
 
-def _vision_setup(cfg, scenario, rec, out: Path, recorder=None):
-    """Camera model, scene, perception; the path found in the survey frame; the hook."""
+def _vision_setup(cfg, scenario, rec, out: Path, recorder=None, marker=None):
+    """Camera model, scene, perception; the path found in the survey frame; the hook.
+    ``marker``: where the marker really sits (a plant file's), drawn there by the renderer
+    while vision assumes the configured mount."""
     from wmrtrack.app.camera_view import CameraView
     from wmrtrack.app.perception import Perception
     from wmrtrack.app.sim.camera import (
@@ -163,7 +175,8 @@ def _vision_setup(cfg, scenario, rec, out: Path, recorder=None):
     from wmrtrack.control.reference import reference_at
 
     camera = synthetic_camera_model(cfg)
-    scene = synthetic_scene(cfg, camera, scenario.path.points_m)
+    drawn = cfg if marker is None else dataclasses.replace(cfg, marker=marker)
+    scene = synthetic_scene(drawn, camera, scenario.path.points_m)
     perception = Perception(camera, cfg)
     start = detect_start(cfg, scenario, camera, scene, perception)
     latency_s = assumed_latency_s(cfg, simulated=True)  # frame.t_s + this = its arrival
@@ -211,6 +224,7 @@ def run(args: argparse.Namespace) -> int:
         (args.record, "the --record folder"),
         (args.config, "the --config file"),
         (scenario_file, "the --scenario file"),
+        (args.plant, "the --plant file"),
     ]
     with OutputFolder(args.out, "sim", inputs=inputs) as folder:
         summary, outputs = _simulate(args, folder.path)
@@ -232,11 +246,19 @@ def _simulate(args: argparse.Namespace, out: Path) -> tuple[dict, list[Path]]:
     # resolved here, so that a recording's config.json holds the latency the loop assumed
     cfg = with_assumed_latency(_load(args), simulated=True)
     scenario = load_scenario(args.scenario)
+    truth = None
+    if args.plant is not None:
+        from wmrtrack.app.sim.plant_file import load_plant
+
+        truth = load_plant(args.plant, cfg)
+    excitation = excitation_from_args(args, cfg.sim.seed)
     measure = path = start = stats = recorder = None
     if args.record is not None:
         from wmrtrack.app.session import open_recorder
 
         recorder = open_recorder(args.record, cfg, simulated_time=True)
+        if excitation is not None:
+            recorder.write_json("excitation", excitation)
     rec = viz.open_recording(
         out / "recording.rrd",
         spawn=args.viewer,
@@ -244,7 +266,8 @@ def _simulate(args: argparse.Namespace, out: Path) -> tuple[dict, list[Path]]:
         with_camera=args.camera != "none",
     )
     if args.camera == "synthetic":
-        start, stats, measure = _vision_setup(cfg, scenario, rec, out, recorder)
+        marker = truth.marker if truth is not None else None
+        start, stats, measure = _vision_setup(cfg, scenario, rec, out, recorder, marker)
         path = start.path
     progress = report.Progress("sim", args.quiet)
     log = RunLogWriter(out / "log.csv")
@@ -253,7 +276,15 @@ def _simulate(args: argparse.Namespace, out: Path) -> tuple[dict, list[Path]]:
     wall0 = time.perf_counter()
     try:
         result = run_sim(
-            cfg, scenario, args.seconds, measure=measure, sink=log, progress=progress, path=path
+            cfg,
+            scenario,
+            args.seconds,
+            measure=measure,
+            sink=log,
+            progress=progress,
+            path=path,
+            truth=truth,
+            excitation=excitation,
         )
     finally:
         log.close()
