@@ -359,8 +359,9 @@ def _mini_recording(folder: Path) -> None:
     (folder / "frames").mkdir()
     lines = (EXAMPLE / "frames.csv").read_text().splitlines(keepends=True)[: N_FRAMES + 1]
     (folder / "frames.csv").write_text("".join(lines))
+    column = lines[0].strip().split(",").index("file")  # format 2 adds the pose after it
     for line in lines[1:]:
-        name = line.strip().split(",")[-1]
+        name = line.strip().split(",")[column]
         shutil.copyfile(EXAMPLE / name, folder / name)
     log = (EXAMPLE / "log.csv").read_text().splitlines(keepends=True)[:40]
     (folder / "log.csv").write_text("".join(log))

@@ -251,6 +251,9 @@ def test_a_path_that_moves_stops_the_run(clip_tape_pulled, board, tmp_path) -> N
         *("--camera", str(video), "--calib", str(calib), "--port", board.path),
         *("--out", str(out), "--seconds", "2.8", "--quiet"),
         *("--set", "safety.path_check_period_s=0.5"),
+        # this test is about the path check: the 50 ms telemetry and 3.5-frame camera limits
+        # have their own tests, and a busy machine must not end this run by them first
+        *("--set", "safety.telemetry_stale_s=0.25", "--set", "safety.camera_stall_periods=10"),
     )
     assert res.returncode == 5, res.stderr
     assert "path_moved" in res.stderr and "mm from the path" in res.stderr
