@@ -1,4 +1,8 @@
-"""PNG plots of a run, in the paper's figure order and display units (Figs. 4–9)."""
+"""PNG plots of a run, in the paper's figure order and display units (Figs. 4–9).
+
+Colours from app/palette.py, the same as the rerun viewer's: R, P and the paths look alike
+in fig9_xy.png and the floor view, and each series has its viewer colour.
+"""
 
 from __future__ import annotations
 
@@ -10,6 +14,8 @@ matplotlib.use("Agg")  # files only; never needs a display
 import matplotlib.pyplot as plt
 import numpy as np
 
+from wmrtrack.app import palette
+from wmrtrack.app.palette import mpl
 from wmrtrack.app.runlog import robot_track
 from wmrtrack.control.path import ReferencePath
 
@@ -24,9 +30,10 @@ def _save(fig: plt.Figure, path: Path) -> Path:
 
 
 def _series(out: Path, name: str, t: np.ndarray, title: str, ylabel: str, curves: list) -> Path:
+    """``curves``: (values, label, palette colour[, line style]) each."""
     fig, ax = plt.subplots(figsize=(7, 3.6))
-    for y, label in curves:
-        ax.plot(t, y, label=label, lw=1.2)
+    for y, label, colour, *style in curves:
+        ax.plot(t, y, *style, label=label, lw=1.2, color=mpl(colour))
     ax.set_title(title)
     ax.set_xlabel("time [s]")
     ax.set_ylabel(ylabel)
@@ -51,9 +58,9 @@ def write_plots(
             "Tracking errors (Fig. 4)",
             "e1, e2 [mm] / e3 [deg]",
             [
-                (cols["e1_m"] * 1e3, "e1 [mm]"),
-                (cols["e2_m"] * 1e3, "e2 [mm]"),
-                (cols["e3_rad"] * RAD2DEG, "e3 [deg]"),
+                (cols["e1_m"] * 1e3, "e1 [mm]", palette.E1),
+                (cols["e2_m"] * 1e3, "e2 [mm]", palette.E2),
+                (cols["e3_rad"] * RAD2DEG, "e3 [deg]", palette.E3),
             ],
         ),
         _series(
@@ -62,7 +69,10 @@ def write_plots(
             t,
             "Wheel angular velocities (Fig. 5)",
             "ω [rad/s]",
-            [(cols["wheel_r_radps"], "right wheel"), (cols["wheel_l_radps"], "left wheel")],
+            [
+                (cols["wheel_r_radps"], "right wheel", palette.RIGHT),
+                (cols["wheel_l_radps"], "left wheel", palette.LEFT),
+            ],
         ),
         _series(
             out,
@@ -70,7 +80,10 @@ def write_plots(
             t,
             "Linear velocity of the centre (Fig. 6)",
             "v [mm/s]",
-            [(cols["v_mps"] * 1e3, "v"), (cols["v_p_mps"] * 1e3, "v_p (command)")],
+            [
+                (cols["v_mps"] * 1e3, "v", palette.MEASURED),
+                (cols["v_p_mps"] * 1e3, "v_p (command)", palette.COMMAND, "--"),
+            ],
         ),
         _series(
             out,
@@ -78,7 +91,10 @@ def write_plots(
             t,
             "Angular velocity (Fig. 7)",
             "ω [rad/s]",
-            [(cols["omega_radps"], "ω"), (cols["omega_p_radps"], "ω_p (command)")],
+            [
+                (cols["omega_radps"], "ω", palette.MEASURED),
+                (cols["omega_p_radps"], "ω_p (command)", palette.COMMAND, "--"),
+            ],
         ),
         _series(
             out,
@@ -86,16 +102,23 @@ def write_plots(
             t,
             "Applied torques (Fig. 8)",
             "τ [N·m]",
-            [(cols["tau_r_nm"], "right wheel"), (cols["tau_l_nm"], "left wheel")],
+            [
+                (cols["tau_r_nm"], "right wheel", palette.RIGHT),
+                (cols["tau_l_nm"], "left wheel", palette.LEFT),
+            ],
         ),
     ]
     fig, ax = plt.subplots(figsize=(6, 6))
     pts = path.points_m
-    ax.plot(pts[:, 0] * 1e3, pts[:, 1] * 1e3, "k--", lw=1, label="reference path")
+    ref = mpl(palette.PATH_REFERENCE)
+    ax.plot(pts[:, 0] * 1e3, pts[:, 1] * 1e3, "--", color=ref, lw=1, label="reference path")
     x, y, _, xp, yp, _ = robot_track(cols, d_m)
-    ax.plot(x * 1e3, y * 1e3, lw=1.2, label="axle centre P_o")
-    ax.plot(xp * 1e3, yp * 1e3, lw=1.2, label="tracking point P")
-    ax.plot(cols["xr_m"] * 1e3, cols["yr_m"] * 1e3, ":", lw=1, label="reference point R")
+    ax.plot(x * 1e3, y * 1e3, lw=1.2, color=mpl(palette.ROBOT), label="axle centre P_o")
+    ax.plot(xp * 1e3, yp * 1e3, lw=1.2, color=mpl(palette.TRACKING_P), label="tracking point P")
+    r_colour = mpl(palette.REFERENCE_R)
+    ax.plot(
+        cols["xr_m"] * 1e3, cols["yr_m"] * 1e3, ":", color=r_colour, lw=1, label="reference point R"
+    )
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x [mm]")
     ax.set_ylabel("y [mm]")
