@@ -50,9 +50,15 @@ class LiveStats:
     telemetry_ticks: int = 0
     inner_overruns: int = 0  # inner ticks later than two telemetry periods after the last
     max_frame_latency_s: float = 0.0  # capture → outer command
-    # each frame's way, for summary.json's latency_ms (see app/summary.latency_summary)
+    # each frame's way, for summary.json's latency_ms (see app/summary.latency_summary),
+    # and when its first command was computed (the viewer's time axis for the chain)
     latency_s: dict[str, list[float]] = field(
-        default_factory=lambda: {"exposure_to_grab": [], "grab_to_pose": [], "pose_to_command": []}
+        default_factory=lambda: {
+            "exposure_to_grab": [],
+            "grab_to_pose": [],
+            "pose_to_command": [],
+            "t_command_s": [],
+        }
     )
 
 
@@ -191,6 +197,7 @@ class LiveRunner:
                     if self._pose_waiting_since is not None:
                         waited = now - self._pose_waiting_since
                         self.stats.latency_s["pose_to_command"].append(waited)
+                        self.stats.latency_s["t_command_s"].append(now)
                         self._pose_waiting_since = None
                     self.stats.telemetry_ticks += 1
                     self.stats.inner_overruns += now - last_tick > 2.0 * tel_period

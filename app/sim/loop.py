@@ -189,6 +189,7 @@ def run_sim(
     pending: list[tuple[float, int, float, PoseMeasurement | None]] = []  # heap by arrival
     latency: dict[str, list[float]] = {"exposure_to_grab": [], "grab_to_pose": []}
     latency["pose_to_command"] = []
+    latency["t_command_s"] = []  # when each pose_to_command ended: the chain's time axis
     waiting_since: float | None = None  # a pose that no torque was computed with yet
     n_cam = n_tel = 0
     t = 0.0
@@ -215,6 +216,7 @@ def run_sim(
                 n_tel += 1
                 if waiting_since is not None:
                     latency["pose_to_command"].append(t - waiting_since)
+                    latency["t_command_s"].append(t)
                     waiting_since = None
             # advance to the next event (camera or telemetry), at most one plant step
             t_next = min(n_cam * cam_dt, n_tel * tel_dt, t + plant.config.step_s)
