@@ -1,6 +1,7 @@
 """The camera image in the rerun recording, with what the loop made of it drawn over it:
-the detected path, the marker, the reference point R and the tracking point P. One piece
-for every mode, so sim and live recordings look the same."""
+the detected path, the marker, the reference point R and the tracking point P; and, on the
+floor view, R, P and the robot at every frame, on the ``frame`` timeline as well as on
+``time``. One piece for every mode, so sim and live recordings look the same."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from wmrtrack.app import viz
+from wmrtrack.app import palette, viz
 from wmrtrack.app.config import Config
 from wmrtrack.app.perception import FrameResult
 from wmrtrack.calibration.camera import CameraModel
@@ -23,10 +24,13 @@ def _on_floor(xy_m: np.ndarray) -> np.ndarray:
 
 
 class CameraView:
-    """Logs every n-th frame (config ``viewer.image_every_n_frames``) with its overlays.
+    """Logs every n-th frame (config ``viewer.image_every_n_frames``) with its overlays,
+    and the floor's R, P and robot at every frame.
 
     ``reference(t_s)`` gives R at a frame's time: the loop's own reference, so that R is
-    drawn where the controller had it.
+    drawn where the controller had it. ``stream`` (the run's viz.SeriesStream) learns each
+    frame's index, so that the ticks after it carry it on the ``frame`` timeline, and
+    sends the floor's samples with its chunks.
     """
 
     def __init__(
@@ -36,18 +40,24 @@ class CameraView:
         cfg: Config,
         line_xy_m: np.ndarray,
         reference: Callable[[float], ReferenceState],
+        stream: viz.SeriesStream,
     ) -> None:
         self.rec, self.camera, self.cfg, self.reference = rec, camera, cfg, reference
+        self.stream = stream
         self.every = max(1, cfg.viewer.image_every_n_frames)
         viz.log_image_path(rec, camera.project(_on_floor(line_xy_m)), cfg.viewer.image_scale)
-        viz.log_path(rec, line_xy_m, "floor/detected_path")
+        viz.log_path(rec, line_xy_m, "floor/detected_path", palette.PATH_DETECTED)
 
     def __call__(self, frame: Frame, result: FrameResult) -> None:
+        self.stream.set_frame(frame.index)
+        ref = self.reference(frame.t_s)
+        det = result.detection
+        self.stream.add_floor(
+            frame.t_s, frame.index, (ref.x_m, ref.y_m), None if det is None else det.pose
+        )
         if frame.index % self.every:
             return
-        ref = self.reference(frame.t_s)
         points = [[ref.x_m, ref.y_m]]
-        det = result.detection
         if det is not None:
             points.append(tracking_point(det.pose, self.cfg.robot.point_offset_m))
         px = self.camera.project(_on_floor(np.array(points)))

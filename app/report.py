@@ -93,13 +93,18 @@ def write_outputs(
     path,
     d_m: float,
     *,
+    half_axle_m: float,
     plots: bool = True,
     rec=None,
+    streamed: bool = False,
+    latency_s: dict[str, list[float]] | None = None,
 ) -> list[Path]:
     """summary.json, plots/ and the run's series in recording.rrd; returns what was written.
 
     ``rec`` is an already open rerun stream (a live run logs images into it as it goes);
-    without one, ``out/recording.rrd`` is opened here.
+    without one, ``out/recording.rrd`` is opened here. ``streamed``: the series went into
+    ``rec`` during the run (viz.SeriesStream), so only what needs the whole run is added.
+    ``latency_s``: each frame's latency stages (sim and run), drawn as the latency chain.
     """
     from wmrtrack.app import viz
 
@@ -109,8 +114,12 @@ def write_outputs(
 
         write_plots(cols, path, Path(out) / "plots", d_m)
         written.append(Path(out) / "plots")
-    stream = rec if rec is not None else viz.open_recording(Path(out) / "recording.rrd")
-    viz.log_run_columns(stream, cols, path)
-    viz.close(stream)
+    if rec is None:
+        rec = viz.open_recording(Path(out) / "recording.rrd", floor_xy_m=path.points_m)
+    if streamed:
+        viz.log_run_end(rec, cols, path, latency_s=latency_s)
+    else:
+        viz.log_run_columns(rec, cols, path, d_m=d_m, half_axle_m=half_axle_m, latency_s=latency_s)
+    viz.close(rec)
     written.append(Path(out) / "recording.rrd")
     return written

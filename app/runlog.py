@@ -7,7 +7,7 @@ import csv
 import dataclasses
 import math
 from pathlib import Path
-from typing import IO
+from typing import IO, Protocol
 
 import numpy as np
 
@@ -145,10 +145,19 @@ def _is_float(text: str) -> bool:
     return True
 
 
-class TeeLog:
-    """Several run logs written together (the output folder's and a recording's)."""
+class TickSink(Protocol):
+    """What the loop's ticks can go to: a run log, or the viewer's viz.SeriesStream."""
 
-    def __init__(self, *writers: RunLogWriter) -> None:
+    def __call__(self, rec: TickRecord) -> None: ...
+
+    def close(self) -> None: ...
+
+
+class TeeLog:
+    """Several tick sinks fed together (the output folder's log, a recording's, the
+    viewer's stream)."""
+
+    def __init__(self, *writers: TickSink) -> None:
         self._writers = writers
 
     def __call__(self, rec: TickRecord) -> None:

@@ -88,7 +88,13 @@ def _replay_video(args: argparse.Namespace, folder: OutputFolder) -> int:
         "stop_reason": result.stop_reason,
     }
     report.write_outputs(
-        out, summary, cols, result.path, cfg.robot.point_offset_m, plots=not args.no_plots
+        out,
+        summary,
+        cols,
+        result.path,
+        cfg.robot.point_offset_m,
+        half_axle_m=cfg.robot.half_axle_m,
+        plots=not args.no_plots,
     )
     if not args.quiet:
         print(
@@ -189,7 +195,13 @@ def _replay_recording(args: argparse.Namespace, folder: OutputFolder) -> int:
             "tolerance": {k: v * scale for k, v in CHECK_TOLERANCE.items()},
         }
     report.write_outputs(
-        out, summary, cols, result.path, cfg.robot.point_offset_m, plots=not args.no_plots
+        out,
+        summary,
+        cols,
+        result.path,
+        cfg.robot.point_offset_m,
+        half_axle_m=cfg.robot.half_axle_m,
+        plots=not args.no_plots,
     )
     if not args.quiet:
         print(

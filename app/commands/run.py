@@ -253,9 +253,20 @@ def _run(args: argparse.Namespace, folder: OutputFolder) -> int:
             raise UserError(f"no usable path: {exc}; not arming", 3) from None
         path = perception.reference_path(line)
         rec = viz.open_recording(
-            out / "recording.rrd", spawn=args.viewer, connect_url=args.connect, with_camera=True
+            out / "recording.rrd",
+            spawn=args.viewer,
+            connect_url=args.connect,
+            with_camera=True,
+            floor_xy_m=path.points_m,
         )
-        log = RunLogWriter(out / "log.csv")
+        # the series go to the viewer while the robot runs (every 0.2 s of run time)
+        stream = viz.SeriesStream(
+            rec,
+            d_m=cfg.robot.point_offset_m,
+            half_axle_m=cfg.robot.half_axle_m,
+            per_frame=True,
+        )
+        log = TeeLog(RunLogWriter(out / "log.csv"), stream)
         stack.callback(log.close)
         recorder = None
         if args.record is not None:
@@ -276,7 +287,7 @@ def _run(args: argparse.Namespace, folder: OutputFolder) -> int:
             cfg, path, frames, link, perception, sink=log, truth=true_pose, on_start=on_start
         )
         # R is drawn from the loop's own reference (its clock starts when the loop does)
-        view = CameraView(rec, camera, cfg, line.points_m, runner.loop.reference)
+        view = CameraView(rec, camera, cfg, line.points_m, runner.loop.reference, stream)
 
         def on_frame(frame, result, t_cmd: float) -> None:
             if recorder is not None:
@@ -336,7 +347,17 @@ def _run(args: argparse.Namespace, folder: OutputFolder) -> int:
     }
     if recorder is not None:
         summary["recording"] = {"folder": str(args.record), **recorder.stats().__dict__}
-    report.write_outputs(out, summary, cols, path, cfg.robot.point_offset_m, rec=rec)
+    report.write_outputs(
+        out,
+        summary,
+        cols,
+        path,
+        cfg.robot.point_offset_m,
+        half_axle_m=cfg.robot.half_axle_m,
+        rec=rec,
+        streamed=True,
+        latency_s=st.latency_s,
+    )
     if not args.quiet:
         print(report.text_summary(summary))
         shown = folder.shown

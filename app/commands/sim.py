@@ -150,7 +150,7 @@ def _overrides(args: argparse.Namespace) -> list[str]:
     return o
 
 
-def _vision_setup(cfg, scenario, rec, recorder=None):
+def _vision_setup(cfg, scenario, rec, stream, recorder=None):
     """Camera model, scene, perception; the path found in the survey frame; the hook."""
     from wmrtrack.app.camera_view import CameraView
     from wmrtrack.app.perception import Perception
@@ -174,7 +174,12 @@ def _vision_setup(cfg, scenario, rec, recorder=None):
         record_setup(recorder, cfg, camera, start.survey, 0.0, start.near_xy_m)
     # the simulated loop starts at t = 0, so R at time t is reference_at(..., t)
     view = CameraView(
-        rec, camera, cfg, start.line.points_m, lambda t: reference_at(start.path, cfg.reference, t)
+        rec,
+        camera,
+        cfg,
+        start.line.points_m,
+        lambda t: reference_at(start.path, cfg.reference, t),
+        stream,
     )
 
     def on_frame(frame, result) -> None:
@@ -240,12 +245,20 @@ def _simulate(args: argparse.Namespace, out: Path) -> tuple[dict, list[Path]]:
         spawn=args.viewer,
         connect_url=args.connect,
         with_camera=args.camera != "none",
+        floor_xy_m=scenario.path.points_m,
+    )
+    # the series go to the viewer while the run goes (every 0.2 s of simulated time)
+    stream = viz.SeriesStream(
+        rec,
+        d_m=cfg.robot.point_offset_m,
+        half_axle_m=cfg.robot.half_axle_m,
+        per_frame=args.camera != "none",
     )
     if args.camera == "synthetic":
-        start, stats, measure = _vision_setup(cfg, scenario, rec, recorder)
+        start, stats, measure = _vision_setup(cfg, scenario, rec, stream, recorder)
         path = start.path
     progress = report.Progress("sim", args.quiet)
-    log = RunLogWriter(out / "log.csv")
+    log = TeeLog(RunLogWriter(out / "log.csv"), stream)
     if recorder is not None:
         log = TeeLog(log, RunLogWriter(recorder.log_path))
     wall0 = time.perf_counter()
@@ -284,7 +297,10 @@ def _simulate(args: argparse.Namespace, out: Path) -> tuple[dict, list[Path]]:
         cols,
         scenario.path,
         cfg.robot.point_offset_m,
+        half_axle_m=cfg.robot.half_axle_m,
         plots=not args.no_plots,
         rec=rec,
+        streamed=True,
+        latency_s=result.latency_s,
     )
     return summary, outputs
