@@ -10,7 +10,8 @@ name                      colour       drawn as
 ========================  ===========  ==============================================
 ``REFERENCE_R``           red          the reference point R (larger dot)
 ``TRACKING_P``            green        the tracking point P (smaller dot, drawn on top)
-``ROBOT``                 blue         the robot's body outline, heading arrow, axle track
+``ROBOT``                 dark blue    the robot's body outline and heading arrow
+``TRACK``                 blue         the axle centre P_o's track
 ``PATH_REFERENCE``        dark grey    the path the run was scored against (in sim the
                                        taped path itself, live the surveyed path)
 ``PATH_DETECTED``         purple       the path vision found in the survey image
@@ -42,7 +43,8 @@ CYAN: RGB = (23, 190, 207)
 
 REFERENCE_R: RGB = RED
 TRACKING_P: RGB = GREEN
-ROBOT: RGB = BLUE
+ROBOT: RGB = (10, 50, 120)  # darker than its track, so the arrow shows on it
+TRACK: RGB = BLUE
 PATH_REFERENCE: RGB = (70, 70, 70)
 PATH_DETECTED: RGB = PURPLE
 PATH_OTHERS: RGB = PINK

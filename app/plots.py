@@ -113,7 +113,7 @@ def write_plots(
     ref = mpl(palette.PATH_REFERENCE)
     ax.plot(pts[:, 0] * 1e3, pts[:, 1] * 1e3, "--", color=ref, lw=1, label="reference path")
     x, y, _, xp, yp, _ = robot_track(cols, d_m)
-    ax.plot(x * 1e3, y * 1e3, lw=1.2, color=mpl(palette.ROBOT), label="axle centre P_o")
+    ax.plot(x * 1e3, y * 1e3, lw=1.2, color=mpl(palette.TRACK), label="axle centre P_o")
     ax.plot(xp * 1e3, yp * 1e3, lw=1.2, color=mpl(palette.TRACKING_P), label="tracking point P")
     r_colour = mpl(palette.REFERENCE_R)
     ax.plot(

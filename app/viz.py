@@ -146,12 +146,18 @@ def _plot(origin: str, title: str, corner: rrb.components.Corner2D, **kw) -> rrb
     )
 
 
-def blueprint(with_camera: bool, floor_xy_m: np.ndarray | None = None) -> rrb.Blueprint:
+def blueprint(
+    with_camera: bool,
+    floor_xy_m: np.ndarray | None = None,
+    pose_age_max_s: float | None = None,
+) -> rrb.Blueprint:
     """Viewer layout: camera and floor views on the left, a grid of plots on the right.
 
     ``floor_xy_m`` (N×2, the path) sets the floor view's default bounds: its box, widened
-    by the robot's half size (drawn around the path) and ``FLOOR_MARGIN_M``. Legends sit in
-    the corner the paper scenario's curves leave free.
+    by the robot's half size (drawn around the path) and ``FLOOR_MARGIN_M``.
+    ``pose_age_max_s`` (the camera's latency plus a frame period: the largest pose age
+    expected) makes the timing plot twice as high, so its legend sits above the data.
+    Other legends sit in the corner the paper scenario's curves leave free.
     """
     c = rrb.components.Corner2D
     floor_kw = {}
@@ -174,7 +180,7 @@ def blueprint(with_camera: bool, floor_xy_m: np.ndarray | None = None) -> rrb.Bl
         _plot("heading_error", "e3 [deg]", c.RightBottom),
         _plot("velocity", "v, v_p [mm/s]", c.RightBottom),
         _plot("velocity_error", "v − v_p [mm/s]", c.RightBottom),
-        _plot("turn_rate", "ω, ω_p [rad/s]", c.RightTop),
+        _plot("turn_rate", "ω, ω_p [rad/s]", c.RightBottom),
         _plot("turn_rate_error", "ω − ω_p [rad/s]", c.RightBottom),
         _plot(
             "torque",
@@ -188,6 +194,9 @@ def blueprint(with_camera: bool, floor_xy_m: np.ndarray | None = None) -> rrb.Bl
             "timing",
             f"pose age, latency chain [ms], last {TIMING_WINDOW_S:g} s",
             c.RightTop,
+            axis_y=None
+            if pose_age_max_s is None
+            else rrb.ScalarAxis(range=(0.0, 2.0 * pose_age_max_s * MM)),
             time_ranges=rrb.VisibleTimeRange(
                 "time",
                 start=rrb.TimeRangeBoundary.cursor_relative(seconds=-TIMING_WINDOW_S),
@@ -220,14 +229,16 @@ def open_recording(
     with_camera: bool = False,
     recording_id: str | None = None,
     floor_xy_m: np.ndarray | None = None,
+    pose_age_max_s: float | None = None,
 ) -> rr.RecordingStream:
     """A recording stream writing to ``rrd_path`` and/or a live viewer.
 
-    ``floor_xy_m`` (the path, when known before the run) fits the floor view and its grid.
+    ``floor_xy_m`` (the path, when known before the run) fits the floor view and its grid;
+    ``pose_age_max_s`` scales the timing plot (see ``blueprint``).
     """
     rec = rr.RecordingStream(APP_ID, recording_id=recording_id)
     rec.set_log_time_enabled(False)  # the run's own clock is `time`; wall time misleads in sim
-    bp = blueprint(with_camera, floor_xy_m)
+    bp = blueprint(with_camera, floor_xy_m, pose_age_max_s)
     sinks: list = []
     if spawn and _spawn_viewer(rec):
         sinks.append(rr.GrpcSink())
@@ -267,7 +278,7 @@ def _log_styles(rec: rr.RecordingStream) -> None:
     )
     rec.log(
         "floor/robot/heading",
-        rr.Arrows2D.from_fields(radii=[0.003], colors=[palette.ROBOT], draw_order=16.0),
+        rr.Arrows2D.from_fields(radii=[0.004], colors=[palette.ROBOT], draw_order=16.0),
         static=True,
     )
 
@@ -542,7 +553,7 @@ def log_run_end(
     track = track[np.all(np.isfinite(track), axis=1)]
     rec.log(
         "floor/track",
-        rr.LineStrips2D([track], radii=0.0015, colors=[palette.ROBOT], draw_order=5.0),
+        rr.LineStrips2D([track], radii=0.0015, colors=[palette.TRACK], draw_order=5.0),
         static=True,
     )
     _log_grid(rec, np.vstack([path.points_m, track]) if len(track) else path.points_m)

@@ -258,6 +258,8 @@ def _run(args: argparse.Namespace, folder: OutputFolder) -> int:
             connect_url=args.connect,
             with_camera=True,
             floor_xy_m=path.points_m,
+            # the oldest a pose should get: the assumed latency and a frame period
+            pose_age_max_s=(cfg.camera.latency_s or 0.0) + 1 / cfg.rates.camera_hz,
         )
         # the series go to the viewer while the robot runs (every 0.2 s of run time)
         stream = viz.SeriesStream(

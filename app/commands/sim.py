@@ -246,6 +246,8 @@ def _simulate(args: argparse.Namespace, out: Path) -> tuple[dict, list[Path]]:
         connect_url=args.connect,
         with_camera=args.camera != "none",
         floor_xy_m=scenario.path.points_m,
+        # the oldest a pose gets: the simulated camera's latency and jitter, and a period
+        pose_age_max_s=cfg.sim.camera_latency_s + cfg.sim.frame_jitter_s + 1 / cfg.rates.camera_hz,
     )
     # the series go to the viewer while the run goes (every 0.2 s of simulated time)
     stream = viz.SeriesStream(
