@@ -64,6 +64,13 @@ APP_ID = "wmrtrack"
 RAD2DEG = 180.0 / math.pi
 
 STREAM_CHUNK_S = 0.2  # [s] of run time per chunk of streamed series: a live plot grows at 5 Hz
+# [s] the same with no live viewer, only recording.rrd: every chunk costs the web viewer
+# time to load (0.2 s chunks made the paper run ~1500 chunks and slowed its loading several
+# times over); 2 s still lets the plots grow while a file loads
+FILE_CHUNK_S = 2.0
+# [s] wall time the SDK gathers logged rows (images, overlays) into one chunk with no live
+# viewer: its default 0.2 s makes a chunk per image or two on a loaded machine
+FILE_BATCH_S = 1.0
 FLOOR_MARGIN_M = 0.05  # [m] around the run's area in the floor view, so no end is clipped
 GRID_STEP_M = 0.1  # [m] floor grid spacing
 # [N·m] the torque plot's default range: steady tracking needs ±0.15 N·m, the start's
@@ -236,7 +243,9 @@ def open_recording(
     ``floor_xy_m`` (the path, when known before the run) fits the floor view and its grid;
     ``pose_age_max_s`` scales the timing plot (see ``blueprint``).
     """
-    rec = rr.RecordingStream(APP_ID, recording_id=recording_id)
+    live = spawn or bool(connect_url)
+    batcher = None if live else rr.ChunkBatcherConfig(flush_tick=FILE_BATCH_S)
+    rec = rr.RecordingStream(APP_ID, recording_id=recording_id, batcher_config=batcher)
     rec.set_log_time_enabled(False)  # the run's own clock is `time`; wall time misleads in sim
     bp = blueprint(with_camera, floor_xy_m, pose_age_max_s)
     sinks: list = []
@@ -414,7 +423,8 @@ class SeriesStream:
     sent as columns every ``chunk_s`` of run time; ``close()`` sends the rest.
 
     The values are those ``log_run_columns`` would send for the whole log. Ticks carry the
-    newest camera frame's index (``set_frame``) on ``frame``.
+    newest camera frame's index (``set_frame``) on ``frame``. ``live``: a viewer watches,
+    chunks of ``STREAM_CHUNK_S``; else of ``FILE_CHUNK_S`` (``chunk_s`` overrides both).
 
     With a camera (``per_frame``), the camera view feeds the floor's R, P and robot per
     frame (``add_floor``) and the chunks are sent from there: from the camera's thread in a
@@ -432,10 +442,12 @@ class SeriesStream:
         d_m: float,
         half_axle_m: float,
         per_frame: bool,
-        chunk_s: float = STREAM_CHUNK_S,
+        live: bool,
+        chunk_s: float | None = None,
     ) -> None:
         self.rec, self.d_m, self.half_axle_m = rec, d_m, half_axle_m
-        self.per_frame, self.chunk_s = per_frame, chunk_s
+        self.per_frame = per_frame
+        self.chunk_s = chunk_s if chunk_s is not None else STREAM_CHUNK_S if live else FILE_CHUNK_S
         self._lock = threading.Lock()  # the buffers: ticks and frames come from two threads
         self._rows: dict[str, list[float]] = {c: [] for c in ("t_s", *_TICK_COLUMNS)}
         self._frames: list[int] = []

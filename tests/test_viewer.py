@@ -18,7 +18,8 @@ import rerun.chunk as rrc
 
 from wmrtrack.app import viz
 from wmrtrack.app.cli import main
-from wmrtrack.app.runlog import read_run_log
+from wmrtrack.app.loop import TickRecord
+from wmrtrack.app.runlog import FIELDS, read_run_log
 from wmrtrack.app.sim.scenario import load_scenario
 
 SECONDS = "3"
@@ -143,22 +144,31 @@ def test_series_cover_the_run_on_time_and_frame(
 def test_streamed_values_equal_the_batch_ones(
     camera_run: Path, camera_recording: dict[str, Entity], tmp_path: Path
 ) -> None:
-    """The live stream (chunks of 0.2 s) logs what the batch would for the whole log."""
+    """What the run streamed (in FILE_CHUNK_S chunks), and the same log streamed in live
+    STREAM_CHUNK_S chunks, equal what the batch sends for the whole log."""
     cols = read_run_log(camera_run / "log.csv")
-    batch_rrd = tmp_path / "batch.rrd"
-    rec = viz.open_recording(batch_rrd)
     path = load_scenario("paper").path
+    batch_rrd, live_rrd = tmp_path / "batch.rrd", tmp_path / "live.rrd"
+    rec = viz.open_recording(batch_rrd)
     viz.log_run_columns(rec, cols, path, d_m=0.08, half_axle_m=0.105)
     viz.close(rec)
-    batch = read_recording(batch_rrd)
+    rec = viz.open_recording(live_rrd)
+    stream = viz.SeriesStream(rec, d_m=0.08, half_axle_m=0.105, per_frame=False, live=True)
+    assert stream.chunk_s == viz.STREAM_CHUNK_S
+    for i in range(len(cols["t_s"])):
+        stream(TickRecord(**{f: cols[f][i] for f in FIELDS}))
+    stream.close()
+    viz.close(rec)
+    batch, live = read_recording(batch_rrd), read_recording(live_rrd)
+    n_chunks = sum(1 for c in rrc.RrdReader(live_rrd).stream() if c.entity_path == "/errors/e1")
+    assert n_chunks >= float(SECONDS) / viz.STREAM_CHUNK_S  # it did stream in chunks
     for s in viz.SERIES:
-        streamed = camera_recording["/" + s.entity]
-        batched = batch["/" + s.entity]
-        assert streamed.times["time"] == batched.times["time"], s.entity
-        a = np.array(streamed.columns["Scalars:scalars"], dtype=float).ravel()
-        b = np.array(batched.columns["Scalars:scalars"], dtype=float).ravel()
-        np.testing.assert_array_equal(a, b, err_msg=s.entity)
-        np.testing.assert_allclose(a, s.values(cols), rtol=0, atol=0, err_msg=s.entity)
+        b = np.array(batch["/" + s.entity].columns["Scalars:scalars"], dtype=float).ravel()
+        np.testing.assert_array_equal(b, s.values(cols), err_msg=s.entity)
+        for streamed in (camera_recording["/" + s.entity], live["/" + s.entity]):
+            assert streamed.times["time"] == batch["/" + s.entity].times["time"], s.entity
+            a = np.array(streamed.columns["Scalars:scalars"], dtype=float).ravel()
+            np.testing.assert_array_equal(a, b, err_msg=s.entity)
 
 
 def test_blueprint_views(camera_recording: dict[str, Entity], camera_run: Path) -> None:

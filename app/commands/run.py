@@ -267,6 +267,7 @@ def _run(args: argparse.Namespace, folder: OutputFolder) -> int:
             d_m=cfg.robot.point_offset_m,
             half_axle_m=cfg.robot.half_axle_m,
             per_frame=True,
+            live=bool(args.viewer or args.connect),
         )
         log = TeeLog(RunLogWriter(out / "log.csv"), stream)
         stack.callback(log.close)

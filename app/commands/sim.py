@@ -255,6 +255,7 @@ def _simulate(args: argparse.Namespace, out: Path) -> tuple[dict, list[Path]]:
         d_m=cfg.robot.point_offset_m,
         half_axle_m=cfg.robot.half_axle_m,
         per_frame=args.camera != "none",
+        live=bool(args.viewer or args.connect),
     )
     if args.camera == "synthetic":
         start, stats, measure = _vision_setup(cfg, scenario, rec, stream, recorder)
