@@ -17,6 +17,7 @@ import base64
 import json
 import os
 import shutil
+import signal
 import socket
 import struct
 import subprocess
@@ -26,6 +27,19 @@ import time
 import urllib.parse
 import urllib.request
 from pathlib import Path
+
+
+def stop(proc: subprocess.Popen) -> None:
+    """End ``proc`` and its children: `rerun` is a Python wrapper around the real binary,
+    and chromium is a family of processes; terminating the first alone orphans the rest."""
+    try:
+        os.killpg(proc.pid, signal.SIGTERM)
+        proc.wait(timeout=10)
+    except ProcessLookupError:
+        return
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
 
 
 def free_port() -> int:
@@ -49,7 +63,8 @@ class DevTools:
 
     def __init__(self, ws_url: str) -> None:
         u = urllib.parse.urlparse(ws_url)
-        self.sock = socket.create_connection((u.hostname, u.port), timeout=60)
+        # a loaded machine renders a screenshot of a busy page slowly
+        self.sock = socket.create_connection((u.hostname, u.port), timeout=300)
         key = base64.b64encode(os.urandom(16)).decode()
         self.sock.sendall(
             (
@@ -134,6 +149,7 @@ def main() -> int:
                 ],
                 stdout=subprocess.DEVNULL,
                 stderr=subprocess.DEVNULL,
+                start_new_session=True,  # its own process group: see stop()
             )
         )
         wait_port(web, 20.0)
@@ -148,14 +164,14 @@ def main() -> int:
                 ],
                 stdout=subprocess.DEVNULL,
                 stderr=subprocess.DEVNULL,
+                start_new_session=True,  # its own process group: see stop()
             )
         )
         wait_port(devtools, 20.0)
-        time.sleep(1.0)
+        time.sleep(args.wait)
         with urllib.request.urlopen(f"http://127.0.0.1:{devtools}/json") as r:
             pages = [p for p in json.load(r) if p.get("type") == "page"]
         dt = DevTools(pages[0]["webSocketDebuggerUrl"])
-        time.sleep(args.wait)
         shot = dt.call("Page.captureScreenshot", format="png")
         args.out.write_bytes(base64.b64decode(shot["data"]))
         if args.colors:
@@ -168,11 +184,7 @@ def main() -> int:
         print(f"wrote {args.out}")
     finally:
         for p in reversed(procs):
-            p.terminate()
-            try:
-                p.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                p.kill()
+            stop(p)
         shutil.rmtree(profile, ignore_errors=True)
     return 0
 
