@@ -2,7 +2,7 @@
 viewer will show. A 3 s sim with the synthetic camera (and one without a camera): the
 floor view's axes, R and P on the ``frame`` timeline over every frame of the run, every
 series over the run's whole time, the streamed values equal to the batch ones, and the
-blueprint's views. Adds about 15 s to the suite on two cores.
+blueprint's views. Adds ~7 s of CPU to the suite (~20 s wall on two shared cores).
 """
 
 from __future__ import annotations
