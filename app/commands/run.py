@@ -280,9 +280,23 @@ def _run(args: argparse.Namespace, folder: OutputFolder) -> int:
         seen = VisionLog(out / VISION_CSV)
         stack.callback(seen.close)
         rec = viz.open_recording(
-            out / "recording.rrd", spawn=args.viewer, connect_url=args.connect, with_camera=True
+            out / "recording.rrd",
+            spawn=args.viewer,
+            connect_url=args.connect,
+            with_camera=True,
+            floor_xy_m=path.points_m,
+            # the oldest a pose should get: the assumed latency and a frame period
+            pose_age_max_s=(cfg.camera.latency_s or 0.0) + 1 / cfg.rates.camera_hz,
         )
-        log = RunLogWriter(out / "log.csv")
+        # the series go to the viewer while the robot runs (every 0.2 s of run time)
+        stream = viz.SeriesStream(
+            rec,
+            d_m=cfg.robot.point_offset_m,
+            half_axle_m=cfg.robot.half_axle_m,
+            per_frame=True,
+            live=bool(args.viewer or args.connect),
+        )
+        log = TeeLog(RunLogWriter(out / "log.csv"), stream)
         stack.callback(log.close)
         recorder = None
         if args.record is not None:
@@ -317,7 +331,7 @@ def _run(args: argparse.Namespace, folder: OutputFolder) -> int:
             excitation=excitation,
         )
         # R is drawn from the loop's own reference (its clock starts when the loop does)
-        view = CameraView(rec, camera, cfg, line.points_m, runner.loop.reference)
+        view = CameraView(rec, camera, cfg, line.points_m, runner.loop.reference, stream)
 
         def on_frame(frame, result, t_cmd: float) -> None:
             seen.add(frame, result)
@@ -382,7 +396,17 @@ def _run(args: argparse.Namespace, folder: OutputFolder) -> int:
     }
     if recorder is not None:
         summary["recording"] = {"folder": str(args.record), **recorder.stats().__dict__}
-    report.write_outputs(out, summary, cols, path, cfg.robot.point_offset_m, rec=rec)
+    report.write_outputs(
+        out,
+        summary,
+        cols,
+        path,
+        cfg.robot.point_offset_m,
+        half_axle_m=cfg.robot.half_axle_m,
+        rec=rec,
+        streamed=True,
+        latency_s=st.latency_s,
+    )
     if not args.quiet:
         print(report.text_summary(summary))
         shown = folder.shown
