@@ -41,12 +41,19 @@ class CameraView:
         line_xy_m: np.ndarray,
         reference: Callable[[float], ReferenceState],
         stream: viz.SeriesStream,
+        others_xy_m: tuple[np.ndarray, ...] = (),
     ) -> None:
         self.rec, self.camera, self.cfg, self.reference = rec, camera, cfg, reference
         self.stream = stream
         self.every = max(1, cfg.viewer.image_every_n_frames)
         viz.log_image_path(rec, camera.project(_on_floor(line_xy_m)), cfg.viewer.image_scale)
         viz.log_path(rec, line_xy_m, "floor/detected_path", palette.PATH_DETECTED)
+        viz.log_other_pieces(
+            rec,
+            others_xy_m,
+            [camera.project(_on_floor(p)) for p in others_xy_m],
+            cfg.viewer.image_scale,
+        )
 
     def __call__(self, frame: Frame, result: FrameResult) -> None:
         self.stream.set_frame(frame.index)

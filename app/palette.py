@@ -15,7 +15,8 @@ name                      colour       drawn as
 ``PATH_REFERENCE``        dark grey    the path the run was scored against (in sim the
                                        taped path itself, live the surveyed path)
 ``PATH_DETECTED``         purple       the path vision found in the survey image
-``PATH_OTHERS``           pink         other tape pieces vision saw (issue 12; reserved)
+``PATH_OTHERS``           pink         tape vision saw but left out of the path (also
+                                       on `detect --overlay`)
 ``MARKER``                yellow       the marker's outline in the camera image
 ``GRID``                  light grey   the floor view's 0.1 m grid
 ``COMMAND``               black        a command (v_p, ω_p): thin, over the measured value

@@ -5,13 +5,13 @@ this tree and the layout of ``blueprint``)::
 
     camera/image                 the camera frame (every n-th), JPEG         frame, time
     camera/image/path            the path detected in the survey image       static
-    camera/image/path/others     reserved: other tape pieces vision saw (issue 12)
+    camera/image/path/others     tape pieces vision saw and left out of the path  static
     camera/image/marker          the marker's outline                        frame, time
     camera/image/R, /P           reference and tracking point                frame, time
     floor                        view coordinates: x right, y up [m]         static
     floor/grid                   0.1 m grid over the run's area              static
     floor/path                   the path the run is scored against          static
-    floor/path/others            reserved: other tape pieces (issue 12)
+    floor/path/others            the same pieces on the floor                static
     floor/detected_path          the path vision found in the survey image   static
     floor/track                  the axle centre's track (at the end)        static
     floor/robot                  body outline at the measured pose           frame, time
@@ -638,6 +638,37 @@ def log_image_path(rec: rr.RecordingStream, path_px: np.ndarray, scale: float = 
     rec.log(
         "camera/image/path",
         rr.LineStrips2D([pts], colors=[palette.PATH_DETECTED], draw_order=10.0),
+        static=True,
+    )
+
+
+def log_other_pieces(
+    rec: rr.RecordingStream,
+    pieces_m: tuple[np.ndarray, ...],
+    pieces_px: list[np.ndarray],
+    scale: float = 0.5,
+) -> None:
+    """Tape vision saw beside the path and did not follow (a distractor strip, a cable, the
+    other strand of a crossing), on the floor and on the camera image (static)."""
+    if not pieces_m:
+        return
+    rec.log(
+        "floor/path/others",
+        rr.LineStrips2D(
+            [np.asarray(p) for p in pieces_m],
+            radii=0.002,
+            colors=[palette.PATH_OTHERS],
+            draw_order=1.0,
+        ),
+        static=True,
+    )
+    strips = []
+    for px in pieces_px:
+        pts = np.asarray(px, dtype=float)
+        strips.append(pts[np.all(np.isfinite(pts), axis=1)] * scale)
+    rec.log(
+        "camera/image/path/others",
+        rr.LineStrips2D(strips, colors=[palette.PATH_OTHERS], draw_order=10.0),
         static=True,
     )
 

@@ -131,8 +131,10 @@ def _floor_scene_files(tmp_path, name: str):
 
 
 def _magenta_near(overlay: np.ndarray, camera, piece_m: np.ndarray) -> float:
-    """Share of a true piece's samples with the overlay's magenta within 3 px."""
-    magenta = np.all(overlay == (255, 0, 255), axis=2).astype(np.uint8)
+    """Share of a true piece's samples with the overlay's colour for them within 3 px."""
+    from wmrtrack.app.palette import PATH_OTHERS
+
+    magenta = np.all(overlay == PATH_OTHERS[::-1], axis=2).astype(np.uint8)
     near = cv2.dilate(magenta, np.ones((7, 7), np.uint8))
     px = camera.project(np.column_stack([piece_m, np.zeros(len(piece_m))]))
     u, v = np.round(px[:, 0]).astype(int), np.round(px[:, 1]).astype(int)

@@ -104,7 +104,7 @@ def test_floor_view_has_y_up(camera_recording: dict[str, Entity]) -> None:
 def test_r_and_p_on_frame_span_the_runs_frames(
     camera_run: Path, camera_recording: dict[str, Entity]
 ) -> None:
-    frames_seen = np.loadtxt(camera_run / "frames.csv", delimiter=",", skiprows=1, usecols=0)
+    frames_seen = np.loadtxt(camera_run / "vision.csv", delimiter=",", skiprows=1, usecols=0)
     for name in ("/floor/R", "/floor/P", "/floor/robot"):
         e = camera_recording[name]
         frame = e.times["frame"]
@@ -203,3 +203,26 @@ def test_without_camera_the_floor_comes_from_the_ticks(tmp_path: Path) -> None:
     assert len(r_t) == pytest.approx(float(SECONDS) / viz.FLOOR_SAMPLE_S, rel=0.1)
     e1 = recording["/errors/e1"].times["time"]
     assert len(e1) == len(t_log)
+
+
+def test_other_tape_pieces_are_drawn_on_the_floor_and_the_image(tmp_path: Path) -> None:
+    """What path detection left out (issue 12: a distractor strip, a cable) is in the
+    recording, in its own colour, on the floor in metres and on the image in its pixels."""
+    from wmrtrack.app import palette
+
+    pieces = (np.array([[0.8, 0.55], [0.92, 0.55]]), np.array([[0.55, 0.85], [0.55, 0.93]]))
+    pieces_px = [np.array([[100.0, 200.0], [160.0, 204.0]]), np.array([[300.0, 50.0], [302, 90]])]
+    rrd = tmp_path / "r.rrd"
+    rec = viz.open_recording(rrd, with_camera=True, floor_xy_m=np.vstack(pieces))
+    viz.log_other_pieces(rec, pieces, pieces_px, scale=0.5)
+    viz.close(rec)
+    got = read_recording(rrd)
+    floor = got["/floor/path/others"].static
+    strips = next(v for k, v in floor.items() if k.endswith("strips"))[0]
+    assert np.allclose(np.array(strips[0]), pieces[0]) and np.allclose(strips[1], pieces[1])
+    (colour,) = next(v for k, v in floor.items() if k.endswith("colors"))[0]
+    r, g, b = palette.PATH_OTHERS
+    assert colour == (r << 24) | (g << 16) | (b << 8) | 0xFF  # RGBA, packed
+    image = got["/camera/image/path/others"].static
+    strips = next(v for k, v in image.items() if k.endswith("strips"))[0]
+    assert np.allclose(strips[0], pieces_px[0] * 0.5)  # at the viewer's image scale

@@ -3,7 +3,7 @@
 Exit codes: 0 marker (and path, unless --no-path) found; 2 bad input (unreadable image or
 calibration, size mismatch, bad option); 3 no marker or no path (the JSON is still printed,
 with ``"robot": null`` or ``"path": null`` and ``"path_error"``, and --overlay draws the
-pieces of tape that were seen).
+pieces of tape that were seen, in the viewer's colour for them).
 """
 
 from __future__ import annotations
@@ -17,6 +17,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from wmrtrack.app import palette
 from wmrtrack.app.config import RANGES, Range, ranged
 from wmrtrack.app.errors import UserError
 from wmrtrack.app.outputs import check_output_file
@@ -148,7 +149,7 @@ def _pieces_json(pieces: tuple[np.ndarray, ...]) -> list[dict]:
     return out
 
 
-OTHERS_BGR = (255, 0, 255)  # tape seen but not the path: magenta, as in the viewer
+OTHERS_BGR = palette.PATH_OTHERS[::-1]  # tape seen but not the path: as in the viewer
 
 
 def _draw_overlay(

@@ -331,7 +331,15 @@ def _run(args: argparse.Namespace, folder: OutputFolder) -> int:
             excitation=excitation,
         )
         # R is drawn from the loop's own reference (its clock starts when the loop does)
-        view = CameraView(rec, camera, cfg, line.points_m, runner.loop.reference, stream)
+        view = CameraView(
+            rec,
+            camera,
+            cfg,
+            line.points_m,
+            runner.loop.reference,
+            stream,
+            line.others_m,
+        )
 
         def on_frame(frame, result, t_cmd: float) -> None:
             seen.add(frame, result)

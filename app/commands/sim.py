@@ -192,6 +192,7 @@ def _vision_setup(cfg, scenario, rec, stream, out: Path, recorder=None, marker=N
         start.line.points_m,
         lambda t: reference_at(start.path, cfg.reference, t),
         stream,
+        start.line.others_m,
     )
 
     def on_frame(frame, result) -> None:
