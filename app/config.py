@@ -268,6 +268,32 @@ class Safety:
                 raise ValueError(f"{name} must be > 0, got {value!r}")
 
 
+# the laws `--controller` / control.controller chooses between (control/controllers.py)
+CONTROLLERS = ("paper", "paper-exact")
+
+
+@dataclass(frozen=True)
+class ControlSettings:
+    """Which tracking law the loop runs, and how."""
+
+    # "paper": eq. 23 (+ the heading lag when curvature_lag) and eq. 25/12; "paper-exact":
+    # eq. 23 as published whatever curvature_lag says
+    controller: str = "paper"
+    # feed eq. 23 the heading lag e₃*(s) the offset point needs (control/heading_lag.py)
+    curvature_lag: bool = False
+
+    def __post_init__(self) -> None:
+        if self.controller not in CONTROLLERS:
+            raise ValueError(
+                f"control.controller must be one of {', '.join(CONTROLLERS)}, "
+                f"got {self.controller!r}"
+            )
+
+    @property
+    def uses_heading_lag(self) -> bool:
+        return self.curvature_lag and self.controller == "paper"
+
+
 @dataclass(frozen=True)
 class SimSettings:
     seed: int = 0
@@ -354,6 +380,7 @@ class Viewer:
 class Config:
     robot: RobotParams = field(default_factory=RobotParams)
     gains: Gains = field(default_factory=Gains)
+    control: ControlSettings = field(default_factory=ControlSettings)
     limits: Limits = field(default_factory=Limits)
     reference: SpeedProfile = field(default_factory=SpeedProfile)
     rates: Rates = field(default_factory=Rates)

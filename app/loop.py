@@ -34,6 +34,7 @@ from wmrtrack.control.excitation import (
     excitation_torque,
     hold_torque,
 )
+from wmrtrack.control.heading_lag import heading_lag_profile, with_heading_lag
 from wmrtrack.control.laws import tracking_point, twist_from_wheel_speeds
 from wmrtrack.control.odometry import OdometryError
 from wmrtrack.control.path import ReferencePath
@@ -156,6 +157,12 @@ class TrackingLoop:
         self._multisine = MultiSine.from_excitation(excitation) if excitation else None
         self._start_pose: Pose | None = None
         self.path = path
+        # the heading lag e₃*(s) the offset point needs, once per path (control/heading_lag.py)
+        self._lag = (
+            heading_lag_profile(path, cfg.robot.point_offset_m)
+            if cfg.control.uses_heading_lag
+            else None
+        )
         self.link = link
         self._sink = sink
         self._truth = truth
@@ -222,9 +229,9 @@ class TrackingLoop:
 
     def reference(self, t_s: float) -> ReferenceState:
         """R at t_s; at the start of the path until the run begins."""
-        if self.phase in (Phase.WAITING, Phase.ACQUIRING):
-            return reference_at(self.path, self.cfg.reference, 0.0)
-        return reference_at(self.path, self.cfg.reference, max(0.0, t_s - self._t0))
+        t_run = 0.0 if self.phase in (Phase.WAITING, Phase.ACQUIRING) else max(0.0, t_s - self._t0)
+        ref = reference_at(self.path, self.cfg.reference, t_run)
+        return ref if self._lag is None else with_heading_lag(ref, self._lag)
 
     # --- camera rate ---------------------------------------------------------------------
     def on_frame(self, meas: PoseMeasurement | None, t_s: float) -> None:

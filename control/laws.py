@@ -82,16 +82,23 @@ def lyapunov_kinematic(e: TrackingError, gains: Gains) -> float:
 
 
 def kinematic_law(e: TrackingError, ref: ReferenceState, gains: Gains) -> Twist:
-    """Backstepping velocity command, eq. 23.
+    """Backstepping velocity command, eq. 23, with the heading lag e₃* when the reference
+    carries one (control/heading_lag.py; e₃* = 0 is eq. 23 as published).
 
     .. math:: v_p = v_r \\cos e_3 + k_1 e_1,\\quad
-              ω_p = ω_r + k_2 v_r e_2 + k_3 \\sin e_3
+              ω_p = (ω_r - \\dot e_3^*) + k_2 v_r e_2 + k_3 \\sin(e_3 - e_3^*)
+
+    With the lag, P exactly on R and e₃ = e₃* give v_p = v_r cos e₃* and ω_p = v_r sin e₃*/d:
+    the motion that keeps P on the path (the lag's derivation), so no error has to build up.
     """
     return Twist(
         # feed-forward of the reference speed projected on the heading; e₁ closes the gap along it
         ref.speed_mps * math.cos(e.e3_rad) + gains.k1 * e.e1_m,
-        # path turn rate, plus a lateral pull that scales with speed, plus heading alignment
-        ref.omega_radps + gains.k2 * ref.speed_mps * e.e2_m + gains.k3 * math.sin(e.e3_rad),
+        # turn rate that keeps P on the path, plus a lateral pull that scales with speed, plus
+        # alignment with the heading P needs (the tangent, less the lag)
+        (ref.omega_radps - ref.heading_lag_rate_radps)
+        + gains.k2 * ref.speed_mps * e.e2_m
+        + gains.k3 * math.sin(e.e3_rad - ref.heading_lag_rad),
     )
 
 
@@ -104,13 +111,18 @@ def kinematic_law_rate(
     noisy poses 33 ms apart, times k₂ = 1000, would put the camera noise straight into the
     torque. Uses the exact error dynamics (:func:`error_rates` with the offset d) and the
     measured twist; v̇_r and ω̇_r come from the reference generator (zero at constant speed;
-    the curvature step between a line and an arc is an impulse in ω̇_r and is not fed forward).
+    the curvature step between a line and an arc is an impulse in ω̇_r and is not fed forward),
+    ė₃* and ë₃* from the heading lag when the reference carries one.
     """
     de1, de2, de3 = error_rates(e, twist, ref, d_m)
     vr, s3, c3 = ref.speed_mps, math.sin(e.e3_rad), math.cos(e.e3_rad)
     v_dot = ref.accel_mps2 * c3 - vr * s3 * de3 + gains.k1 * de1
+    # the heading term acts on e₃ − e₃* (zero lag: eq. 23 as published, the same figures)
+    c3_lag = math.cos(e.e3_rad - ref.heading_lag_rad)
     w_dot = (
-        ref.omega_dot_radps2 + gains.k2 * (ref.accel_mps2 * e.e2_m + vr * de2) + gains.k3 * c3 * de3
+        (ref.omega_dot_radps2 - ref.heading_lag_accel_radps2)
+        + gains.k2 * (ref.accel_mps2 * e.e2_m + vr * de2)
+        + gains.k3 * c3_lag * (de3 - ref.heading_lag_rate_radps)
     )
     return Twist(v_dot, w_dot)
 

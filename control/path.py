@@ -164,6 +164,17 @@ class ReferencePath:
         return float(self._s[-1])
 
     @property
+    def arc_lengths_m(self) -> np.ndarray:
+        """The samples' arc lengths s, (N,) (a copy)."""
+        return self._s.copy()
+
+    @property
+    def curvatures_1pm(self) -> np.ndarray:
+        """The samples' curvature κ, (N,) (a copy; :meth:`at` uses entry i+1 between samples
+        i and i+1)."""
+        return self._kappa.copy()
+
+    @property
     def points_m(self) -> np.ndarray:
         """The path samples, N×2 (a copy)."""
         return self._xy.copy()

@@ -53,6 +53,10 @@ class ReferenceState:
 
     ``speed_mps`` is v_r, ``omega_radps`` is ω_r = v_r·κ, ``accel_mps2`` is v̇_r and
     ``omega_dot_radps2`` is ω̇_r (both zero at constant speed on a line or an arc).
+
+    ``heading_lag_rad`` is e₃*, the heading lag of the body behind the tangent that keeps P on
+    the path (control/heading_lag.py), with its first and second time derivatives; all zero
+    (eq. 23 as published) unless the reference was given the lag.
     """
 
     x_m: float
@@ -65,6 +69,9 @@ class ReferenceState:
     s_m: float = 0.0
     curvature_1pm: float = 0.0
     at_end: bool = False
+    heading_lag_rad: float = 0.0
+    heading_lag_rate_radps: float = 0.0
+    heading_lag_accel_radps2: float = 0.0
 
 
 @dataclass(frozen=True)
