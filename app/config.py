@@ -280,7 +280,7 @@ class ControlSettings:
     # eq. 23 as published whatever curvature_lag says
     controller: str = "paper"
     # feed eq. 23 the heading lag e₃*(s) the offset point needs (control/heading_lag.py)
-    curvature_lag: bool = False
+    curvature_lag: bool = True
 
     def __post_init__(self) -> None:
         if self.controller not in CONTROLLERS:
@@ -636,6 +636,9 @@ def load_config(
     if base is not None:
         if not isinstance(base, dict):
             raise UserError(f"{base_name or 'config'}: expected a table, got {type(base).__name__}")
+        if "control" not in base:
+            # recorded before [control] existed: the loop then ran eq. 23 as published
+            base = {**base, "control": {"curvature_lag": False}}
         data = _merge(data, base, origins, base_name)
     if path is not None:
         data = _merge(data, read_toml(Path(path)), origins, str(path))
@@ -655,6 +658,22 @@ def add_config_arguments(parser, over: str = "data/default.toml") -> None:
         metavar="SECTION.KEY=VALUE",
         help="override one config value (repeatable)",
     )
+
+
+def add_controller_argument(parser) -> None:
+    """``--controller NAME``: control.controller for this run (sim, run)."""
+    parser.add_argument(
+        "--controller",
+        choices=CONTROLLERS,
+        help="tracking law (default: control.controller, 'paper'); paper-exact: eq. 23 as "
+        "published, without the heading lag",
+    )
+
+
+def controller_overrides(args) -> list[str]:
+    """The ``--set`` equivalent of ``--controller`` (empty when not given)."""
+    name = getattr(args, "controller", None)
+    return [] if name is None else [f"control.controller={name!r}"]
 
 
 def config_as_dict(cfg: Config) -> dict[str, Any]:

@@ -21,7 +21,9 @@ from wmrtrack.app.config import (
     Config,
     Range,
     add_config_arguments,
+    add_controller_argument,
     assumed_latency_s,
+    controller_overrides,
     load_config,
     ranged,
     with_assumed_latency,
@@ -54,6 +56,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--port", required=True, help="serial port of the STM32 board")
     p.add_argument("--calib", type=Path, help="calibration file (required unless synthetic)")
     add_config_arguments(p)
+    add_controller_argument(p)
     p.add_argument(
         "--survey",
         type=Path,
@@ -235,7 +238,7 @@ def _run(args: argparse.Namespace, folder: OutputFolder) -> int:
 
     if args.seconds is not None and not args.seconds > 0:
         raise UserError(f"--seconds must be > 0, got {args.seconds}")
-    cfg = load_config(args.config, args.overrides)
+    cfg = load_config(args.config, [*controller_overrides(args), *args.overrides])
     # the latency the loop assumes: the synthetic camera's own, or a webcam's two frames
     cfg = with_assumed_latency(cfg, simulated=args.camera == "synthetic")
     camera = _camera_model(args, cfg)

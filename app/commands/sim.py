@@ -16,7 +16,9 @@ from wmrtrack.app.config import (
     RANGES,
     Range,
     add_config_arguments,
+    add_controller_argument,
     assumed_latency_s,
+    controller_overrides,
     load_config,
     ranged,
     with_assumed_latency,
@@ -52,6 +54,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--out", type=Path, default=Path("out/sim"), help="output folder")
     add_config_arguments(p)
+    add_controller_argument(p)
     p.add_argument(
         "--seconds",
         type=ranged(SECONDS_RANGE),
@@ -138,7 +141,7 @@ def _load(args: argparse.Namespace):
 
 
 def _overrides(args: argparse.Namespace) -> list[str]:
-    o = list(args.overrides)
+    o = [*controller_overrides(args), *args.overrides]
     if args.seed is not None:
         o.append(f"sim.seed={args.seed}")
     if args.continuous:
