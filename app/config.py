@@ -269,7 +269,7 @@ class Safety:
 
 
 # the laws `--controller` / control.controller chooses between (control/controllers.py)
-CONTROLLERS = ("paper", "paper-exact")
+CONTROLLERS = ("paper", "paper-exact", "kanayama", "rpp", "stanley")
 
 
 @dataclass(frozen=True)

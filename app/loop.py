@@ -23,10 +23,13 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from enum import Enum
+from typing import Any
 
 from wmrtrack.app.config import Config, wheel_speed_limit_radps
 from wmrtrack.app.odometry_buffer import OdometryBuffer
+from wmrtrack.app.peers import PEER_GAINS, peer_gains
 from wmrtrack.app.wheel_speed import TwistObserver
+from wmrtrack.control.controllers import kanayama_law, rpp_law, stanley_law
 from wmrtrack.control.excitation import (
     Excitation,
     MultiSine,
@@ -40,11 +43,13 @@ from wmrtrack.control.odometry import OdometryError
 from wmrtrack.control.path import ReferencePath
 from wmrtrack.control.reference import reference_at, time_to_stop
 from wmrtrack.control.saturation import limit_torques
-from wmrtrack.control.tracker import STOP_COMMAND, OuterCommand, inner_step, outer_step
+from wmrtrack.control.tracker import STOP_COMMAND, OuterCommand, inner_step, limited, outer_step
 from wmrtrack.control.types import Pose, ReferenceState, Torques, Twist, WheelSpeeds
 from wmrtrack.drivers.interfaces import MotorLink, Telemetry
 
 NAN = float("nan")
+FOLLOWERS = frozenset({"rpp", "stanley"})  # laws that follow the path without R
+FOLLOWER_END_M = 0.002  # [m] a follower's closest point this near the end has arrived
 END_TURN_RATE_RADPS = 0.05  # [rad/s] at the path end the robot counts as still below this
 # the stop reasons that are the supervisor protecting the robot (a command exits 5 on them),
 # as opposed to the run ending (path_end, duration) or being ended (signals, exceptions)
@@ -149,8 +154,14 @@ class TrackingLoop:
         sink: Callable[[TickRecord], None] | None = None,
         truth: Callable[[], Pose | None] | None = None,
         excitation: Excitation | None = None,
+        controller_gains: Any = None,
     ) -> None:
         self.cfg = cfg
+        # the outer law: eq. 23 ("paper", "paper-exact") or a peer (control/controllers.py)
+        # with its gains (data/controllers/NAME.toml unless given)
+        self._controller = cfg.control.controller
+        if self._controller in PEER_GAINS:
+            self._peer_gains = controller_gains or peer_gains(self._controller)
         # --excite: no tracking; a hold law plus a multi-sine torque for `identify`, for
         # excitation.seconds from the first pose, stopped if P leaves excitation.radius_m
         self.excitation = excitation
@@ -264,7 +275,23 @@ class TrackingLoop:
             ref = self.reference(t_s)
         else:
             pose, ref = meas.pose, self.reference(meas.t_capture_s)
-        self._outer = outer_step(pose, ref, self._twist, c.gains, c.limits, c.robot)
+        if self._controller in PEER_GAINS:
+            self._outer = self._peer_step(pose, ref)
+        else:
+            self._outer = outer_step(pose, ref, self._twist, c.gains, c.limits, c.robot)
+
+    def _peer_step(self, pose: Pose, ref: ReferenceState) -> OuterCommand:
+        """A peer law in eq. 23's place: the same pose, limits and inner loop."""
+        c, g, name = self.cfg, self._peer_gains, self._controller
+        if name == "kanayama":
+            e, raw, rate = kanayama_law(pose, ref, self._twist, g)
+            return limited(e, raw, rate, c.limits)
+        v, a, s = c.reference.speed_mps, c.reference.decel_mps2, self._outer.progress_m
+        if name == "rpp":
+            p = rpp_law(pose, self.path, v, a, s, g)
+        else:
+            p = stanley_law(pose, self.path, v, a, s, c.robot.point_offset_m, g)
+        return limited(p.errors, p.command, p.command_rate, c.limits, p.progress_m)
 
     # --- telemetry rate ------------------------------------------------------------------
     def on_telemetry(self, tel: Telemetry | None, t_s: float) -> Torques:
@@ -373,7 +400,7 @@ class TrackingLoop:
             self.stop("board_disarmed")
         elif self.excitation is not None:
             self._supervise_excitation(t_s)
-        elif self.phase is Phase.TRACKING and t_s - self._t0 >= self._ref_stop_s:
+        elif self.phase is Phase.TRACKING and self._tracking_done(t_s):
             self.phase = Phase.ENDING
             self._end_t = t_s
         elif self.phase is Phase.ENDING:
@@ -383,6 +410,14 @@ class TrackingLoop:
             )
             if still or t_s - self._end_t >= s.settle_at_end_s:
                 self.stop("path_end")
+
+    def _tracking_done(self, t_s: float) -> bool:
+        """R has stopped at the path end; for a law that follows the path at its own pace
+        (rpp, stanley), its closest point has reached the end (or twice R's time passed)."""
+        if self._controller not in FOLLOWERS:
+            return t_s - self._t0 >= self._ref_stop_s
+        at_end = self._outer.progress_m >= self.path.length_m - FOLLOWER_END_M
+        return at_end or t_s - self._t0 >= 2.0 * self._ref_stop_s
 
     def _supervise_excitation(self, t_s: float) -> None:
         """--excite ends after its time, or when P (as last measured) leaves the radius."""

@@ -203,6 +203,20 @@ class ReferencePath:
             out[k] = math.sqrt(float(np.min(np.einsum("ij,ij->i", d, d))))
         return out
 
+    def closest_s(self, x_m: float, y_m: float, s_lo_m: float, s_hi_m: float) -> float:
+        """Arc length of the path point closest to (x, y) among s ∈ [s_lo, s_hi] (a window,
+        so that a path passing near itself is not mistaken for its other part)."""
+        lo = max(0, int(np.searchsorted(self._s, s_lo_m, side="right")) - 1)
+        hi = min(len(self._s) - 1, int(np.searchsorted(self._s, s_hi_m, side="left")) + 1)
+        if hi <= lo:
+            lo, hi = max(0, hi - 1), min(len(self._s) - 1, lo + 1)
+        xy, seg, seg2 = self._xy[lo:hi], self._seg[lo:hi], self._seg_len2[lo:hi]
+        rel = np.array([x_m, y_m]) - xy
+        t = np.clip(np.einsum("ij,ij->i", rel, seg) / seg2, 0.0, 1.0)
+        d = rel - t[:, None] * seg
+        k = int(np.argmin(np.einsum("ij,ij->i", d, d)))
+        return float(self._s[lo + k] + t[k] * (self._s[lo + k + 1] - self._s[lo + k]))
+
     def curvature_changes_m(self, tol_1pm: float = 1e-6) -> np.ndarray:
         """Arc lengths where the curvature jumps (joints of lines and arcs), ascending.
 

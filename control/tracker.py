@@ -31,11 +31,13 @@ from wmrtrack.control.types import (
 
 @dataclass(frozen=True)
 class OuterCommand:
-    """Result of one outer-loop step: the errors, v_p (limited) and its rate v̇_p."""
+    """Result of one outer-loop step: the errors, v_p (limited) and its rate v̇_p; for a
+    peer law that follows the path on its own, how far along it the robot is."""
 
     errors: TrackingError
     command: Twist
     command_rate: Twist
+    progress_m: float = 0.0
 
 
 STOP_COMMAND = OuterCommand(TrackingError(0.0, 0.0, 0.0), Twist(0.0, 0.0), Twist(0.0, 0.0))
@@ -62,6 +64,18 @@ def outer_step(
     w_rate = rate.omega_radps if cmd.omega_radps == raw.omega_radps else 0.0
     big = 100.0  # [m/s², rad/s²] a rate beyond this is a glitch, not a plan
     return OuterCommand(e, cmd, Twist(clamp(v_rate, big), clamp(w_rate, big)))
+
+
+def limited(
+    errors: TrackingError, raw: Twist, rate: Twist, limits: Limits, progress_m: float = 0.0
+) -> OuterCommand:
+    """v_p limited (eq. 6); where a component is saturated its rate is zeroed (see
+    :func:`outer_step`)."""
+    cmd = limit_twist(raw, limits)
+    v_rate = rate.v_mps if cmd.v_mps == raw.v_mps else 0.0
+    w_rate = rate.omega_radps if cmd.omega_radps == raw.omega_radps else 0.0
+    big = 100.0  # [m/s², rad/s²] a rate beyond this is a glitch, not a plan
+    return OuterCommand(errors, cmd, Twist(clamp(v_rate, big), clamp(w_rate, big)), progress_m)
 
 
 def inner_step(

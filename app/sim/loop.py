@@ -6,6 +6,7 @@ from __future__ import annotations
 import heapq
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -173,6 +174,7 @@ def run_sim(
     path: ReferencePath | None = None,
     truth: PlantTruth | None = None,
     excitation: Excitation | None = None,
+    controller_gains: Any = None,
 ) -> SimResult:
     """Run the scenario on simulated time.
 
@@ -201,6 +203,7 @@ def run_sim(
         sink=keep,
         truth=lambda: plant.pose,
         excitation=excitation,
+        controller_gains=controller_gains,
     )
     duration = scenario.duration_s if duration_s is None else duration_s
     if excitation is not None and duration_s is None:
