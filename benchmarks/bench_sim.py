@@ -1,8 +1,10 @@
-"""Speed of the simulated closed loop (`wmrtrack sim --camera none`), single core.
+"""Speed of the simulated closed loop (`wmrtrack sim`), single core.
 
 Prints, as medians over repeats: wall time for the paper scenario, the real-time factor
 (simulated / wall seconds), and the cost relative to integrating the plant alone for the
-same simulated time, measured in the same run (the baseline).
+same simulated time, measured in the same run (the baseline). With the synthetic camera
+(the default `wmrtrack sim`: renderer and vision in the loop), also the same run with the
+renderer's former fixed 7 motion-blur sub-poses, measured in the same run (before/after).
 
     python benchmarks/bench_sim.py [--repeats N]
 """
@@ -30,6 +32,40 @@ def _plant_only(cfg, seconds: float) -> float:
     return time.perf_counter() - t0
 
 
+def _synthetic_once(cfg, scenario) -> tuple[float, float, float]:
+    """(simulated s, wall s, plant-only s) of one default `sim` (synthetic camera)."""
+    import tempfile
+    from pathlib import Path
+
+    from wmrtrack.app.commands.sim import _vision_setup
+
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        start, stats, measure = _vision_setup(cfg, scenario, None, Path(tmp))
+        res = run_sim(cfg, scenario, measure=measure, path=start.path)
+        wall = time.perf_counter() - t0
+        stats.close()
+    return res.sim_time_s, wall, _plant_only(cfg, res.sim_time_s)
+
+
+def _synthetic_rows(scenario, repeats: int) -> list[tuple]:
+    """The default sim, with sub-poses from the image motion and with 7 always (before)."""
+    from wmrtrack.drivers.sim import synthetic_camera as sc
+
+    cfg = load_config()
+    rows = []
+    step = sc._SUBPOSE_STEP_PX
+    for label, step_px in [("synthetic camera, 7 sub-poses", 1e-9), ("synthetic camera", step)]:
+        sc._SUBPOSE_STEP_PX = step_px
+        runs = [_synthetic_once(cfg, scenario) for _ in range(repeats)]
+        sim_t = runs[0][0]
+        wall = statistics.median(r[1] for r in runs)
+        base = statistics.median(r[2] for r in runs)
+        rows.append((label, sim_t, wall, sim_t / wall, wall / base))
+    sc._SUBPOSE_STEP_PX = step
+    return rows
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=5)
@@ -51,10 +87,11 @@ def main() -> None:
             bases.append(_plant_only(cfg, sim_t))
         wall, base = statistics.median(walls), statistics.median(bases)
         rows.append((label, sim_t, wall, sim_t / wall, wall / base))
-    print(f"sim benchmark, paper scenario, camera none, median of {args.repeats}")
-    print(f"{'setting':30} {'sim s':>7} {'wall s':>8} {'× real time':>12} {'× plant-only':>13}")
+    rows += _synthetic_rows(scenario, max(1, args.repeats // 2))
+    print(f"sim benchmark, paper scenario, median of {args.repeats} (synthetic: of fewer)")
+    print(f"{'setting':32} {'sim s':>7} {'wall s':>8} {'× real time':>12} {'× plant-only':>13}")
     for label, sim_t, wall, rtf, ratio in rows:
-        print(f"{label:30} {sim_t:7.2f} {wall:8.3f} {rtf:12.1f} {ratio:13.2f}")
+        print(f"{label:32} {sim_t:7.2f} {wall:8.3f} {rtf:12.1f} {ratio:13.2f}")
 
 
 if __name__ == "__main__":

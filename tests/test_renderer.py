@@ -282,3 +282,27 @@ def test_synthetic_camera_is_a_frame_source():
     assert frames[0].image.shape == (cam.height, cam.width, 3)
     source.close()
     assert SyntheticCamera(scene, lambda t: None).read().truth.pose is None
+
+
+def test_motion_blur_sub_poses_follow_the_image_motion():
+    """Sub-poses spaced ≤ 0.5 px in the image: none for a robot at rest, a few at the
+    paper's 0.1 m/s, the full 7 when it moves far; a 1 px smear drawn with 3 sub-poses
+    looks like the same smear drawn with 7."""
+    from wmrtrack.drivers.sim import synthetic_camera as sc
+
+    cam = _camera("none")
+    blur = Degradation(motion_blur=True, exposure_s=1 / 60)
+    scene = SyntheticScene(cam, None, degradation=blur, floor_texture=False)
+    pose = Pose(0, 0.5, 0)
+    assert scene._subpose_count(pose, Twist(0.0, 0.0), 1 / 60) == 1
+    slow = scene._subpose_count(pose, Twist(0.1, 0.0), 1 / 60)
+    assert 2 <= slow <= 4
+    assert scene._subpose_count(pose, Twist(1.0, 0.5), 1 / 60) == 7
+    few, _ = scene.render(pose, twist=Twist(0.1, 0.0))
+    step = sc._SUBPOSE_STEP_PX
+    try:
+        sc._SUBPOSE_STEP_PX = 1e-9
+        seven, _ = scene.render(pose, twist=Twist(0.1, 0.0))
+    finally:
+        sc._SUBPOSE_STEP_PX = step
+    assert np.abs(few.astype(int) - seven).max() <= 16

@@ -56,7 +56,10 @@ from wmrtrack.drivers.sim.synthetic_boards import BoardPose, board_polygons, mar
 _TEXEL_M = 0.004  # floor texture resolution [m]
 _TEXTURE_SIZE = 1024  # texels per side of the (wrapping) floor texture tile
 _COARSE_STEP_PX = 16  # floor coordinates are solved exactly on this grid, then interpolated
-_MOTION_SUBFRAMES = 7
+_MOTION_SUBFRAMES = 7  # at most this many sub-poses across an exposure
+# sub-poses are spaced so that no point of the robot moves farther than this between two
+# (in the image): a robot moving 1 px during the exposure needs 3, not 7
+_SUBPOSE_STEP_PX = 0.5
 _BOARD_SUPERSAMPLE = 8
 
 
@@ -408,9 +411,35 @@ class SyntheticScene:
             poses = [pose]
             g = self.degradation
             if g.motion_blur and twist is not None:
-                poses = _exposure_poses(pose, twist, g.exposure_s, _MOTION_SUBFRAMES)
+                n = self._subpose_count(pose, twist, g.exposure_s)
+                if n > 1:
+                    poses = _exposure_poses(pose, twist, g.exposure_s, n)
             self._draw_objects(img, [self.robot_polygons(p) for p in poses])
         return self._degrade(img, t_s), self._truth(pose, t_s)
+
+    def _subpose_count(self, pose: Pose, twist: Twist, exposure_s: float) -> int:
+        """Sub-poses for the motion blur: enough that the robot's image moves at most
+        _SUBPOSE_STEP_PX between two, at most _MOTION_SUBFRAMES (1: it does not move)."""
+        ends = _exposure_poses(pose, twist, exposure_s, 2)
+        # the marker's points and the body's top corners (the farthest from the axle)
+        pts = self._marker_pts_robot
+        if self.robot_body:
+            b = self.body
+            hl, hw = b.length_m / 2.0, b.width_m / 2.0
+            cx, cy = b.centre_m
+            top = [
+                [cx + sx * hl, cy + sy * hw, self.marker.height_m]
+                for sx in (1, -1)
+                for sy in (1, -1)
+            ]
+            pts = np.vstack([pts, np.array(top)])
+        a, b = (self.camera.project(robot_to_floor(p, pts)) for p in ends)
+        move = np.linalg.norm(b - a, axis=1)
+        move = move[np.isfinite(move)]
+        if not len(move):
+            return _MOTION_SUBFRAMES
+        steps = math.ceil(float(np.max(move)) / _SUBPOSE_STEP_PX)
+        return int(min(_MOTION_SUBFRAMES, max(1, steps + 1 if steps else 1)))
 
     def render_board(
         self, board: BoardSpec, pose: BoardPose, t_s: float = 0.0
