@@ -60,6 +60,7 @@ _MOTION_SUBFRAMES = 7  # at most this many sub-poses across an exposure
 # sub-poses are spaced so that no point of the robot moves farther than this between two
 # (in the image): a robot moving 1 px during the exposure needs 3, not 7
 _SUBPOSE_STEP_PX = 0.5
+_NOTHING_DRAWN = (0, 0, 0, 0)  # an empty region (x0, y0, x1, y1)
 _BOARD_SUPERSAMPLE = 8
 
 
@@ -271,7 +272,8 @@ class SyntheticScene:
             self.path_xy_m = path
             self.path_xy_m.setflags(write=False)
         self.raster = Rasteriser(camera, supersample=supersample)
-        self._noise_field: np.ndarray | None = None
+        self._noise_field: tuple[np.ndarray, np.ndarray] | None = None
+        self._blurred_background: np.ndarray | None = None
         # boards and the tape are rendered once per image or scene, and their edges are what
         # calibration and path detection measure: finer
         self._board_raster = Rasteriser(camera, supersample=_BOARD_SUPERSAMPLE)
@@ -414,8 +416,10 @@ class SyntheticScene:
                 n = self._subpose_count(pose, twist, g.exposure_s)
                 if n > 1:
                     poses = _exposure_poses(pose, twist, g.exposure_s, n)
-            self._draw_objects(img, [self.robot_polygons(p) for p in poses])
-        return self._degrade(img, t_s), self._truth(pose, t_s)
+            roi = self._draw_objects(img, [self.robot_polygons(p) for p in poses])
+        else:
+            roi = _NOTHING_DRAWN
+        return self._degrade(img, t_s, roi), self._truth(pose, t_s)
 
     def _subpose_count(self, pose: Pose, twist: Twist, exposure_s: float) -> int:
         """Sub-poses for the motion blur: enough that the robot's image moves at most
@@ -447,7 +451,7 @@ class SyntheticScene:
         """A calibration board at ``pose`` over the empty floor, and its exact corners."""
         img = self._background.copy()
         polys = [(pose.to_floor(p), c) for p, c in board_polygons(board)]
-        self._draw_objects(img, [polys], self._board_raster)
+        roi = self._draw_objects(img, [polys], self._board_raster)
         obj = board.object_points()
         px = self.camera.project(pose.to_floor(obj))
         w, h = self.camera.image_size
@@ -458,12 +462,13 @@ class SyntheticScene:
             & (px[:, 1] >= 0)
             & (px[:, 1] <= h - 1)
         )
-        return self._degrade(img, t_s), BoardTruth(px, obj, inside, pose)
+        return self._degrade(img, t_s, roi), BoardTruth(px, obj, inside, pose)
 
     def _draw_objects(
         self, img: np.ndarray, polygon_sets: list[list], raster: Rasteriser | None = None
-    ) -> None:
-        """Paint one object (or its motion-blur copies, averaged) over the albedo."""
+    ) -> tuple[int, int, int, int]:
+        """Paint one object (or its motion-blur copies, averaged) over the albedo; the
+        region (x0, y0, x1, y1) painted over (empty when nothing was)."""
         raster = raster or self.raster
         # every polygon of every sub-pose through the camera in one batch
         flat = raster.outlines_px([p for polys in polygon_sets for p, _ in polys])
@@ -476,12 +481,12 @@ class SyntheticScene:
         visible = [o for group in outlines for o, _ in group]
         roi = raster.bounds([np.concatenate(visible)] if visible else [])
         if roi is None:
-            return
+            return _NOTHING_DRAWN
         h, w = img.shape[:2]
         x0, y0 = max(0, roi[0] - 1), max(0, roi[1] - 1)
         x1, y1 = min(w, roi[2] + 1), min(h, roi[3] + 1)
         if x1 <= x0 or y1 <= y0:
-            return
+            return _NOTHING_DRAWN
         ss = raster.supersample
         albedo = self._albedo[y0:y1, x0:x1]
         fine0 = upsample(albedo, ss)
@@ -501,31 +506,67 @@ class SyntheticScene:
         if len(outlines) > 1:
             acc = np.clip(acc / len(outlines) + 0.5, 0, 255).astype(np.uint8)
         img[y0:y1, x0:x1] = self._apply_light(acc, self._light, x0, y0)
+        return x0, y0, x1, y1
 
     # ------------------------------------------------------------- degradations
-    def _noise_for(self, t_s: float) -> np.ndarray:
-        """Sensor noise for the frame at ``t_s``: a seeded window into a precomputed field.
+    def _noise_for(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """Sensor noise for the frame at ``t_s``: a seeded window into a precomputed field,
+        as its positive and negative parts (uint8 each, one of them 0 at every pixel).
 
         Drawing 2.7 M Gaussian samples costs ~10 ms a frame; a window at a random offset into
         a field twice the image's size is as random to a detector, for the cost of a view.
         The window depends only on (seed, t_s), so a frame is the same however it is reached.
+        Adding the two parts with saturation (uint8 SIMD) gives exactly clip(img + noise)
+        at a fraction of the cost of a mixed uint8 + int16 add.
         """
         h, w = self.camera.height, self.camera.width
         if self._noise_field is None:
             rng = np.random.default_rng(self.seed + 7919)
             field = rng.normal(0.0, self.degradation.noise_sigma, (2 * h, 2 * w, 3))
-            self._noise_field = np.round(field).astype(np.int16)
+            field = np.clip(np.round(field), -255, 255).astype(np.int16)
+            self._noise_field = (
+                np.maximum(field, 0).astype(np.uint8),
+                np.maximum(-field, 0).astype(np.uint8),
+            )
         frame_rng = np.random.default_rng([self.seed, round(t_s * 1e6) & 0xFFFFFFFF])
         y0 = int(frame_rng.integers(0, h))
         x0 = int(frame_rng.integers(0, w))
-        return self._noise_field[y0 : y0 + h, x0 : x0 + w]
+        pos, neg = self._noise_field
+        return pos[y0 : y0 + h, x0 : x0 + w], neg[y0 : y0 + h, x0 : x0 + w]
 
-    def _degrade(self, img: np.ndarray, t_s: float) -> np.ndarray:
+    def _blur(self, img: np.ndarray, roi: tuple[int, int, int, int] | None) -> np.ndarray:
+        """The defocus blur of ``img``, which is the background except inside ``roi``
+        (None: anywhere). The blurred background is kept; only the region the drawing can
+        reach through the kernel is blurred again, from pixels a kernel radius around it, so
+        every pixel comes out as a whole-image blur gives it (OpenCV's 8-bit kernel reaches
+        3σ; the margin here is wider)."""
+        sigma = self.degradation.blur_px
+        if roi is None:
+            return cv2.GaussianBlur(img, (0, 0), sigma)
+        if self._blurred_background is None:
+            self._blurred_background = cv2.GaussianBlur(self._background, (0, 0), sigma)
+        out = self._blurred_background.copy()
+        x0, y0, x1, y1 = roi
+        if x1 <= x0 or y1 <= y0:
+            return out
+        h, w = img.shape[:2]
+        r = math.ceil(4.0 * sigma) + 2
+        ax0, ay0, ax1, ay1 = max(0, x0 - r), max(0, y0 - r), min(w, x1 + r), min(h, y1 + r)
+        bx0, by0, bx1, by1 = max(0, ax0 - r), max(0, ay0 - r), min(w, ax1 + r), min(h, ay1 + r)
+        part = cv2.GaussianBlur(img[by0:by1, bx0:bx1], (0, 0), sigma)
+        out[ay0:ay1, ax0:ax1] = part[ay0 - by0 : ay1 - by0, ax0 - bx0 : ax1 - bx0]
+        return out
+
+    def _degrade(
+        self, img: np.ndarray, t_s: float, roi: tuple[int, int, int, int] | None = None
+    ) -> np.ndarray:
         g = self.degradation
         if g.blur_px > 0:
-            img = cv2.GaussianBlur(img, (0, 0), g.blur_px)
+            img = self._blur(img, roi)
         if g.noise_sigma > 0:
-            img = cv2.add(img, self._noise_for(t_s), dtype=cv2.CV_8U)
+            pos, neg = self._noise_for(t_s)
+            img = cv2.add(img, pos)
+            cv2.subtract(img, neg, dst=img)
         if g.jpeg_quality is not None:
             _ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, int(g.jpeg_quality)])
             img = cv2.imdecode(buf, cv2.IMREAD_COLOR)
