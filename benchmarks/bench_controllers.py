@@ -67,9 +67,11 @@ def run_one(scenario: str, speed: float, controller: str, camera: str, gains=Non
     measure, path = None, None
     with tempfile.TemporaryDirectory() as tmp:
         if camera == "synthetic":
+            from wmrtrack.app import viz
             from wmrtrack.app.commands.sim import _vision_setup
 
-            start, stats, measure = _vision_setup(cfg, sc, None, Path(tmp))
+            rec = viz.open_recording(Path(tmp) / "recording.rrd", with_camera=True)
+            start, stats, measure = _vision_setup(cfg, sc, rec, Path(tmp))
             path = start.path
         res = run_sim(cfg, sc, measure=measure, path=path, controller_gains=g)
         if camera == "synthetic":

@@ -37,32 +37,52 @@ def _synthetic_once(cfg, scenario) -> tuple[float, float, float]:
     import tempfile
     from pathlib import Path
 
+    from wmrtrack.app import viz
     from wmrtrack.app.commands.sim import _vision_setup
 
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        start, stats, measure = _vision_setup(cfg, scenario, None, Path(tmp))
+        rec = viz.open_recording(Path(tmp) / "recording.rrd", with_camera=True)
+        start, stats, measure = _vision_setup(cfg, scenario, rec, Path(tmp))
         res = run_sim(cfg, scenario, measure=measure, path=start.path)
         wall = time.perf_counter() - t0
         stats.close()
     return res.sim_time_s, wall, _plant_only(cfg, res.sim_time_s)
 
 
+def _degrade_before(self, img, t_s, roi=None):
+    """The renderer's degradation as it was before issue 17 (same images, slower): the
+    whole image blurred, the noise added as int16."""
+    import cv2
+
+    g = self.degradation
+    if g.blur_px > 0:
+        img = cv2.GaussianBlur(img, (0, 0), g.blur_px)
+    if g.noise_sigma > 0:
+        pos, neg = self._noise_for(t_s)
+        img = cv2.add(img, pos.astype("int16") - neg.astype("int16"), dtype=cv2.CV_8U)
+    return img
+
+
 def _synthetic_rows(scenario, repeats: int) -> list[tuple]:
-    """The default sim, with sub-poses from the image motion and with 7 always (before)."""
+    """The default sim as it is, and as before issue 17 (always 7 motion-blur sub-poses,
+    whole-image blur and int16 noise add), measured in the same run."""
     from wmrtrack.drivers.sim import synthetic_camera as sc
 
     cfg = load_config()
     rows = []
-    step = sc._SUBPOSE_STEP_PX
-    for label, step_px in [("synthetic camera, 7 sub-poses", 1e-9), ("synthetic camera", step)]:
-        sc._SUBPOSE_STEP_PX = step_px
-        runs = [_synthetic_once(cfg, scenario) for _ in range(repeats)]
+    step, degrade = sc._SUBPOSE_STEP_PX, sc.SyntheticScene._degrade
+    for label, before in [("synthetic camera, before", True), ("synthetic camera", False)]:
+        sc._SUBPOSE_STEP_PX = 1e-9 if before else step
+        sc.SyntheticScene._degrade = _degrade_before if before else degrade
+        try:
+            runs = [_synthetic_once(cfg, scenario) for _ in range(repeats)]
+        finally:
+            sc._SUBPOSE_STEP_PX, sc.SyntheticScene._degrade = step, degrade
         sim_t = runs[0][0]
         wall = statistics.median(r[1] for r in runs)
         base = statistics.median(r[2] for r in runs)
         rows.append((label, sim_t, wall, sim_t / wall, wall / base))
-    sc._SUBPOSE_STEP_PX = step
     return rows
 
 

@@ -274,6 +274,7 @@ class SyntheticScene:
         self.raster = Rasteriser(camera, supersample=supersample)
         self._noise_field: tuple[np.ndarray, np.ndarray] | None = None
         self._blurred_background: np.ndarray | None = None
+        self._scratch: np.ndarray | None = None  # the floor, drawn over and restored by render
         # boards and the tape are rendered once per image or scene, and their edges are what
         # calibration and path detection measure: finer
         self._board_raster = Rasteriser(camera, supersample=_BOARD_SUPERSAMPLE)
@@ -408,7 +409,12 @@ class SyntheticScene:
         self, pose: Pose | None, t_s: float = 0.0, twist: Twist | None = None
     ) -> tuple[np.ndarray, FrameTruth]:
         """The frame with the robot at ``pose`` (None: empty floor), and its ground truth."""
-        img = self._background.copy()
+        # with a blur the frame is a new array anyway (see _blur): draw into a scratch copy
+        # of the floor and put the floor back afterwards, instead of copying it every frame
+        scratch = self.degradation.blur_px > 0
+        if scratch and self._scratch is None:
+            self._scratch = self._background.copy()
+        img = self._scratch if scratch else self._background.copy()
         if pose is not None:
             poses = [pose]
             g = self.degradation
@@ -419,7 +425,11 @@ class SyntheticScene:
             roi = self._draw_objects(img, [self.robot_polygons(p) for p in poses])
         else:
             roi = _NOTHING_DRAWN
-        return self._degrade(img, t_s, roi), self._truth(pose, t_s)
+        out = self._degrade(img, t_s, roi)
+        if scratch:
+            x0, y0, x1, y1 = roi
+            img[y0:y1, x0:x1] = self._background[y0:y1, x0:x1]
+        return out, self._truth(pose, t_s)
 
     def _subpose_count(self, pose: Pose, twist: Twist, exposure_s: float) -> int:
         """Sub-poses for the motion blur: enough that the robot's image moves at most
