@@ -18,6 +18,7 @@ from wmrtrack.app.version import program_version
 # sub-command modules, in the order `wmrtrack --help` lists them
 COMMAND_MODULES = (
     "sim",
+    "sweep",
     "run",
     "replay",
     "identify",
