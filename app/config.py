@@ -268,6 +268,32 @@ class Safety:
                 raise ValueError(f"{name} must be > 0, got {value!r}")
 
 
+# the laws `--controller` / control.controller chooses between (control/controllers.py)
+CONTROLLERS = ("paper", "paper-exact", "kanayama", "rpp", "stanley")
+
+
+@dataclass(frozen=True)
+class ControlSettings:
+    """Which tracking law the loop runs, and how."""
+
+    # "paper": eq. 23 (+ the heading lag when curvature_lag) and eq. 25/12; "paper-exact":
+    # eq. 23 as published whatever curvature_lag says
+    controller: str = "paper"
+    # feed eq. 23 the heading lag e₃*(s) the offset point needs (control/heading_lag.py)
+    curvature_lag: bool = True
+
+    def __post_init__(self) -> None:
+        if self.controller not in CONTROLLERS:
+            raise ValueError(
+                f"control.controller must be one of {', '.join(CONTROLLERS)}, "
+                f"got {self.controller!r}"
+            )
+
+    @property
+    def uses_heading_lag(self) -> bool:
+        return self.curvature_lag and self.controller == "paper"
+
+
 @dataclass(frozen=True)
 class SimSettings:
     seed: int = 0
@@ -354,6 +380,7 @@ class Viewer:
 class Config:
     robot: RobotParams = field(default_factory=RobotParams)
     gains: Gains = field(default_factory=Gains)
+    control: ControlSettings = field(default_factory=ControlSettings)
     limits: Limits = field(default_factory=Limits)
     reference: SpeedProfile = field(default_factory=SpeedProfile)
     rates: Rates = field(default_factory=Rates)
@@ -609,6 +636,9 @@ def load_config(
     if base is not None:
         if not isinstance(base, dict):
             raise UserError(f"{base_name or 'config'}: expected a table, got {type(base).__name__}")
+        if "control" not in base:
+            # recorded before [control] existed: the loop then ran eq. 23 as published
+            base = {**base, "control": {"curvature_lag": False}}
         data = _merge(data, base, origins, base_name)
     if path is not None:
         data = _merge(data, read_toml(Path(path)), origins, str(path))
@@ -628,6 +658,22 @@ def add_config_arguments(parser, over: str = "data/default.toml") -> None:
         metavar="SECTION.KEY=VALUE",
         help="override one config value (repeatable)",
     )
+
+
+def add_controller_argument(parser) -> None:
+    """``--controller NAME``: control.controller for this run (sim, run)."""
+    parser.add_argument(
+        "--controller",
+        choices=CONTROLLERS,
+        help="tracking law (default: control.controller, 'paper'); paper-exact: eq. 23 as "
+        "published, without the heading lag",
+    )
+
+
+def controller_overrides(args) -> list[str]:
+    """The ``--set`` equivalent of ``--controller`` (empty when not given)."""
+    name = getattr(args, "controller", None)
+    return [] if name is None else [f"control.controller={name!r}"]
 
 
 def config_as_dict(cfg: Config) -> dict[str, Any]:

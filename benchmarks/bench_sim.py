@@ -1,8 +1,10 @@
-"""Speed of the simulated closed loop (`wmrtrack sim --camera none`), single core.
+"""Speed of the simulated closed loop (`wmrtrack sim`), single core.
 
 Prints, as medians over repeats: wall time for the paper scenario, the real-time factor
 (simulated / wall seconds), and the cost relative to integrating the plant alone for the
-same simulated time, measured in the same run (the baseline).
+same simulated time, measured in the same run (the baseline). With the synthetic camera
+(the default `wmrtrack sim`: renderer and vision in the loop), also the same run with the
+renderer's former fixed 7 motion-blur sub-poses, measured in the same run (before/after).
 
     python benchmarks/bench_sim.py [--repeats N]
 """
@@ -30,6 +32,60 @@ def _plant_only(cfg, seconds: float) -> float:
     return time.perf_counter() - t0
 
 
+def _synthetic_once(cfg, scenario) -> tuple[float, float, float]:
+    """(simulated s, wall s, plant-only s) of one default `sim` (synthetic camera)."""
+    import tempfile
+    from pathlib import Path
+
+    from wmrtrack.app import viz
+    from wmrtrack.app.commands.sim import _vision_setup
+
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        rec = viz.open_recording(Path(tmp) / "recording.rrd", with_camera=True)
+        start, stats, measure = _vision_setup(cfg, scenario, rec, Path(tmp))
+        res = run_sim(cfg, scenario, measure=measure, path=start.path)
+        wall = time.perf_counter() - t0
+        stats.close()
+    return res.sim_time_s, wall, _plant_only(cfg, res.sim_time_s)
+
+
+def _degrade_before(self, img, t_s, roi=None):
+    """The renderer's degradation as it was before issue 17 (same images, slower): the
+    whole image blurred, the noise added as int16."""
+    import cv2
+
+    g = self.degradation
+    if g.blur_px > 0:
+        img = cv2.GaussianBlur(img, (0, 0), g.blur_px)
+    if g.noise_sigma > 0:
+        pos, neg = self._noise_for(t_s)
+        img = cv2.add(img, pos.astype("int16") - neg.astype("int16"), dtype=cv2.CV_8U)
+    return img
+
+
+def _synthetic_rows(scenario, repeats: int) -> list[tuple]:
+    """The default sim as it is, and as before issue 17 (always 7 motion-blur sub-poses,
+    whole-image blur and int16 noise add), measured in the same run."""
+    from wmrtrack.drivers.sim import synthetic_camera as sc
+
+    cfg = load_config()
+    rows = []
+    step, degrade = sc._SUBPOSE_STEP_PX, sc.SyntheticScene._degrade
+    for label, before in [("synthetic camera, before", True), ("synthetic camera", False)]:
+        sc._SUBPOSE_STEP_PX = 1e-9 if before else step
+        sc.SyntheticScene._degrade = _degrade_before if before else degrade
+        try:
+            runs = [_synthetic_once(cfg, scenario) for _ in range(repeats)]
+        finally:
+            sc._SUBPOSE_STEP_PX, sc.SyntheticScene._degrade = step, degrade
+        sim_t = runs[0][0]
+        wall = statistics.median(r[1] for r in runs)
+        base = statistics.median(r[2] for r in runs)
+        rows.append((label, sim_t, wall, sim_t / wall, wall / base))
+    return rows
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=5)
@@ -51,10 +107,11 @@ def main() -> None:
             bases.append(_plant_only(cfg, sim_t))
         wall, base = statistics.median(walls), statistics.median(bases)
         rows.append((label, sim_t, wall, sim_t / wall, wall / base))
-    print(f"sim benchmark, paper scenario, camera none, median of {args.repeats}")
-    print(f"{'setting':30} {'sim s':>7} {'wall s':>8} {'× real time':>12} {'× plant-only':>13}")
+    rows += _synthetic_rows(scenario, max(1, args.repeats // 2))
+    print(f"sim benchmark, paper scenario, median of {args.repeats} (synthetic: of fewer)")
+    print(f"{'setting':32} {'sim s':>7} {'wall s':>8} {'× real time':>12} {'× plant-only':>13}")
     for label, sim_t, wall, rtf, ratio in rows:
-        print(f"{label:30} {sim_t:7.2f} {wall:8.3f} {rtf:12.1f} {ratio:13.2f}")
+        print(f"{label:32} {sim_t:7.2f} {wall:8.3f} {rtf:12.1f} {ratio:13.2f}")
 
 
 if __name__ == "__main__":
