@@ -13,7 +13,6 @@ centreline pieces (floor metres) and their widths.
 from __future__ import annotations
 
 import math
-import warnings
 from dataclasses import dataclass
 
 import cv2
@@ -186,10 +185,10 @@ def _on_own_floor(prof: np.ndarray, offs: np.ndarray, width_m: float) -> np.ndar
     """
     left = offs < -1.1 * width_m
     right = offs > 1.1 * width_m
-    with warnings.catch_warnings():  # an all-NaN side (hidden, off the image): not valid
-        warnings.simplefilter("ignore", RuntimeWarning)
-        f_left = np.nanmedian(np.where(left, prof, np.nan), axis=1)
-        f_right = np.nanmedian(np.where(right, prof, np.nan), axis=1)
+    # a profile with a NaN sample is not valid anyway (_centroid): plain medians, which
+    # carry its NaN there, at a fraction of nanmedian's cost
+    f_left = np.median(prof[:, left], axis=1)
+    f_right = np.median(prof[:, right], axis=1)
     u = (offs - offs[0]) / (offs[-1] - offs[0])
     floor = f_left[:, None] * (1.0 - u) + f_right[:, None] * u
     out = prof - np.clip(floor, 0.0, None)
@@ -337,24 +336,20 @@ def extend_into_hidden(
     normals = tangent(xs) @ np.array([[0.0, 1.0], [-1.0, 0.0]])
     res = min(1e-3, width_m / 20.0)
     offs = np.arange(-1.5 * width_m, 1.5 * width_m + 1e-12, res)
-    prof = sampler.profiles(centres, normals, offs) / max(level, 1e-6)
-    left, right = offs < -1.1 * width_m, offs > 1.1 * width_m
-    core = np.abs(offs) < 0.3 * width_m
-    weight = np.clip(np.nan_to_num(prof, nan=0.0) - 0.15, 0.0, None)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        shift = (weight * offs).sum(axis=1) / weight.sum(axis=1)
-    with warnings.catch_warnings():  # all-NaN rows (off the image) are simply not clean
-        warnings.simplefilter("ignore", RuntimeWarning)
-        clean = (
-            np.all(np.isfinite(prof), axis=1)
-            # floor on both sides: the body's dark side (or the tape running on under it)
-            # makes a side as strong as the tape; grain and seams stay well below half
-            & (np.nanmean(np.where(left, prof, np.nan), axis=1) < 0.5)
-            & (np.nanmean(np.where(right, prof, np.nan), axis=1) < 0.5)
-            & (np.nanmean(np.where(core, prof, np.nan), axis=1) > 0.6)
-            & (np.abs(shift) < 0.25 * width_m)
+    shifts, n = [], 0
+    # a chunk of steps at a time: the body usually ends it within a few centimetres, and
+    # profiling all max_m of it would cost most of the extension's time
+    for k in range(0, len(xs), _HIDDEN_CHUNK):
+        sl = slice(k, k + _HIDDEN_CHUNK)
+        shift, clean = _clean_profiles(
+            sampler.profiles(centres[sl], normals[sl], offs) / max(level, 1e-6), offs, width_m
         )
-    n = int(np.argmin(clean)) if not clean.all() else len(clean)
+        shifts.append(shift)
+        good = int(np.argmin(clean)) if not clean.all() else len(clean)
+        n += good
+        if good < len(clean):
+            break
+    shift = np.concatenate(shifts)
     # the last width before the body leans towards it (its edge blurs into the profile's
     # side before the side fails the test): dropped, the bridge starts on clean centres
     n -= math.ceil(width_m / step_m)
@@ -363,6 +358,32 @@ def extend_into_hidden(
     ext = centres[:n] + shift[:n, None] * normals[:n]
     out = np.vstack([p, ext])
     return out[::-1] if at_start else out
+
+
+_HIDDEN_CHUNK = 8  # steps profiled at once when following the tape into the exclusion
+
+
+def _clean_profiles(
+    prof: np.ndarray, offs: np.ndarray, width_m: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """(centroid shift, clean) of profiles (n, k) in units of the tape's level: clean when
+    the profile is the tape's alone — floor on both sides, tape in the middle, its centre
+    near where it was looked for."""
+    left, right = offs < -1.1 * width_m, offs > 1.1 * width_m
+    core = np.abs(offs) < 0.3 * width_m
+    weight = np.clip(np.nan_to_num(prof, nan=0.0) - 0.15, 0.0, None)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        shift = (weight * offs).sum(axis=1) / weight.sum(axis=1)
+    clean = (
+        np.all(np.isfinite(prof), axis=1)
+        # floor on both sides: the body's dark side (or the tape running on under it)
+        # makes a side as strong as the tape; grain and seams stay well below half
+        & (prof[:, left].mean(axis=1) < 0.5)
+        & (prof[:, right].mean(axis=1) < 0.5)
+        & (prof[:, core].mean(axis=1) > 0.6)
+        & (np.abs(shift) < 0.25 * width_m)
+    )
+    return shift, clean
 
 
 def fit_end(

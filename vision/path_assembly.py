@@ -47,7 +47,10 @@ def end_tangent(points: np.ndarray, at_start: bool, span_m: float = 0.06) -> np.
     k = min(max(k, 0), len(p) - 2)
     q, t = p[k:], s[k:] - s[-1]
     if len(q) >= 4:
-        d = np.array([np.polyfit(t, q[:, i], 2)[1] for i in (0, 1)])  # slope at t = 0
+        # x(t) and y(t) quadratic in one least-squares solve; the slope at t = 0 is the
+        # linear coefficient
+        design = np.column_stack([t * t, t, np.ones_like(t)])
+        d = np.linalg.lstsq(design, q, rcond=None)[0][1]
     else:
         d = p[-1] - p[k]
     return d / max(float(np.linalg.norm(d)), 1e-12)
@@ -100,6 +103,7 @@ def _continuations(
     min_radius_m: float,
     open_floor: OpenFloor | None,
     max_open_m: float,
+    tangents: dict[tuple[int, bool], np.ndarray],
 ) -> list[_Candidate]:
     """Unused pieces the path can continue into from ``end`` heading ``out_dir``, cheapest
     first.
@@ -118,7 +122,7 @@ def _continuations(
         pts = pieces[j].points
         for at_start in (True, False):
             b = pts[0] if at_start else pts[-1]
-            into = -end_tangent(pts, at_start)  # direction of travel into the piece
+            into = -tangents[j, at_start]  # direction of travel into the piece
             d = b - end
             dist = float(np.linalg.norm(d))
             if dist > settings.max_gap_m:
@@ -204,6 +208,8 @@ def choose_path(
     free = set(usable) - {seed}
     min_radius = MIN_RADIUS_WIDTHS * tape_width_m
     max_open = MAX_OPEN_FLOOR_WIDTHS * tape_width_m
+    # each free piece's end directions, once: a growing path asks for them at every step
+    tangents = {(j, a): end_tangent(pieces[j].points, a) for j in free for a in (True, False)}
     path = pieces[seed].points.copy()
     gaps: list[tuple[np.ndarray, np.ndarray]] = []
     for grow_start in (False, True):  # grow the end, then the start
@@ -211,7 +217,7 @@ def choose_path(
             p = path[::-1] if grow_start else path  # the growing end last
             end, out_dir = p[-1], end_tangent(p, at_start=False)
             cands = _continuations(
-                end, out_dir, pieces, free, settings, min_radius, open_floor, max_open
+                end, out_dir, pieces, free, settings, min_radius, open_floor, max_open, tangents
             )
             if not cands:
                 break

@@ -506,7 +506,9 @@ class FloorRenderer(SyntheticScene):
             return vig * g.gain
         return vig * base
 
-    def _degrade(self, img: np.ndarray, t_s: float) -> np.ndarray:
+    def _degrade(
+        self, img: np.ndarray, t_s: float, roi: tuple[int, int, int, int] | None = None
+    ) -> np.ndarray:
         glare = self.spec.lighting.glare
         if glare is not None:
             u, v, sigma, peak = glare
@@ -514,14 +516,17 @@ class FloorRenderer(SyntheticScene):
             yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
             spot = peak * np.exp(-((xx - u) ** 2 + (yy - v) ** 2) / (2 * sigma**2))
             img = np.clip(img + spot[..., None] + 0.5, 0, 255).astype(np.uint8)
-        return super()._degrade(img, t_s)
+            roi = None  # the glare changed the whole image: blur all of it, not only the robot
+        return super()._degrade(img, t_s, roi)
 
-    def _noise_for(self, t_s: float) -> np.ndarray:
-        """One frame per scene: draw just that frame's noise (the field trick costs 0.5 s)."""
+    def _noise_for(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """One frame per scene: draw just that frame's noise (the field trick costs 0.5 s),
+        as the base class's positive and negative uint8 parts."""
         h, w = self.camera.height, self.camera.width
         rng = np.random.default_rng(self.seed + 7919)
         noise = rng.standard_normal((h, w, 3), dtype=np.float32) * self.degradation.noise_sigma
-        return np.round(noise).astype(np.int16)
+        noise = np.clip(np.round(noise), -255, 255)
+        return np.maximum(noise, 0).astype(np.uint8), np.maximum(-noise, 0).astype(np.uint8)
 
     def robot_polygons(self, pose: Pose) -> list[tuple[np.ndarray, tuple]]:
         polys = super().robot_polygons(pose)
