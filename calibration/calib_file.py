@@ -3,7 +3,13 @@
 Fields: ``camera_matrix`` (3x3), ``distortion_coefficients`` (4, 5 or 8), ``image_width``,
 ``image_height``; optional ``floor_to_camera_rvec`` and ``floor_to_camera_tvec`` (3 each,
 X_cam = R(rvec)·X_floor + tvec, tvec in metres); metadata ``rms_px``, ``floor_rms_px``,
-``board``, ``n_views``, ``calibration_time``. This is the package's one module that
+``board``, ``n_views``, ``calibration_time``. Optional, for the uncertainty
+(calibration/uncertainty.py): ``std_deviations_intrinsics`` (OpenCV's stdDeviationsIntrinsics
+for fx fy cx cy and the distortion coefficients), ``intrinsics_covariance`` (P×P, same
+order), ``calibration_covariance`` ((P+6)×(P+6): θ and the floor pose's small rotation ω
+[rad] and shift [m] of floor_to_camera), ``calibration_corners_px`` (N×2, the corners the
+intrinsics saw), ``floor_corners_px`` (N×2, the floor board's). Files without them load
+with no uncertainty. This is the package's one module that
 touches files; every problem raises :class:`CalibrationError` naming the field.
 """
 
@@ -36,6 +42,18 @@ class Calibration:
     board: str = ""
     n_views: int = 0
     calibration_time: str = ""
+    std_deviations_intrinsics: np.ndarray | None = None  # (P,)
+    intrinsics_covariance: np.ndarray | None = None  # (P, P)
+    calibration_covariance: np.ndarray | None = None  # (P+6, P+6)
+    calibration_corners_px: np.ndarray | None = None  # (N, 2)
+    floor_corners_px: np.ndarray | None = None  # (N, 2)
+
+    @property
+    def covariance(self) -> np.ndarray | None:
+        """The best covariance there is: with the floor pose if known, else intrinsics only."""
+        if self.calibration_covariance is not None and self.has_floor:
+            return self.calibration_covariance
+        return self.intrinsics_covariance
 
     @property
     def has_floor(self) -> bool:
@@ -80,6 +98,11 @@ def save_calibration(path: str | Path, calib: Calibration) -> None:
             fs.write("rms_px", float(calib.rms_px))
         if calib.floor_rms_px is not None:
             fs.write("floor_rms_px", float(calib.floor_rms_px))
+        for name in _ARRAY_FIELDS:
+            value = getattr(calib, name)
+            if value is not None:
+                arr = np.asarray(value, np.float64)
+                fs.write(name, arr.reshape(1, -1) if arr.ndim == 1 else arr)
         fs.write("board", calib.board)
         fs.write("n_views", int(calib.n_views))
         fs.write("calibration_time", calib.calibration_time)
@@ -97,6 +120,41 @@ MAX_IMAGE_SIDE_PX = 100_000
 # What the OpenCV binding raises on a malformed node (a wrong `dt`, `rows × cols` not
 # matching `data`, a sequence where a map belongs) or on text it cannot decode.
 _PARSE_ERRORS = (cv2.error, SystemError, ValueError, TypeError, OverflowError, UnicodeError)
+
+
+# optional arrays: name -> (kind, largest number of rows); kind "vector" or "square" or
+# "points" (N × 2)
+_ARRAY_FIELDS = {
+    "std_deviations_intrinsics": ("vector", 18),
+    "intrinsics_covariance": ("square", 18),
+    "calibration_covariance": ("square", 24),
+    "calibration_corners_px": ("points", 200_000),
+    "floor_corners_px": ("points", 100_000),
+}
+
+
+def _array(fs: cv2.FileStorage, name: str) -> np.ndarray | None:
+    kind, limit = _ARRAY_FIELDS[name]
+    node = fs.getNode(name)
+    if node.empty() or node.isNone():
+        return None
+    rows = node.getNode("rows") if node.isMap() else None
+    cols = node.getNode("cols") if node.isMap() else None
+    if rows is None or not (rows.isInt() and cols.isInt()):
+        raise CalibrationError(f"{name}: not a matrix (expected !!opencv-matrix with rows, cols)")
+    r, c = int(rows.real()), int(cols.real())
+    if not (1 <= r <= limit and 1 <= c <= max(limit, 2)):
+        raise CalibrationError(f"{name}: {r} × {c} is not a plausible size")
+    if kind == "points" and c != 2:
+        raise CalibrationError(f"{name}: must have 2 columns, got {c}")
+    if kind == "square" and r != c:
+        raise CalibrationError(f"{name}: must be square, got {r} × {c}")
+    if kind == "vector" and r != 1:
+        raise CalibrationError(f"{name}: must be one row, got {r}")
+    mat = _matrix(fs, name, (r * c,), True)
+    if kind in ("vector", "square") and not np.all(np.isfinite(mat)):
+        raise CalibrationError(f"{name}: contains non-finite values")
+    return mat.reshape(-1) if kind == "vector" else mat
 
 
 # element types of an !!opencv-matrix this reader accepts (double, float, int)
@@ -211,6 +269,22 @@ class _Field:
         return name
 
 
+def _check_covariance_sizes(calib: Calibration) -> None:
+    p = 4 + calib.dist_coeffs.size
+    for name, n in (
+        ("std_deviations_intrinsics", p),
+        ("intrinsics_covariance", p),
+        ("calibration_covariance", p + 6),
+    ):
+        value = getattr(calib, name)
+        if value is not None and value.shape[0] != n:
+            raise CalibrationError(
+                f"{name}: has {value.shape[0]} rows, expected {n} "
+                f"(4 + {calib.dist_coeffs.size} distortion coefficients"
+                + (" + 6 pose)" if n == p + 6 else ")")
+            )
+
+
 def load_calibration(
     path: str | Path, expected_image_size: tuple[int, int] | None = None
 ) -> Calibration:
@@ -264,6 +338,7 @@ def load_calibration(
                 board=_optional_string(fs, at("board")),
                 n_views=_count(fs, at("n_views")),
                 calibration_time=_optional_string(fs, at("calibration_time")),
+                **{name: _array(fs, at(name)) for name in _ARRAY_FIELDS},
             )
         except CalibrationError:
             raise
@@ -280,6 +355,7 @@ def load_calibration(
                 calib.camera_model()
             except CameraModelError as exc:
                 raise CalibrationError(f"floor_to_camera_rvec/tvec: {exc}") from exc
+        _check_covariance_sizes(calib)
     except CalibrationError as exc:
         raise CalibrationError(f"{path}: {exc}") from None
     if expected_image_size is not None and tuple(expected_image_size) != calib.image_size:

@@ -14,6 +14,7 @@ import numpy as np
 from wmrtrack.calibration.boards import BOARD_TO_FLOOR_ON_FLOOR, BoardDetection
 from wmrtrack.calibration.camera import CameraModel, CameraModelError
 from wmrtrack.calibration.errors import CalibrationError
+from wmrtrack.calibration.uncertainty import floor_joint_covariance
 
 # corners whose spread across their main direction is below this fraction of the spread
 # along it lie on one line (a row of a mostly hidden board): their pose turns about that line
@@ -25,10 +26,20 @@ class FloorResult:
     camera: CameraModel  # the intrinsics with the floor extrinsics
     rms_px: float
     camera_height_m: float
+    # Σ of (θ, ω, t) (calibration/uncertainty.py), when the intrinsics' Σ_θ was given
+    covariance: np.ndarray | None = None
+    sigma_px: float = 0.0  # the fit's residual σ per coordinate [px]
 
 
-def floor_extrinsics(intrinsics: CameraModel, detection: BoardDetection) -> FloorResult:
-    """The floor → camera pose from a floor board's corners, and its reprojection RMS."""
+def floor_extrinsics(
+    intrinsics: CameraModel,
+    detection: BoardDetection,
+    intrinsics_covariance: np.ndarray | None = None,
+) -> FloorResult:
+    """The floor → camera pose from a floor board's corners, and its reprojection RMS.
+
+    With the intrinsics' covariance Σ_θ also the joint covariance of (θ, floor pose).
+    """
     if len(detection.ids) < 4:
         raise CalibrationError(f"floor board: {len(detection.ids)} corners found, need 4")
     obj, img = detection.object_points_m, detection.image_points_px
@@ -68,4 +79,8 @@ def floor_extrinsics(intrinsics: CameraModel, detection: BoardDetection) -> Floo
         raise CalibrationError(
             "floor board: the camera comes out below the floor; is the board face down?"
         )
-    return FloorResult(cam, rms, height)
+    if intrinsics_covariance is None:
+        return FloorResult(cam, rms, height)
+    obj_floor = obj @ BOARD_TO_FLOOR_ON_FLOOR.T
+    cov, sigma = floor_joint_covariance(cam, intrinsics_covariance, obj_floor, img)
+    return FloorResult(cam, rms, height, cov, sigma)

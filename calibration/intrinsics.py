@@ -21,6 +21,7 @@ import numpy as np
 
 from wmrtrack.calibration.boards import BoardDetection
 from wmrtrack.calibration.errors import CalibrationError
+from wmrtrack.calibration.uncertainty import intrinsics_covariance
 
 # two views whose common corners lie on average closer than this are the same view [px]
 DUPLICATE_VIEW_PX = 1.0
@@ -60,6 +61,66 @@ class IntrinsicsResult:
     coverage: Coverage
     duplicate_views: tuple[int, ...] = ()  # repeats of an earlier view, by view index
     focal_sd_px: tuple[float, float] = (0.0, 0.0)  # standard deviation of (fx, fy)
+    # OpenCV's stdDeviationsIntrinsics for the fitted θ (fx fy cx cy k1 k2 p1 p2 k3 …)
+    std_deviations_intrinsics: np.ndarray | None = None
+    covariance: np.ndarray | None = None  # Σ_θ, P×P, same order (calibration/uncertainty.py)
+    corners_px: np.ndarray | None = None  # (N, 2) every corner of every used view
+    grid: GridCoverage | None = None  # 4x4 coverage
+
+
+_GRID_ROWS = ("top", "upper middle", "lower middle", "bottom")
+_GRID_COLS = ("left", "centre-left", "centre-right", "right")
+
+
+@dataclass(frozen=True)
+class GridCoverage:
+    """Which cells of an n×n grid over the image held corners in some used view."""
+
+    covered: np.ndarray  # (n, n) bool, [row, col]
+
+    @property
+    def empty_cells(self) -> list[tuple[int, int]]:
+        n = self.covered.shape[0]
+        return [(r, c) for r in range(n) for c in range(n) if not self.covered[r, c]]
+
+    def describe(self) -> str:
+        """The empty cells by name, and the views to add ('' when complete)."""
+        empty = self.empty_cells
+        if not empty:
+            return ""
+        n = self.covered.shape[0]
+        names = []
+        for r, c in empty:
+            if n == 4:
+                names.append(f"{_GRID_ROWS[r]} {_GRID_COLS[c]}")
+            else:
+                names.append(f"row {r + 1} col {c + 1}")
+        edge = [(r, c) for r, c in empty if r in (0, n - 1) or c in (0, n - 1)]
+        advice = (
+            "add views with the board held so that its corners reach the image's edges there"
+            if edge
+            else "add views with the board nearer the centre"
+        )
+        return f"{len(empty)} of {n * n} cells hold no corner: {', '.join(names)}; {advice}"
+
+    def text(self) -> str:
+        """The grid as rows of '#' (corners seen) and '.' (none)."""
+        return "\n".join("".join("#" if v else "." for v in row) for row in self.covered)
+
+
+def grid_coverage_of(
+    points_px: Sequence[np.ndarray], image_size: tuple[int, int], n: int = 4
+) -> GridCoverage:
+    """n×n coverage of the image by the union of the given corner sets."""
+    w, h = image_size
+    covered = np.zeros((n, n), dtype=bool)
+    for pts in points_px:
+        if len(pts) == 0:
+            continue
+        col = np.clip((pts[:, 0] * n // w).astype(int), 0, n - 1)
+        row = np.clip((pts[:, 1] * n // h).astype(int), 0, n - 1)
+        covered[row, col] = True
+    return GridCoverage(covered)
 
 
 def coverage_of(points_px: Sequence[np.ndarray], image_size: tuple[int, int]) -> Coverage:
@@ -83,9 +144,7 @@ def _same_view(a: BoardDetection, b: BoardDetection) -> bool:
     return float(np.median(d)) < DUPLICATE_VIEW_PX
 
 
-def _calibrate(
-    views: list[BoardDetection], image_size: tuple[int, int], flags: int
-) -> tuple[float, np.ndarray, np.ndarray, list[float], np.ndarray]:
+def _calibrate(views: list[BoardDetection], image_size: tuple[int, int], flags: int):
     obj = [v.object_points_m.astype(np.float32) for v in views]
     img = [v.image_points_px.astype(np.float32).reshape(-1, 1, 2) for v in views]
     criteria = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 200, 1e-12)
@@ -97,7 +156,7 @@ def _calibrate(
         proj, _ = cv2.projectPoints(v.object_points_m, r, t, k, dist)
         err = proj.reshape(-1, 2) - v.image_points_px
         per_view.append(float(np.sqrt(np.mean(np.sum(err * err, axis=1)))))
-    return float(rms), k, dist.reshape(-1), per_view, sd_intrinsics.reshape(-1)[:2]
+    return float(rms), k, dist.reshape(-1), per_view, sd_intrinsics.reshape(-1), rvecs, tvecs
 
 
 def calibrate_intrinsics(
@@ -137,7 +196,7 @@ def calibrate_intrinsics(
         )
     flags = cv2.CALIB_RATIONAL_MODEL if rational else 0
     views = [d for _, d in indexed]
-    rms, k, dist, per_view, sd = _calibrate(views, image_size, flags)
+    rms, k, dist, per_view, sd_all, rvecs, tvecs = _calibrate(views, image_size, flags)
     median = float(np.median(per_view))
     limit = max(outlier_factor * median, outlier_floor_px)
     keep = [j for j, e in enumerate(per_view) if e <= limit]
@@ -150,7 +209,8 @@ def calibrate_intrinsics(
             )
         indexed = [indexed[j] for j in keep]
         views = [d for _, d in indexed]
-        rms, k, dist, per_view, sd = _calibrate(views, image_size, flags)
+        rms, k, dist, per_view, sd_all, rvecs, tvecs = _calibrate(views, image_size, flags)
+    sd = sd_all[:2]
     focal = np.array([k[0, 0], k[1, 1]])
     if not (np.all(np.isfinite(sd)) and np.all(sd <= MAX_FOCAL_SD * focal)):
         raise CalibrationError(
@@ -168,4 +228,15 @@ def calibrate_intrinsics(
         coverage=coverage_of([d.image_points_px for d in views], image_size),
         duplicate_views=tuple(duplicates),
         focal_sd_px=(float(sd[0]), float(sd[1])),
+        std_deviations_intrinsics=sd_all[: 4 + dist.size].copy(),
+        covariance=intrinsics_covariance(
+            [v.object_points_m for v in views],
+            [v.image_points_px for v in views],
+            k,
+            dist,
+            rvecs,
+            tvecs,
+        )[0],
+        corners_px=np.vstack([v.image_points_px for v in views]),
+        grid=grid_coverage_of([d.image_points_px for d in views], image_size),
     )

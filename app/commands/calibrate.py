@@ -22,7 +22,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from wmrtrack.app.config import Range, ranged
+from wmrtrack.app.config import RANGES, Range, ranged
 from wmrtrack.app.errors import UserError
 from wmrtrack.app.outputs import check_output_file
 from wmrtrack.calibration.boards import (
@@ -34,9 +34,12 @@ from wmrtrack.calibration.boards import (
     detect_board,
 )
 from wmrtrack.calibration.calib_file import Calibration, load_calibration, save_calibration
+from wmrtrack.calibration.camera import CameraModel
 from wmrtrack.calibration.errors import CalibrationError
 from wmrtrack.calibration.floor import floor_extrinsics
 from wmrtrack.calibration.intrinsics import calibrate_intrinsics, coverage_of
+from wmrtrack.calibration.marker_spec import MarkerSpec
+from wmrtrack.calibration.uncertainty import centre_and_worst_corner
 
 MIN_COVERAGE = 7  # of the 3x3 image regions, below which the intrinsics are flagged
 VIEW_NAME = re.compile(r"view_(\d+)\.png")  # what `capture` writes: view_000.png, …
@@ -69,6 +72,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=8,
         help=f"distinct usable views needed, {MIN_VIEWS_RANGE} (default 8)",
     )
+    _plot_arg(pi)
     pi.add_argument("images", type=Path, nargs="+", metavar="IMAGES")
     pi.set_defaults(step_func=run_intrinsics)
 
@@ -76,6 +80,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     _board_args(pf)
     pf.add_argument("--intrinsics", type=Path, required=True, help="intrinsics file")
     pf.add_argument("--out", type=Path, required=True, help="calibration file to write")
+    _plot_arg(pf)
+    pf.add_argument(
+        "--marker-height",
+        type=ranged(RANGES["marker.height_m"]),
+        default=MarkerSpec().height_m,
+        help="height of the robot's marker for the uncertainty report [m] (default "
+        f"{MarkerSpec().height_m})",
+    )
     src = pf.add_mutually_exclusive_group(required=True)
     src.add_argument("image", type=Path, nargs="?", help="image of the floor board")
     src.add_argument("--camera", help="grab the frame live from this camera index or device")
@@ -105,6 +117,20 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="add views to a folder of earlier ones (numbering continues after the last)",
     )
     pc.set_defaults(step_func=run_capture)
+
+
+def _plot_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--plot",
+        type=Path,
+        help="picture of the 1-σ position uncertainty (default: OUT's name + _uncertainty.png)",
+    )
+
+
+def _plot_path(args: argparse.Namespace) -> Path:
+    if args.plot is not None:
+        return args.plot
+    return args.out.with_name(args.out.stem + "_uncertainty.png")
 
 
 def _board_args(p: argparse.ArgumentParser) -> None:
@@ -164,7 +190,9 @@ def _save(path: Path, calib: Calibration) -> None:
 
 def run_intrinsics(args: argparse.Namespace) -> int:
     board = board_from_args(args)
-    check_output_file("--out", args.out, [(p, f"an input view ({p})") for p in args.images])
+    inputs = [(p, f"an input view ({p})") for p in args.images]
+    check_output_file("--out", args.out, inputs)
+    check_output_file("--plot", _plot_path(args), [*inputs, (args.out, "the --out file")])
     images, size = _read_images(args.images)
     detections: list[BoardDetection | None] = [detect_board(img, board) for img in images]
     missing = [str(p) for p, d in zip(args.images, detections, strict=True) if d is None]
@@ -195,6 +223,26 @@ def run_intrinsics(args: argparse.Namespace) -> int:
             f"{', '.join(missing_regions)} region(s): add views there",
             file=sys.stderr,
         )
+    grid = result.grid
+    print("coverage (4x4 grid, # corners seen):")
+    print("  " + grid.text().replace("\n", "\n  "))
+    if grid.empty_cells:
+        print(f"coverage: {grid.describe()}")
+    cam = CameraModel(k, result.dist_coeffs, size, np.zeros(3), np.zeros(3))
+    centre, corner = centre_and_worst_corner(cam, result.covariance, None)
+    print(
+        f"1-sigma of a ray at 1 m: {centre * 1e3:.2f} mm at the image centre, "
+        f"{corner * 1e3:.2f} mm at the worst corner (the floor step adds its share)"
+    )
+    _plot(
+        _plot_path(args),
+        images[0],
+        cam,
+        result.covariance,
+        result.corners_px,
+        None,
+        "1-sigma [mm] of a ray at 1 m; dots: corners seen",
+    )
     _save(
         args.out,
         Calibration(
@@ -205,10 +253,22 @@ def run_intrinsics(args: argparse.Namespace) -> int:
             board=board.name,
             n_views=len(result.per_view_rms_px),
             calibration_time=_now(),
+            std_deviations_intrinsics=result.std_deviations_intrinsics,
+            intrinsics_covariance=result.covariance,
+            calibration_corners_px=result.corners_px,
         ),
     )
     print(f"wrote {args.out}")
     return 0
+
+
+def _plot(path: Path, background, cam, covariance, corners, height_m, title) -> None:
+    from wmrtrack.app.uncertainty_plot import uncertainty_image, write_uncertainty_png
+
+    write_uncertainty_png(
+        path, uncertainty_image(background, cam, covariance, corners, height_m, title)
+    )
+    print(f"wrote {path}")
 
 
 def _grab_live(device: str) -> np.ndarray:
@@ -229,6 +289,7 @@ def run_floor(args: argparse.Namespace) -> int:
     board = board_from_args(args)
     inputs = [(args.intrinsics, "the --intrinsics file"), (args.image, "the input image")]
     check_output_file("--out", args.out, inputs)
+    check_output_file("--plot", _plot_path(args), [*inputs, (args.out, "the --out file")])
     try:
         intr = load_calibration(args.intrinsics)
     except CalibrationError as exc:
@@ -249,7 +310,7 @@ def run_floor(args: argparse.Namespace) -> int:
     if detection is None:
         raise UserError(f"{name}: board not found ({board.name})")
     try:
-        result = floor_extrinsics(intr.intrinsics_model(), detection)
+        result = floor_extrinsics(intr.intrinsics_model(), detection, intr.intrinsics_covariance)
     except CalibrationError as exc:
         raise UserError(f"{name}: {exc}") from exc
     cam = result.camera
@@ -257,6 +318,36 @@ def run_floor(args: argparse.Namespace) -> int:
         f"floor board: {len(detection.ids)} corners, reprojection RMS {result.rms_px:.3f} px; "
         f"camera {result.camera_height_m:.3f} m above the floor"
     )
+    if result.covariance is not None:
+        for label, height in (
+            ("floor", 0.0),
+            (f"marker height {args.marker_height:g} m", args.marker_height),
+        ):
+            centre, corner = centre_and_worst_corner(cam, result.covariance, height)
+            print(
+                f"1-sigma position on the {label}: {centre * 1e3:.2f} mm at the image centre, "
+                f"{corner * 1e3:.2f} mm at the worst corner"
+            )
+        _plot(
+            _plot_path(args),
+            image,
+            cam,
+            result.covariance,
+            np.vstack(
+                [
+                    c
+                    for c in (intr.calibration_corners_px, detection.image_points_px)
+                    if c is not None
+                ]
+            ),
+            0.0,
+            "1-sigma [mm] of a floor position; dots: corners seen",
+        )
+    else:
+        print(
+            f"no uncertainty: {args.intrinsics} has no intrinsics_covariance "
+            "(calibrate the intrinsics again to get one)"
+        )
     _save(
         args.out,
         Calibration(
@@ -270,6 +361,11 @@ def run_floor(args: argparse.Namespace) -> int:
             board=f"{intr.board}; floor: {board.name}",
             n_views=intr.n_views,
             calibration_time=_now(),
+            std_deviations_intrinsics=intr.std_deviations_intrinsics,
+            intrinsics_covariance=intr.intrinsics_covariance,
+            calibration_covariance=result.covariance,
+            calibration_corners_px=intr.calibration_corners_px,
+            floor_corners_px=detection.image_points_px,
         ),
     )
     print(f"wrote {args.out}")
