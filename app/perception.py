@@ -28,6 +28,7 @@ from wmrtrack.vision.marker import (
 )
 from wmrtrack.vision.path_check import PathCheck, check_path
 from wmrtrack.vision.path_line import PathLine, detect_path, robot_exclusion_px, tape_width_px_max
+from wmrtrack.vision.pose_uncertainty import PoseUncertainty, pose_uncertainty
 
 # a detection carrying one of these is logged but never steers the robot. High residual:
 # corners that do not make the marker's square on the floor (a clean detection fits to
@@ -57,11 +58,17 @@ class FrameResult:
 
     detection: MarkerDetection | None  # as detected, flags included
     measurement: PoseMeasurement | None  # what the controller gets (None: not usable)
+    uncertainty: PoseUncertainty | None = None  # of the detection's pose
 
 
 class Perception:
-    def __init__(self, camera: CameraModel, cfg: Config) -> None:
+    def __init__(
+        self, camera: CameraModel, cfg: Config, covariance: np.ndarray | None = None
+    ) -> None:
+        """``covariance``: the calibration's (calibration/uncertainty.py); without it a
+        pose's uncertainty is the marker corners' share only."""
         self.camera = camera
+        self.covariance = covariance
         self.cfg = cfg
         self.detector = MarkerDetector(camera, cfg.marker)
         self._last: MarkerDetection | None = None
@@ -116,10 +123,11 @@ class Perception:
         det = self.detector.detect(frame.image, frame.t_s, previous=self._last, roi=roi)
         if det is None:
             return FrameResult(None, None)
+        unc = pose_uncertainty(det, self.cfg.marker, self.camera, self.covariance)
         if det.flags & REJECT_FLAGS:
-            return FrameResult(det, None)
+            return FrameResult(det, None, unc)
         self._last = det
-        return FrameResult(det, PoseMeasurement(det.pose, frame.t_s))
+        return FrameResult(det, PoseMeasurement(det.pose, frame.t_s), unc)
 
 
 def pose_error(

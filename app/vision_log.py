@@ -2,8 +2,9 @@
 
 ``vision.csv``: one row per processed frame — capture time, whether the marker was found
 and used, the robot pose, the detection's quality and flags, and, where the frame source
-knows the truth (the renderer), the true pose and the errors against it. ``path.csv``: the
-detected centreline, ``x_m,y_m`` in order from the start.
+knows the truth (the renderer), the true pose and the errors against it; the pose's 1-σ
+position and heading uncertainty (vision/pose_uncertainty.py). ``path.csv``: the detected
+centreline, ``x_m,y_m`` in order from the start.
 
 Rows are flushed as they come, so a run that is killed leaves every frame it processed.
 """
@@ -40,6 +41,8 @@ HEADER = (
     "true_heading_rad",
     "pos_err_mm",
     "heading_err_deg",
+    "position_sigma_mm",  # 1-σ: √trace of the 2x2 position covariance (calibration + corners)
+    "heading_sigma_deg",
 )
 _FLUSH_EVERY = 30  # rows: once a second at 30 fps
 
@@ -93,6 +96,8 @@ class VisionLog:
             th,
             pos,
             head,
+            result.uncertainty.position_sigma_mm if result.uncertainty is not None else nan,
+            result.uncertainty.heading_sigma_deg if result.uncertainty is not None else nan,
         )
         self.rows.append(row)
         if self._writer is not None:

@@ -93,6 +93,9 @@ def test_intrinsics_then_floor_recovers_the_camera(intrinsics, tmp_path, capsys)
     )
     printed = capsys.readouterr().out
     assert "above the floor" in printed
+    assert "1-sigma position on the floor" in printed and "worst corner" in printed
+    assert cv2.imread(str(tmp_path / "camera_uncertainty.png")) is not None
+    assert load_calibration(out).calibration_covariance.shape == (15, 15)
     cam = load_calibration(out, expected_image_size=truth.image_size).camera_model()
     assert cam.camera_centre_m[2] == pytest.approx(truth.camera_centre_m[2], abs=5e-3)
     # the board is face up and unrotated, so floor axes agree: the optical axis tilts the same

@@ -32,6 +32,7 @@ from wmrtrack.vision.path_line import (
     detect_path,
     robot_exclusion_px,
 )
+from wmrtrack.vision.pose_uncertainty import PoseUncertainty, pose_uncertainty
 from wmrtrack.vision.tape_mask import describe
 
 EXIT_NO_MARKER = 3  # no marker, or no path: what the image does not show
@@ -115,9 +116,16 @@ def _settings(args: argparse.Namespace) -> tuple[MarkerSpec, TapeSpec, PathSetti
     return marker, tape, path
 
 
-def _robot_json(det: MarkerDetection | None) -> dict | None:
+def _robot_json(det: MarkerDetection | None, unc: PoseUncertainty | None = None) -> dict | None:
     if det is None:
         return None
+    extra = {}
+    if unc is not None:
+        extra = {
+            "position_sigma_mm": round(unc.position_sigma_mm, 4),
+            "heading_sigma_deg": round(unc.heading_sigma_deg, 5),
+            "position_covariance_m2": [[float(v) for v in r] for r in unc.position_covariance_m2],
+        }
     return {
         "x_m": det.pose.x_m,
         "y_m": det.pose.y_m,
@@ -125,6 +133,7 @@ def _robot_json(det: MarkerDetection | None) -> dict | None:
         "flags": sorted(det.flags),
         "residual_m": det.quality.residual_m,
         "size_px": det.quality.size_px,
+        **extra,
     }
 
 
@@ -210,7 +219,8 @@ def run(args: argparse.Namespace) -> int:
         _check_overlay(args)
     marker_spec, tape, path_settings = _settings(args)
     try:
-        camera = load_calibration(args.calib).camera_model()
+        calib = load_calibration(args.calib)
+        camera = calib.camera_model()
     except CalibrationError as exc:
         raise UserError(f"calibration: {exc}") from exc
     # a FIFO or a folder would block or confuse imread: only a regular file is an image
@@ -222,6 +232,7 @@ def run(args: argparse.Namespace) -> int:
         cw, ch = camera.image_size
         raise UserError(f"{args.image}: image is {w}x{h} but the calibration is for {cw}x{ch}")
     det = MarkerDetector(camera, marker_spec).detect(image, t_s=0.0)
+    unc = None if det is None else pose_uncertainty(det, marker_spec, camera, calib.covariance)
     line = None
     path_error = None
     others: tuple[np.ndarray, ...] = ()
@@ -239,7 +250,7 @@ def run(args: argparse.Namespace) -> int:
             path_error = str(exc)
             others = exc.pieces_m
     result = {
-        "robot": _robot_json(det),
+        "robot": _robot_json(det, unc),
         "marker": _marker_json(det),
         "path": None if line is None else np.round(line.points_m, 6).tolist(),
     }

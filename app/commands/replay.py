@@ -61,7 +61,8 @@ def _replay_video(args: argparse.Namespace, folder: OutputFolder) -> int:
         raise UserError("replaying a bare video needs --calib FILE")
     cfg = load_config(args.config, args.overrides)
     try:
-        camera = load_calibration(args.calib).camera_model()
+        calib = load_calibration(args.calib)
+        camera = calib.camera_model()
         # the video's own time axis: the container's rate unless --fps says otherwise
         frames = VideoFileSource(args.source, fps=args.fps)
     except (CalibrationError, CameraError) as exc:
@@ -73,7 +74,9 @@ def _replay_video(args: argparse.Namespace, folder: OutputFolder) -> int:
     seen = VisionLog(out / VISION_CSV)
     wall0 = time.perf_counter()
     try:
-        result = replay_video(frames, cfg, Perception(camera, cfg), sink=log, on_vision=seen.add)
+        result = replay_video(
+            frames, cfg, Perception(camera, cfg, calib.covariance), sink=log, on_vision=seen.add
+        )
     finally:
         log.close()
         seen.close()
@@ -154,14 +157,15 @@ def _replay_recording(args: argparse.Namespace, folder: OutputFolder) -> int:
     )
     calib_path = args.calib or src / CALIBRATION_FILE
     try:
-        camera = load_calibration(calib_path).camera_model()
+        calib = load_calibration(calib_path)
+        camera = calib.camera_model()
     except CalibrationError as exc:
         raise UserError(str(exc)) from None
     out = folder.path
     log_path = out / "log.csv"
     if args.check and not reader.has_log:
         raise UserError(f"{src}: --check needs the recorded log.csv, and there is none")
-    perception = Perception(camera, cfg)
+    perception = Perception(camera, cfg, calib.covariance)
     progress = _FrameProgress(args.quiet)
     log = RunLogWriter(log_path)
     seen = VisionLog(out / VISION_CSV)

@@ -96,6 +96,13 @@ def _camera_model(args: argparse.Namespace, cfg: Config):
         raise UserError(str(exc)) from None
 
 
+def _calibration_covariance(args: argparse.Namespace):
+    """The calibration's covariance (None: synthetic camera, or a file without one)."""
+    from wmrtrack.calibration.calib_file import load_calibration
+
+    return None if args.calib is None else load_calibration(args.calib).covariance
+
+
 def _frame_source(args, cfg, camera, stack: contextlib.ExitStack):
     """The camera; synthetic only: the scene (for a survey without the robot) and the
     emulator's true pose (to score the run, never to steer it)."""
@@ -248,7 +255,7 @@ def _run(args: argparse.Namespace, folder: OutputFolder) -> int:
             cfg = dataclasses.replace(
                 cfg, rates=dataclasses.replace(cfg.rates, camera_hz=frames.fps)
             )
-        perception = Perception(camera, cfg)
+        perception = Perception(camera, cfg, _calibration_covariance(args))
         first, robot = _find_marker(frames, perception, camera.image_size)
         if args.survey is not None:
             import cv2

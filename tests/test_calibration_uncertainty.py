@@ -1,0 +1,187 @@
+"""The calibration's reported uncertainty is honest, follows the views' coverage, is kept in
+the file, and reaches detect's JSON.
+
+Fast version (corner-level noise: the board corners projected through the true camera plus
+Gaussian noise, which is what the propagation assumes); benchmarks/bench_calibration.py
+runs more calibrations, including rendered and detected views.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from wmrtrack.app.cli import main
+from wmrtrack.calibration.boards import CharucoSpec, ChessboardSpec
+from wmrtrack.calibration.calib_file import Calibration, load_calibration, save_calibration
+from wmrtrack.calibration.camera import CameraModel
+from wmrtrack.calibration.uncertainty import point_covariances
+from wmrtrack.drivers.sim.synthetic_boards import BoardPose, calibration_poses, pose_in_view
+from wmrtrack.drivers.sim.synthetic_calibration import calibrate_draw, truth_in_board_frame
+
+CHESS = ChessboardSpec(7, 5, 0.04)
+FLOOR = CharucoSpec(8, 6, 0.15, 0.11, "DICT_4X4_50")
+CHI2_2_90, CHI2_2_99 = 4.61, 9.21  # χ² quantiles, 2 degrees of freedom
+
+
+def _camera() -> CameraModel:
+    return CameraModel.looking_at(
+        (0.0, -0.6, 2.2),
+        tilt_rad=math.radians(15),
+        focal_px=900,
+        image_size=(1280, 720),
+        dist_coeffs=(-0.3, 0.1, 0.001, -0.001, 0.0),
+    )
+
+
+def _floor_pose(cam: CameraModel) -> BoardPose:
+    x0, y0, x1, y1 = FLOOR.extent_m()
+    hit = cam.intersect_plane(np.array([[cam.cx, cam.cy]]))[0]
+    return BoardPose.on_floor(hit[0] - 0.5 * (x0 + x1), hit[1] + 0.5 * (y0 + y1))
+
+
+def _corner_poses(cam: CameraModel, rng: np.random.Generator) -> list[BoardPose]:
+    """Boards pushed into the four image corners, tilted."""
+    w, h = cam.image_size
+    x0, _, x1, _ = CHESS.extent_m()
+    dist = cam.fx * (x1 - x0) / (0.3 * w)
+    out = []
+    for u, v in ((0.12, 0.15), (0.88, 0.15), (0.12, 0.85), (0.88, 0.85)):
+        tx, ty = rng.uniform(-0.5, 0.5, 2)
+        out.append(pose_in_view(cam, CHESS, (u * w, v * h), dist, tx, ty))
+    return out
+
+
+def _errors(draw, truth: CameraModel, px: np.ndarray, height_m: float):
+    """Position error (N,2) [m] of the calibrated camera at ``px`` and its covariances."""
+    e = (draw.camera.intersect_plane(px, height_m) - truth.intersect_plane(px, height_m))[:, :2]
+    return e, point_covariances(draw.camera, draw.floor.covariance, px, height_m)
+
+
+def test_reported_covariance_is_honest():
+    cam = _camera()
+    floor_pose = _floor_pose(cam)
+    truth = truth_in_board_frame(cam, floor_pose)
+    poses = calibration_poses(cam, CHESS, 12, seed=1, fill=0.45)
+    rng = np.random.default_rng(7)
+    w, h = cam.image_size
+    m2, err2, trace = [], [], []
+    for _ in range(30):
+        draw = calibrate_draw(cam, CHESS, poses, FLOOR, floor_pose, rng, noise_px=0.2)
+        px = np.column_stack([rng.uniform(20, w - 20, 10), rng.uniform(20, h - 20, 10)])
+        for height in (0.0, 0.15):
+            e, c = _errors(draw, truth, px, height)
+            m2 += list(np.einsum("ki,kij,kj->k", e, np.linalg.inv(c), e))
+            err2 += list(np.sum(e * e, axis=1))
+            trace += list(np.trace(c, axis1=1, axis2=2))
+    m2 = np.array(m2)
+    rms_err, rms_sigma = math.sqrt(np.mean(err2)), math.sqrt(np.mean(trace))
+    print(
+        f"\n[honesty] {len(m2)} poses: P(m²≤4.61) {np.mean(m2 <= CHI2_2_90):.3f}, "
+        f"P(m²≤9.21) {np.mean(m2 <= CHI2_2_99):.3f}; RMS error {rms_err * 1e3:.2f} mm, "
+        f"RMS √trace {rms_sigma * 1e3:.2f} mm"
+    )
+    assert np.mean(m2 <= CHI2_2_90) >= 0.90
+    assert np.mean(m2 <= CHI2_2_99) >= 0.99
+    assert rms_sigma <= 3.0 * rms_err
+
+
+def test_corner_views_lower_sigma_and_error_in_the_corners():
+    cam = _camera()
+    floor_pose = _floor_pose(cam)
+    truth = truth_in_board_frame(cam, floor_pose)
+    centre_poses = calibration_poses(cam, CHESS, 9, seed=1, fill=0.3)  # leaves corners empty
+    w, h = cam.image_size
+    corners_px = np.array([[80, 60], [w - 80, 60], [80, h - 60], [w - 80, h - 60]], float)
+    sigma, err = {}, {}
+    for name in ("centre only", "with corners"):
+        rng = np.random.default_rng(3)
+        s, e2 = [], []
+        for _ in range(6):
+            poses = centre_poses + (_corner_poses(cam, rng) if name == "with corners" else [])
+            draw = calibrate_draw(cam, CHESS, poses, FLOOR, floor_pose, rng, noise_px=0.2)
+            e, c = _errors(draw, truth, corners_px, 0.0)
+            s += list(np.trace(c, axis1=1, axis2=2))
+            e2 += list(np.sum(e * e, axis=1))
+        sigma[name], err[name] = 1e3 * math.sqrt(np.mean(s)), 1e3 * math.sqrt(np.mean(e2))
+    print(f"\n[coverage] image-corner 1-σ {sigma} mm, RMS error {err} mm")
+    assert sigma["centre only"] > 2.0 * sigma["with corners"]
+    assert err["centre only"] > err["with corners"]
+
+
+def test_file_keeps_the_uncertainty_and_old_files_load(tmp_path):
+    cov = np.diag(np.arange(1.0, 10.0)) * 1e-3
+    calib = Calibration(
+        np.array([[900.0, 0, 640], [0, 900, 360], [0, 0, 1]]),
+        np.zeros(5),
+        (1280, 720),
+        rvec=np.array([3.0, 0.0, 0.0]),
+        tvec=np.array([0.0, 0.0, 2.0]),
+        std_deviations_intrinsics=np.sqrt(np.diag(cov)),
+        intrinsics_covariance=cov,
+        calibration_covariance=np.eye(15) * 1e-6,
+        calibration_corners_px=np.array([[1.0, 2.0], [3.0, 4.0]]),
+    )
+    save_calibration(tmp_path / "c.yaml", calib)
+    back = load_calibration(tmp_path / "c.yaml")
+    assert np.allclose(back.intrinsics_covariance, cov)
+    assert np.allclose(back.covariance, np.eye(15) * 1e-6)
+    assert back.std_deviations_intrinsics.shape == (9,)
+    old = Calibration(calib.camera_matrix, calib.dist_coeffs, (1280, 720))
+    save_calibration(tmp_path / "old.yaml", old)
+    assert load_calibration(tmp_path / "old.yaml").covariance is None
+
+
+def test_a_covariance_of_the_wrong_size_is_refused(tmp_path, capsys):
+    calib = Calibration(
+        np.array([[900.0, 0, 640], [0, 900, 360], [0, 0, 1]]),
+        np.zeros(5),
+        (1280, 720),
+        intrinsics_covariance=np.eye(4),
+    )
+    save_calibration(tmp_path / "c.yaml", calib)
+    image = tmp_path / "x.png"
+    import cv2
+
+    cv2.imwrite(str(image), np.zeros((720, 1280, 3), np.uint8))
+    assert main(["detect", "--calib", str(tmp_path / "c.yaml"), str(image)]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "intrinsics_covariance" in err
+
+
+@pytest.mark.parametrize("with_covariance", [True, False])
+def test_detect_reports_the_pose_sigma(tmp_path, capsys, with_covariance):
+    import cv2
+
+    from wmrtrack.calibration.marker_spec import MarkerSpec
+    from wmrtrack.control.types import Pose
+    from wmrtrack.drivers.sim.synthetic_camera import SyntheticScene
+
+    cam = _camera()
+    scene = SyntheticScene(cam, None, marker=MarkerSpec(), seed=1)
+    hit = cam.intersect_plane(np.array([[150.0, 120.0]]), 0.15)[0]
+    image, _ = scene.render(Pose(hit[0], hit[1], 0.3))
+    cv2.imwrite(str(tmp_path / "robot.png"), image)
+    cov = np.diag([1.0, 1.0, 0.5, 0.5, 1e-6, 1e-6, 1e-8, 1e-8, 1e-7, 1e-8, 1e-8, 1e-8, 0, 0, 0])
+    cov = cov + np.diag([0] * 12 + [1e-6] * 3)
+    calib = Calibration(
+        cam.camera_matrix,
+        cam.dist_coeffs,
+        cam.image_size,
+        cam.rvec,
+        cam.tvec,
+        calibration_covariance=cov if with_covariance else None,
+    )
+    save_calibration(tmp_path / "c.yaml", calib)
+    argv = ["detect", "--calib", str(tmp_path / "c.yaml"), "--no-path", str(tmp_path / "robot.png")]
+    assert main(argv) == 0
+    robot = json.loads(capsys.readouterr().out)["robot"]
+    print(robot["position_sigma_mm"], robot["heading_sigma_deg"])
+    assert robot["position_sigma_mm"] > 0 and robot["heading_sigma_deg"] > 0
+    if with_covariance:
+        assert robot["position_sigma_mm"] > 1.0  # 1 mm of camera shift alone gives ~1.5 mm
+    else:
+        assert robot["position_sigma_mm"] < 1.0  # the corners' noise only
