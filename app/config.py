@@ -204,6 +204,8 @@ RANGES: dict[str, Range] = {
     "viewer.image_every_n_frames": Range(1, 1000, "frames"),
     "viewer.image_scale": _pos(1.0),
     "viewer.jpeg_quality": Range(1, 100),
+    # calibrate check: floor error beyond which the camera has moved
+    "calibration.check_tolerance_mm": _pos(1000.0, "mm"),
 }
 
 # tuple keys whose length may differ from the default's
@@ -351,6 +353,15 @@ class Viewer:
 
 
 @dataclass(frozen=True)
+class CalibrationSettings:
+    """`wmrtrack calibrate check`: the camera has moved when the floor board's corners come
+    out further than this from where they were calibrated (its pixel counterpart: the same
+    distance seen at the board, tolerance · f / depth)."""
+
+    check_tolerance_mm: float = 2.0  # [mm]
+
+
+@dataclass(frozen=True)
 class Config:
     robot: RobotParams = field(default_factory=RobotParams)
     gains: Gains = field(default_factory=Gains)
@@ -367,6 +378,7 @@ class Config:
     synthetic: SyntheticCamera = field(default_factory=SyntheticCamera)
     record: Recording = field(default_factory=Recording)
     viewer: Viewer = field(default_factory=Viewer)
+    calibration: CalibrationSettings = field(default_factory=CalibrationSettings)
 
 
 def assumed_latency_s(cfg: Config, simulated: bool) -> float:

@@ -185,3 +185,18 @@ def test_detect_reports_the_pose_sigma(tmp_path, capsys, with_covariance):
         assert robot["position_sigma_mm"] > 1.0  # 1 mm of camera shift alone gives ~1.5 mm
     else:
         assert robot["position_sigma_mm"] < 1.0  # the corners' noise only
+
+
+def test_grid_coverage_names_the_empty_cells_and_the_views_to_add():
+    from wmrtrack.calibration.intrinsics import grid_coverage_of
+
+    w, h = 1280, 720
+    centre = np.array([[u, v] for u in np.linspace(330, 950, 8) for v in np.linspace(190, 530, 6)])
+    grid = grid_coverage_of([centre], (w, h))
+    assert len(grid.empty_cells) == 12  # the ring of border cells
+    text = grid.describe()
+    assert "top left" in text and "bottom right" in text and "edges" in text
+    everywhere = np.array(
+        [[u, v] for u in np.linspace(5, w - 5, 8) for v in np.linspace(5, h - 5, 8)]
+    )
+    assert grid_coverage_of([everywhere], (w, h)).describe() == ""

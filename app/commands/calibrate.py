@@ -6,6 +6,8 @@
       --squares-y 6 --square 0.15 --marker 0.11 --dict DICT_4X4_50 --out camera.yaml IMAGE
   wmrtrack calibrate capture --camera 0|video.mp4|synthetic --out DIR [--append] --board ...
 
+  wmrtrack calibrate check --calib camera.yaml --board charuco ... IMAGE   (exit 1: moved)
+
 Exit code 2 for bad input (unreadable images, mixed sizes, board not found, too few usable
 views, a file that is not a calibration); nothing is written then.
 """
@@ -92,6 +94,23 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     src.add_argument("image", type=Path, nargs="?", help="image of the floor board")
     src.add_argument("--camera", help="grab the frame live from this camera index or device")
     pf.set_defaults(step_func=run_floor)
+
+    pk = sub.add_parser(
+        "check",
+        help="has the camera moved? the floor board, back in its place, against the calibration",
+        description="Exit 0: within calibration.check_tolerance_mm (and its pixel counterpart); "
+        "1: the camera moved beyond it; 2: bad input.",
+    )
+    _board_args(pk)
+    pk.add_argument("--calib", type=Path, required=True, help="calibration file (with floor)")
+    pk.add_argument("--config", type=Path, help="TOML config ([calibration] section)")
+    pk.add_argument(
+        "--tolerance-mm",
+        type=ranged(RANGES["calibration.check_tolerance_mm"]),
+        help="override calibration.check_tolerance_mm",
+    )
+    pk.add_argument("image", type=Path, help="image of the floor board in its calibrated place")
+    pk.set_defaults(step_func=run_check)
 
     pc = sub.add_parser("capture", help="save frames showing the board in new poses")
     _board_args(pc)
@@ -369,6 +388,47 @@ def run_floor(args: argparse.Namespace) -> int:
         ),
     )
     print(f"wrote {args.out}")
+    return 0
+
+
+EXIT_MOVED = 1
+
+
+def run_check(args: argparse.Namespace) -> int:
+    from wmrtrack.app.config import load_config
+    from wmrtrack.calibration.check import check_floor_board
+
+    board = board_from_args(args)
+    tolerance = args.tolerance_mm
+    if tolerance is None:
+        tolerance = load_config(args.config).calibration.check_tolerance_mm
+    try:
+        camera = load_calibration(args.calib).camera_model()
+    except CalibrationError as exc:
+        raise UserError(str(exc)) from exc
+    (image,), size = _read_images([args.image])
+    if size != camera.image_size:
+        raise UserError(
+            f"{args.image} is {size[0]}x{size[1]} but {args.calib} was calibrated at "
+            f"{camera.image_size[0]}x{camera.image_size[1]} (image_width/image_height)"
+        )
+    detection = detect_board(image, board)
+    if detection is None:
+        raise UserError(f"{args.image}: board not found ({board.name})")
+    r = check_floor_board(camera, detection, tolerance)
+    print(
+        f"{r.n_corners} corners: reprojection RMS {r.reprojection_rms_px:.3f} px "
+        f"(tolerance {r.tolerance_px:.3f} px), floor error RMS {r.floor_rms_mm:.2f} mm "
+        f"(tolerance {r.tolerance_mm:g} mm), largest distance error "
+        f"{r.distance_error_max_mm:.2f} mm"
+    )
+    if r.moved:
+        print(
+            "the camera has moved since it was calibrated (or the board is not where "
+            "`calibrate floor` saw it): run `wmrtrack calibrate floor` again"
+        )
+        return EXIT_MOVED
+    print("calibration holds")
     return 0
 
 
