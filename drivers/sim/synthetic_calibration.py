@@ -2,9 +2,10 @@
 its own accuracy against what it really is (tests/test_calibration_uncertainty.py,
 benchmarks/bench_calibration.py).
 
-Two ways to make a view: ``corners`` projects the board's corners through the true camera
-and adds Gaussian noise (fast: what the covariance propagation assumes), ``rendered``
-renders the image with the synthetic camera's noise and detects the board in it.
+Two ways to make a view: the board's corners projected through the true camera plus
+Gaussian noise (fast: what the covariance propagation assumes), or :class:`NoisyRenders`:
+the image rendered once (blurred), a fresh draw of sensor noise added for each calibration,
+and the board detected in it as `calibrate` would.
 """
 
 from __future__ import annotations
@@ -50,6 +51,28 @@ def corner_view(
     return BoardDetection(noisy, obj[inside], np.flatnonzero(inside))
 
 
+class NoisyRenders:
+    """Rendered board views with independent sensor noise per draw (the render is cached:
+    only the noise differs between draws)."""
+
+    def __init__(self, camera: CameraModel, noise_sigma: float = 2.0, blur_px: float = 0.6):
+        from wmrtrack.drivers.sim.synthetic_camera import Degradation, SyntheticScene
+
+        self._scene = SyntheticScene(camera, None, degradation=Degradation(blur_px=blur_px))
+        self._noise = noise_sigma
+        self._cache: dict[int, np.ndarray] = {}
+
+    def view(
+        self, board: BoardSpec, pose: BoardPose, rng: np.random.Generator
+    ) -> BoardDetection | None:
+        key = id(pose)
+        if key not in self._cache:
+            self._cache[key] = self._scene.render_board(board, pose)[0].astype(np.float32)
+        clean = self._cache[key]
+        noisy = clean + rng.normal(0.0, self._noise, clean.shape).astype(np.float32)
+        return detect_board(np.clip(noisy, 0, 255).astype(np.uint8), board)
+
+
 def calibrate_draw(
     camera: CameraModel,
     board: BoardSpec,
@@ -58,17 +81,16 @@ def calibrate_draw(
     floor_pose: BoardPose,
     rng: np.random.Generator,
     noise_px: float = 0.2,
-    scene=None,
+    renders: NoisyRenders | None = None,
 ) -> CalibrationDraw:
     """One calibration (intrinsics from ``poses``, floor from the floor board) from one
-    noise draw. With ``scene`` (a SyntheticScene with noise) the views are rendered and
-    detected, else corner-level noise of ``noise_px``."""
+    noise draw: rendered and detected with ``renders``, else corner-level noise of
+    ``noise_px``."""
 
     def view(b: BoardSpec, pose: BoardPose) -> BoardDetection | None:
-        if scene is None:
+        if renders is None:
             return corner_view(camera, b, pose, noise_px, rng)
-        image, _ = scene.render_board(b, pose, t_s=float(rng.uniform(0, 1e6)))
-        return detect_board(image, b)
+        return renders.view(b, pose, rng)
 
     detections = [view(board, p) for p in poses]
     intr = calibrate_intrinsics(detections, camera.image_size, min_views=4)
