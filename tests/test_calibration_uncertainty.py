@@ -200,3 +200,31 @@ def test_grid_coverage_names_the_empty_cells_and_the_views_to_add():
         [[u, v] for u in np.linspace(5, w - 5, 8) for v in np.linspace(5, h - 5, 8)]
     )
     assert grid_coverage_of([everywhere], (w, h)).describe() == ""
+
+
+def test_three_floor_placements_pin_the_camera_better_than_one():
+    from wmrtrack.calibration.floor import floor_extrinsics, refine_floor_jointly
+    from wmrtrack.drivers.sim.synthetic_calibration import corner_view
+
+    cam = _camera()
+    first = _floor_pose(cam)
+    truth = truth_in_board_frame(cam, first)
+    x, y = first.translation_m[:2]
+    others = [BoardPose.on_floor(x - 1.0, y + 0.3, 0.4), BoardPose.on_floor(x + 1.0, y - 0.2, -0.3)]
+    intrinsics = cam.with_extrinsics(np.zeros(3), np.zeros(3))
+    rng = np.random.default_rng(2)
+    one, three = [], []
+    for _ in range(10):
+        dets = [corner_view(cam, FLOOR, p, 0.3, rng) for p in (first, *others)]
+        single = floor_extrinsics(intrinsics, dets[0]).camera.camera_centre_m
+        joint, _ = refine_floor_jointly(intrinsics, dets)
+        one.append(np.linalg.norm(single - truth.camera_centre_m))
+        three.append(np.linalg.norm(joint.camera.camera_centre_m - truth.camera_centre_m))
+    rms1, rms3 = (
+        1e3 * math.sqrt(np.mean(np.square(one))),
+        1e3 * math.sqrt(np.mean(np.square(three))),
+    )
+    print(
+        f"\n[floor placements] camera-centre error RMS: 1 placement {rms1:.2f} mm, 3: {rms3:.2f} mm"
+    )
+    assert rms3 < 0.8 * rms1

@@ -84,6 +84,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     pf.add_argument("--out", type=Path, required=True, help="calibration file to write")
     _plot_arg(pf)
     pf.add_argument(
+        "--placement",
+        type=Path,
+        action="append",
+        default=[],
+        metavar="IMAGE",
+        help="another image with the board laid elsewhere on the floor (repeatable): the "
+        "floor is refined jointly; the floor frame stays the first image's",
+    )
+    pf.add_argument(
         "--marker-height",
         type=ranged(RANGES["marker.height_m"]),
         default=MarkerSpec().height_m,
@@ -332,6 +341,8 @@ def run_floor(args: argparse.Namespace) -> int:
         result = floor_extrinsics(intr.intrinsics_model(), detection, intr.intrinsics_covariance)
     except CalibrationError as exc:
         raise UserError(f"{name}: {exc}") from exc
+    if args.placement:
+        result = _joint_floor(args, board, intr, detection, result)
     cam = result.camera
     print(
         f"floor board: {len(detection.ids)} corners, reprojection RMS {result.rms_px:.3f} px; "
@@ -430,6 +441,34 @@ def run_check(args: argparse.Namespace) -> int:
         return EXIT_MOVED
     print("calibration holds")
     return 0
+
+
+def _joint_floor(args, board, intr, detection, single):
+    from wmrtrack.calibration.floor import refine_floor_jointly
+
+    images, size = _read_images(args.placement)
+    if size != intr.image_size:
+        raise UserError(f"--placement images are {size[0]}x{size[1]}, not the calibration's")
+    dets = [detection]
+    for path, img in zip(args.placement, images, strict=True):
+        det = detect_board(img, board)
+        if det is None:
+            raise UserError(f"{path}: board not found ({board.name})")
+        dets.append(det)
+    try:
+        joint, placements = refine_floor_jointly(
+            intr.intrinsics_model(), dets, intr.intrinsics_covariance
+        )
+    except CalibrationError as exc:
+        raise UserError(f"--placement: {exc}") from exc
+    moved = 1e3 * np.linalg.norm(joint.camera.camera_centre_m - single.camera.camera_centre_m)
+    for path, (x, y, yaw) in zip(args.placement, placements, strict=True):
+        print(f"  {path}: board at x {x:.3f} m, y {y:.3f} m, turned {math.degrees(yaw):.1f} deg")
+    print(
+        f"joint floor from {len(dets)} placements: reprojection RMS {joint.rms_px:.3f} px; "
+        f"camera centre moved {moved:.1f} mm from the first placement's alone"
+    )
+    return joint
 
 
 def synthetic_capture_camera():
