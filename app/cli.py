@@ -26,6 +26,7 @@ COMMAND_MODULES = (
     "emulate",
     "link_check",
     "config",
+    "print_target",
 )
 
 

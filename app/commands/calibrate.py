@@ -161,8 +161,9 @@ def _plot_path(args: argparse.Namespace) -> Path:
     return args.out.with_name(args.out.stem + "_uncertainty.png")
 
 
-def _board_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--board", choices=("chessboard", "charuco"), required=True)
+def _board_args(p: argparse.ArgumentParser, board_required: bool = True) -> None:
+    if board_required:
+        p.add_argument("--board", choices=("chessboard", "charuco"), required=True)
     count, side = ranged(BOARD_COUNT_RANGE, int), ranged(BOARD_SIDE_RANGE)
     p.add_argument(
         "--cols", type=count, help=f"chessboard inner corners per row, {BOARD_COUNT_RANGE}"
@@ -170,7 +171,9 @@ def _board_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--rows", type=count, help="chessboard inner corners per column")
     p.add_argument("--squares-x", type=count, help=f"ChArUco squares along x, {BOARD_COUNT_RANGE}")
     p.add_argument("--squares-y", type=count, help="ChArUco squares along y")
-    p.add_argument("--square", type=side, required=True, help=f"square side, {BOARD_SIDE_RANGE}")
+    p.add_argument(
+        "--square", type=side, required=board_required, help=f"square side, {BOARD_SIDE_RANGE}"
+    )
     p.add_argument("--marker", type=side, help="ChArUco marker side [m]")
     p.add_argument("--dict", default="DICT_5X5_100", help="ChArUco dictionary")
 
