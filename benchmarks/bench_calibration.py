@@ -8,6 +8,19 @@ the actual error; then the image corners with views that leave them empty vs wit
 views added.
 
     python benchmarks/bench_calibration.py [--draws 30]
+
+Measured (30 draws, 2 shared cores, ~11 min; σ and errors in mm):
+
+    case                           ≤4.61  ≤9.21  Σ×2: ≤4.61 ≤9.21  med σ  med err  RMS σ  RMS err
+    12 views 45 %, corner noise    0.874  0.991  0.991      1.000  0.61   0.48     1.54   1.44
+    12 views 45 %, rendered        0.729  0.972  0.972      1.000  0.13   0.13     0.27   0.38
+    9 centre views, image corners  0.979  1.000  1.000      1.000  3.65   3.13     3.77   3.56
+    +4 corner views, image corners 0.625  0.963  0.963      1.000  0.52   0.72     0.56   0.82
+
+With corner-level noise the covariance is about right (0.874 at this camera; 0.935 in the
+test's f = 900 px set-up). With rendered views it is too small by about √2: the renderer's
+and the corner detector's bias is the same in every draw (only the sensor noise differs),
+so it does not average out the way the covariance assumes; doubling Σ covers it.
 """
 
 from __future__ import annotations
