@@ -27,6 +27,7 @@ COMMAND_MODULES = (
     "emulate",
     "link_check",
     "config",
+    "print_target",
 )
 
 

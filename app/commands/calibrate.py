@@ -6,6 +6,8 @@
       --squares-y 6 --square 0.15 --marker 0.11 --dict DICT_4X4_50 --out camera.yaml IMAGE
   wmrtrack calibrate capture --camera 0|video.mp4|synthetic --out DIR [--append] --board ...
 
+  wmrtrack calibrate check --calib camera.yaml --board charuco ... IMAGE   (exit 1: moved)
+
 Exit code 2 for bad input (unreadable images, mixed sizes, board not found, too few usable
 views, a file that is not a calibration); nothing is written then.
 """
@@ -22,7 +24,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from wmrtrack.app.config import Range, ranged
+from wmrtrack.app.config import RANGES, Range, ranged
 from wmrtrack.app.errors import UserError
 from wmrtrack.app.outputs import check_output_file
 from wmrtrack.calibration.boards import (
@@ -34,9 +36,12 @@ from wmrtrack.calibration.boards import (
     detect_board,
 )
 from wmrtrack.calibration.calib_file import Calibration, load_calibration, save_calibration
+from wmrtrack.calibration.camera import CameraModel
 from wmrtrack.calibration.errors import CalibrationError
 from wmrtrack.calibration.floor import floor_extrinsics
 from wmrtrack.calibration.intrinsics import calibrate_intrinsics, coverage_of
+from wmrtrack.calibration.marker_spec import MarkerSpec
+from wmrtrack.calibration.uncertainty import centre_and_worst_corner
 
 MIN_COVERAGE = 7  # of the 3x3 image regions, below which the intrinsics are flagged
 VIEW_NAME = re.compile(r"view_(\d+)\.png")  # what `capture` writes: view_000.png, …
@@ -69,6 +74,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=8,
         help=f"distinct usable views needed, {MIN_VIEWS_RANGE} (default 8)",
     )
+    _plot_arg(pi)
     pi.add_argument("images", type=Path, nargs="+", metavar="IMAGES")
     pi.set_defaults(step_func=run_intrinsics)
 
@@ -76,10 +82,44 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     _board_args(pf)
     pf.add_argument("--intrinsics", type=Path, required=True, help="intrinsics file")
     pf.add_argument("--out", type=Path, required=True, help="calibration file to write")
+    _plot_arg(pf)
+    pf.add_argument(
+        "--placement",
+        type=Path,
+        action="append",
+        default=[],
+        metavar="IMAGE",
+        help="another image with the board laid elsewhere on the floor (repeatable): the "
+        "floor is refined jointly; the floor frame stays the first image's",
+    )
+    pf.add_argument(
+        "--marker-height",
+        type=ranged(RANGES["marker.height_m"]),
+        default=MarkerSpec().height_m,
+        help="height of the robot's marker for the uncertainty report [m] (default "
+        f"{MarkerSpec().height_m})",
+    )
     src = pf.add_mutually_exclusive_group(required=True)
     src.add_argument("image", type=Path, nargs="?", help="image of the floor board")
     src.add_argument("--camera", help="grab the frame live from this camera index or device")
     pf.set_defaults(step_func=run_floor)
+
+    pk = sub.add_parser(
+        "check",
+        help="has the camera moved? the floor board, back in its place, against the calibration",
+        description="Exit 0: within calibration.check_tolerance_mm (and its pixel counterpart); "
+        "1: the camera moved beyond it; 2: bad input.",
+    )
+    _board_args(pk)
+    pk.add_argument("--calib", type=Path, required=True, help="calibration file (with floor)")
+    pk.add_argument("--config", type=Path, help="TOML config ([calibration] section)")
+    pk.add_argument(
+        "--tolerance-mm",
+        type=ranged(RANGES["calibration.check_tolerance_mm"]),
+        help="override calibration.check_tolerance_mm",
+    )
+    pk.add_argument("image", type=Path, help="image of the floor board in its calibrated place")
+    pk.set_defaults(step_func=run_check)
 
     pc = sub.add_parser("capture", help="save frames showing the board in new poses")
     _board_args(pc)
@@ -107,8 +147,23 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     pc.set_defaults(step_func=run_capture)
 
 
-def _board_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--board", choices=("chessboard", "charuco"), required=True)
+def _plot_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--plot",
+        type=Path,
+        help="picture of the 1-σ position uncertainty (default: OUT's name + _uncertainty.png)",
+    )
+
+
+def _plot_path(args: argparse.Namespace) -> Path:
+    if args.plot is not None:
+        return args.plot
+    return args.out.with_name(args.out.stem + "_uncertainty.png")
+
+
+def _board_args(p: argparse.ArgumentParser, board_required: bool = True) -> None:
+    if board_required:
+        p.add_argument("--board", choices=("chessboard", "charuco"), required=True)
     count, side = ranged(BOARD_COUNT_RANGE, int), ranged(BOARD_SIDE_RANGE)
     p.add_argument(
         "--cols", type=count, help=f"chessboard inner corners per row, {BOARD_COUNT_RANGE}"
@@ -116,7 +171,9 @@ def _board_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--rows", type=count, help="chessboard inner corners per column")
     p.add_argument("--squares-x", type=count, help=f"ChArUco squares along x, {BOARD_COUNT_RANGE}")
     p.add_argument("--squares-y", type=count, help="ChArUco squares along y")
-    p.add_argument("--square", type=side, required=True, help=f"square side, {BOARD_SIDE_RANGE}")
+    p.add_argument(
+        "--square", type=side, required=board_required, help=f"square side, {BOARD_SIDE_RANGE}"
+    )
     p.add_argument("--marker", type=side, help="ChArUco marker side [m]")
     p.add_argument("--dict", default="DICT_5X5_100", help="ChArUco dictionary")
 
@@ -164,7 +221,9 @@ def _save(path: Path, calib: Calibration) -> None:
 
 def run_intrinsics(args: argparse.Namespace) -> int:
     board = board_from_args(args)
-    check_output_file("--out", args.out, [(p, f"an input view ({p})") for p in args.images])
+    inputs = [(p, f"an input view ({p})") for p in args.images]
+    check_output_file("--out", args.out, inputs)
+    check_output_file("--plot", _plot_path(args), [*inputs, (args.out, "the --out file")])
     images, size = _read_images(args.images)
     detections: list[BoardDetection | None] = [detect_board(img, board) for img in images]
     missing = [str(p) for p, d in zip(args.images, detections, strict=True) if d is None]
@@ -195,6 +254,26 @@ def run_intrinsics(args: argparse.Namespace) -> int:
             f"{', '.join(missing_regions)} region(s): add views there",
             file=sys.stderr,
         )
+    grid = result.grid
+    print("coverage (4x4 grid, # corners seen):")
+    print("  " + grid.text().replace("\n", "\n  "))
+    if grid.empty_cells:
+        print(f"coverage: {grid.describe()}")
+    cam = CameraModel(k, result.dist_coeffs, size, np.zeros(3), np.zeros(3))
+    centre, corner = centre_and_worst_corner(cam, result.covariance, None)
+    print(
+        f"1-sigma of a ray at 1 m: {centre * 1e3:.2f} mm at the image centre, "
+        f"{corner * 1e3:.2f} mm at the worst corner (the floor step adds its share)"
+    )
+    _plot(
+        _plot_path(args),
+        images[0],
+        cam,
+        result.covariance,
+        result.corners_px,
+        None,
+        "1-sigma [mm] of a ray at 1 m; dots: corners seen",
+    )
     _save(
         args.out,
         Calibration(
@@ -205,10 +284,22 @@ def run_intrinsics(args: argparse.Namespace) -> int:
             board=board.name,
             n_views=len(result.per_view_rms_px),
             calibration_time=_now(),
+            std_deviations_intrinsics=result.std_deviations_intrinsics,
+            intrinsics_covariance=result.covariance,
+            calibration_corners_px=result.corners_px,
         ),
     )
     print(f"wrote {args.out}")
     return 0
+
+
+def _plot(path: Path, background, cam, covariance, corners, height_m, title) -> None:
+    from wmrtrack.app.uncertainty_plot import uncertainty_image, write_uncertainty_png
+
+    write_uncertainty_png(
+        path, uncertainty_image(background, cam, covariance, corners, height_m, title)
+    )
+    print(f"wrote {path}")
 
 
 def _grab_live(device: str) -> np.ndarray:
@@ -229,6 +320,7 @@ def run_floor(args: argparse.Namespace) -> int:
     board = board_from_args(args)
     inputs = [(args.intrinsics, "the --intrinsics file"), (args.image, "the input image")]
     check_output_file("--out", args.out, inputs)
+    check_output_file("--plot", _plot_path(args), [*inputs, (args.out, "the --out file")])
     try:
         intr = load_calibration(args.intrinsics)
     except CalibrationError as exc:
@@ -249,14 +341,46 @@ def run_floor(args: argparse.Namespace) -> int:
     if detection is None:
         raise UserError(f"{name}: board not found ({board.name})")
     try:
-        result = floor_extrinsics(intr.intrinsics_model(), detection)
+        result = floor_extrinsics(intr.intrinsics_model(), detection, intr.intrinsics_covariance)
     except CalibrationError as exc:
         raise UserError(f"{name}: {exc}") from exc
+    if args.placement:
+        result = _joint_floor(args, board, intr, detection, result)
     cam = result.camera
     print(
         f"floor board: {len(detection.ids)} corners, reprojection RMS {result.rms_px:.3f} px; "
         f"camera {result.camera_height_m:.3f} m above the floor"
     )
+    if result.covariance is not None:
+        for label, height in (
+            ("floor", 0.0),
+            (f"marker height {args.marker_height:g} m", args.marker_height),
+        ):
+            centre, corner = centre_and_worst_corner(cam, result.covariance, height)
+            print(
+                f"1-sigma position on the {label}: {centre * 1e3:.2f} mm at the image centre, "
+                f"{corner * 1e3:.2f} mm at the worst corner"
+            )
+        _plot(
+            _plot_path(args),
+            image,
+            cam,
+            result.covariance,
+            np.vstack(
+                [
+                    c
+                    for c in (intr.calibration_corners_px, detection.image_points_px)
+                    if c is not None
+                ]
+            ),
+            0.0,
+            "1-sigma [mm] of a floor position; dots: corners seen",
+        )
+    else:
+        print(
+            f"no uncertainty: {args.intrinsics} has no intrinsics_covariance "
+            "(calibrate the intrinsics again to get one)"
+        )
     _save(
         args.out,
         Calibration(
@@ -270,10 +394,84 @@ def run_floor(args: argparse.Namespace) -> int:
             board=f"{intr.board}; floor: {board.name}",
             n_views=intr.n_views,
             calibration_time=_now(),
+            std_deviations_intrinsics=intr.std_deviations_intrinsics,
+            intrinsics_covariance=intr.intrinsics_covariance,
+            calibration_covariance=result.covariance,
+            calibration_corners_px=intr.calibration_corners_px,
+            floor_corners_px=detection.image_points_px,
         ),
     )
     print(f"wrote {args.out}")
     return 0
+
+
+EXIT_MOVED = 1
+
+
+def run_check(args: argparse.Namespace) -> int:
+    from wmrtrack.app.config import load_config
+    from wmrtrack.calibration.check import check_floor_board
+
+    board = board_from_args(args)
+    tolerance = args.tolerance_mm
+    if tolerance is None:
+        tolerance = load_config(args.config).calibration.check_tolerance_mm
+    try:
+        camera = load_calibration(args.calib).camera_model()
+    except CalibrationError as exc:
+        raise UserError(str(exc)) from exc
+    (image,), size = _read_images([args.image])
+    if size != camera.image_size:
+        raise UserError(
+            f"{args.image} is {size[0]}x{size[1]} but {args.calib} was calibrated at "
+            f"{camera.image_size[0]}x{camera.image_size[1]} (image_width/image_height)"
+        )
+    detection = detect_board(image, board)
+    if detection is None:
+        raise UserError(f"{args.image}: board not found ({board.name})")
+    r = check_floor_board(camera, detection, tolerance)
+    print(
+        f"{r.n_corners} corners: reprojection RMS {r.reprojection_rms_px:.3f} px "
+        f"(tolerance {r.tolerance_px:.3f} px), floor error RMS {r.floor_rms_mm:.2f} mm "
+        f"(tolerance {r.tolerance_mm:g} mm), largest distance error "
+        f"{r.distance_error_max_mm:.2f} mm"
+    )
+    if r.moved:
+        print(
+            "the camera has moved since it was calibrated (or the board is not where "
+            "`calibrate floor` saw it): run `wmrtrack calibrate floor` again"
+        )
+        return EXIT_MOVED
+    print("calibration holds")
+    return 0
+
+
+def _joint_floor(args, board, intr, detection, single):
+    from wmrtrack.calibration.floor import refine_floor_jointly
+
+    images, size = _read_images(args.placement)
+    if size != intr.image_size:
+        raise UserError(f"--placement images are {size[0]}x{size[1]}, not the calibration's")
+    dets = [detection]
+    for path, img in zip(args.placement, images, strict=True):
+        det = detect_board(img, board)
+        if det is None:
+            raise UserError(f"{path}: board not found ({board.name})")
+        dets.append(det)
+    try:
+        joint, placements = refine_floor_jointly(
+            intr.intrinsics_model(), dets, intr.intrinsics_covariance
+        )
+    except CalibrationError as exc:
+        raise UserError(f"--placement: {exc}") from exc
+    moved = 1e3 * np.linalg.norm(joint.camera.camera_centre_m - single.camera.camera_centre_m)
+    for path, (x, y, yaw) in zip(args.placement, placements, strict=True):
+        print(f"  {path}: board at x {x:.3f} m, y {y:.3f} m, turned {math.degrees(yaw):.1f} deg")
+    print(
+        f"joint floor from {len(dets)} placements: reprojection RMS {joint.rms_px:.3f} px; "
+        f"camera centre moved {moved:.1f} mm from the first placement's alone"
+    )
+    return joint
 
 
 def synthetic_capture_camera():
