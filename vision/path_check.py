@@ -12,12 +12,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 
 from wmrtrack.calibration.camera import CameraModel
 from wmrtrack.vision.centreline import Sampler, centre_profile, resample
-from wmrtrack.vision.tape_mask import TapeSpec, make_planes
+from wmrtrack.vision.tape_mask import TapeSpec, make_planes, usable_mask
 
 _CHECK_STEP_M = 0.02  # one profile every 2 cm: a few dozen per metre are plenty for a median
 
@@ -60,9 +59,7 @@ def check_path(
     """Measure the tape at the path's ``points_m`` in ``image`` (``tape`` as resolved when
     the path was found: an explicit polarity, not "auto")."""
     h, w = image.shape[:2]
-    usable = np.ones((h, w), dtype=np.uint8)
-    for poly in exclude_px or []:
-        cv2.fillPoly(usable, [np.round(poly).astype(np.int32).reshape(-1, 1, 2)], 0)
+    usable = usable_mask((h, w), exclude_px)
     pts = resample(np.asarray(points_m, dtype=np.float64), _CHECK_STEP_M)
     px = camera.project(np.column_stack([pts, np.zeros(len(pts))]))
     ok = np.all(np.isfinite(px), axis=1)

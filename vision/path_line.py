@@ -49,6 +49,7 @@ from wmrtrack.vision.tape_mask import (
     make_planes,
     tape_mask,
     tape_strength,
+    usable_mask,
 )
 
 __all__ = [
@@ -136,9 +137,7 @@ def detect_path(
             f"{camera.image_size[0]}x{camera.image_size[1]}"
         )
     tape_px = tape_width_px_max(camera, tape.width_m)
-    usable = np.ones((h, w), dtype=np.uint8)
-    for poly in exclude_px or []:
-        cv2.fillPoly(usable, [np.round(poly).astype(np.int32).reshape(-1, 1, 2)], 0)
+    usable = usable_mask((h, w), exclude_px)
     errors: list[PathDetectionError] = []
     for spec in appearance_candidates(image, tape, tape_px, usable):
         try:

@@ -135,6 +135,14 @@ def _background(g: np.ndarray, tape_px: float, erase_dark: bool, scale: int = 1)
     return cv2.blur(small, (k, k))
 
 
+def usable_mask(shape: tuple[int, int], exclude_px: list[np.ndarray] | None) -> np.ndarray:
+    """A 0/1 uint8 image of ``shape`` (h, w): 0 inside the excluded polygons (the robot)."""
+    usable = np.ones(shape, dtype=np.uint8)
+    for poly in exclude_px or []:
+        cv2.fillPoly(usable, [np.round(poly).astype(np.int32).reshape(-1, 1, 2)], 0)
+    return usable
+
+
 # holes in the mask up to this many tape widths long (at one width wide) are worn tape, not
 # floor between two tapes: a worn patch or a glare streak inside the tape
 _HOLE_WIDTHS = 4.0
