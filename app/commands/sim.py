@@ -344,4 +344,8 @@ def _simulate(args: argparse.Namespace, out: Path) -> tuple[dict, list[Path]]:
         streamed=True,
         latency_s=result.latency_s,
     )
+    if stats is not None:  # what vision saw: written as the run went
+        from wmrtrack.app.vision_log import PATH_CSV, VISION_CSV
+
+        outputs[2:2] = [out / VISION_CSV, out / PATH_CSV]
     return summary, outputs
