@@ -287,17 +287,21 @@ def test_watchdog_zeroes_torque_no_sooner_than_100ms_and_within_one_period_more(
     firmware's, and is reported, not bounded."""
     link = armed_link(peer.path)
     echoes: dict[int, float] = {}
+    applied: list[float] = []
     on_telemetry = link.host._on_telemetry
 
     def tap(msg: TelemetryMsg, now: float) -> None:
         echoes.setdefault(msg.last_seq, now)
+        applied.append(msg.tau_right_nm)
         on_telemetry(msg, now)
 
     link.host._on_telemetry = tap
     try:
         t_last = run_torque(link, 0.3)
         last_seq = (link.host._tx_seq - 1) & 0xFFFF
-        assert link.host.board_telemetry().tau_right_nm == pytest.approx(0.2, rel=1e-6)
+        # the board applied the torque (a report said so): asked of the reports, not of the
+        # newest one, which a host late by 100 ms on a busy machine finds already zeroed
+        assert any(tau == pytest.approx(0.2, rel=1e-6) for tau in applied)
 
         def zero_seen() -> bool:
             tel = link.host.board_telemetry()

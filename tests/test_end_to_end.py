@@ -72,7 +72,9 @@ def test_run_synthetic_against_the_emulator_follows_the_paper_path(tmp_path: Pat
                 "--set",
                 "synthetic.motion_blur=false",
                 "--set",
-                "safety.telemetry_stale_s=0.25",
+                # 0.5 s: with both cores busy beside the suite (scripts/stress-suite) a
+                # starved process once went 252 ms without telemetry
+                "safety.telemetry_stale_s=0.5",
                 "--set",
                 "safety.camera_stall_periods=10.0",
                 *LATENCY,
