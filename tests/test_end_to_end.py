@@ -114,7 +114,10 @@ def test_run_synthetic_against_the_emulator_follows_the_paper_path(tmp_path: Pat
     )
     assert sim.returncode == 0, sim.stderr
     s_sim = json.loads((tmp_path / "sim" / "summary.json").read_text())
-    assert s["cross_track_rms_mm"] <= 1.5 * s_sim["cross_track_rms_mm"]
+    # as well as the simulation, give or take the wall clock's own jitter: with the heading
+    # lag (issue 17) the sim's RMS fell to ~0.24 mm, where a live run's scheduling (0.3-0.5 mm
+    # seen) is no longer small beside it
+    assert s["cross_track_rms_mm"] <= 1.5 * s_sim["cross_track_rms_mm"] + 0.3
     # a recording of a live run replays to the same commands
     if s["recording"]["dropped_frames"] == 0:
         check = _cli(
