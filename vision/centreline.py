@@ -286,8 +286,8 @@ def measure_chain(
 
 def _end_frame(p: np.ndarray, width_m: float):
     """A quadratic fitted to the last few tape widths of ``p`` (its end last), in a frame at
-    the end: (curve(x) → points, tangent(x) → unit vectors), x [m] along the end's direction.
-    None when the stretch is too short to fit."""
+    the end: (curve(x) → points, tangent(x) → unit vectors, the frame's origin, its x axis),
+    x [m] along the end's direction. None when the stretch is too short to fit."""
     s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))])
     q = p[s >= s[-1] - _END_FIT_WIDTHS * width_m]
     if len(q) < 4:
@@ -304,7 +304,7 @@ def _end_frame(p: np.ndarray, width_m: float):
         t = ex + (2.0 * qa * x + qb)[:, None] * ey
         return t / np.linalg.norm(t, axis=1, keepdims=True)
 
-    return curve, tangent
+    return curve, tangent, origin, ex
 
 
 def extend_into_hidden(
@@ -330,7 +330,7 @@ def extend_into_hidden(
     frame = _end_frame(p, width_m)
     if frame is None:
         return points
-    curve, tangent = frame
+    curve, tangent, _, _ = frame
     xs = np.arange(step_m, max_m + 1e-12, step_m)
     centres = curve(xs)
     normals = tangent(xs) @ np.array([[0.0, 1.0], [-1.0, 0.0]])
@@ -403,23 +403,13 @@ def fit_end(
     """
     p = path[::-1] if at_start else path  # the end in question last
     trimmed = cut_back(p, _END_TRIM_WIDTHS * width_m)
-    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(trimmed, axis=0), axis=1))])
-    q = trimmed[s >= s[-1] - _END_FIT_WIDTHS * width_m]
-    if len(q) < 4:
+    frame = _end_frame(trimmed, width_m)
+    if frame is None:
         return path
-    origin = q[-1]
-    ex = (q[-1] - q[0]) / max(float(np.linalg.norm(q[-1] - q[0])), 1e-12)
-    ey = np.array([-ex[1], ex[0]])
-    qa, qb, qc = np.polyfit((q - origin) @ ex, (q - origin) @ ey, 2)
-
-    def curve(x: np.ndarray) -> np.ndarray:
-        return origin + x[:, None] * ex + (qa * x**2 + qb * x + qc)[:, None] * ey
-
+    curve, tangent, origin, ex = frame
     step = min(1e-3, width_m / 20.0)
     xs = np.arange(-width_m, 2.0 * width_m + 1e-12, step)
-    tangent = ex + (2.0 * qa * xs + qb)[:, None] * ey
-    tangent /= np.linalg.norm(tangent, axis=1, keepdims=True)
-    normal = tangent @ np.array([[0.0, 1.0], [-1.0, 0.0]])
+    normal = tangent(xs) @ np.array([[0.0, 1.0], [-1.0, 0.0]])
     across = np.linspace(-0.2 * width_m, 0.2 * width_m, 5)
     prof = sampler(curve(xs)[:, None, :] + across[None, :, None] * normal[:, None, :])
     if not np.all(np.isfinite(prof)):
