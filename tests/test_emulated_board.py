@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import pytest
@@ -202,6 +203,49 @@ def test_telemetry_rate_and_content(rate_hz: float) -> None:
     assert (tel[0].right_radps, tel[0].left_radps) == (3.0, -1.0)
     assert tel[-1].board_time_us == 1_000_000
     assert tel[-1].last_seq == h.seq
+
+
+class TurningWheels(FakeWheels):
+    """Wheels at a constant 4 rad/s whose angles follow the board's clock."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.t_s = 0.0
+
+    @property
+    def wheel_angles_rad(self) -> tuple[float, float]:
+        return 4.0 * self.t_s, 4.0 * self.t_s
+
+
+def test_a_late_board_never_samples_its_encoders_over_less_than_half_a_period() -> None:
+    """A thread that runs late (a busy machine) must not read one count over 0.1 ms as
+    60 rad/s: seen as a telemetry_implausible stop with both cores busy."""
+    wheels = TurningWheels()
+    board = EmulatedBoard(
+        wheels,
+        BoardConfig(telemetry_rate_hz=200.0, encoder_counts_per_rev=1024, session_timeout_s=99.0),
+    )
+    dec = FrameDecoder()
+    board.receive(encode_message(Hello(), 1), 0.0)
+    period, quantum = 0.005, 2.0 * math.pi / 1024
+    # the thread wakes at each deadline, but now and then 0.1-9.9 ms late
+    lateness = [0.0, 0.0049, 0.0, 0.0099, 0.0001, 0.0, 0.0042, 0.0, 0.0, 0.0031]
+    stamps, speeds = [], []
+    for k in range(400):
+        t = board.next_deadline_s() + lateness[k % len(lateness)]
+        wheels.t_s = t
+        for f in dec.feed(board.update(t)):
+            m = decode_message(f)
+            stamps.append(m.board_time_us * 1e-6)
+            speeds.append(m.right_radps)
+    gaps = [b - a for a, b in itertools.pairwise(stamps)]
+    assert min(gaps) >= 0.5 * period - 1e-6
+    # over an interval of at least half a period a whole-count reading is within
+    # two quanta of a period's of the true speed
+    assert max(abs(w - 4.0) for w in speeds[1:]) <= 2 * quantum / period + 1e-9
+    # and no interval is longer than a period plus the wake-up's lateness
+    mean_late = sum(lateness) / len(lateness)
+    assert len(stamps) / stamps[-1] >= 1.0 / (period + mean_late)
 
 
 def test_telemetry_stops_when_the_session_times_out() -> None:

@@ -39,6 +39,10 @@ def test_run_synthetic_against_the_emulator_follows_the_paper_path(tmp_path: Pat
             "paper",
             "--pose-socket",
             sock,
+            # the board's watchdog as relaxed as the run's telemetry limit below (a starved
+            # run went past 0.1 s with both cores busy); it has its own tests
+            "--watchdog-ms",
+            "500",
         ],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,

@@ -28,9 +28,10 @@ from wmrtrack.app.sim.scenario import load_scenario
 from wmrtrack.control.path import Line, ReferencePath
 from wmrtrack.control.types import Torques
 from wmrtrack.drivers.interfaces import Frame
+from wmrtrack.drivers.protocol import FaultBits
 from wmrtrack.drivers.serial_link import SerialLink
 from wmrtrack.drivers.sim.board_server import BoardServer
-from wmrtrack.drivers.sim.emulated_board import BoardState
+from wmrtrack.drivers.sim.emulated_board import BoardConfig, BoardState
 from wmrtrack.drivers.sim.plant import PlantConfig, RobotPlant
 
 SCENARIO = load_scenario("paper")
@@ -208,7 +209,15 @@ def test_ctrl_c_and_sigterm_disarm_before_exit(
     from wmrtrack.drivers.sim.pose_channel import PosePublisher
 
     pub = PosePublisher(sock)
-    server = BoardServer(plant, on_advance=lambda t, p: pub.publish(t, p.pose, p.twist)).start()
+    # The promise under test is the signal's. The board's watchdog (0.1 s by default) would
+    # disarm it within the bound even if the run ignored the signal, and with both cores busy
+    # a starved process can miss the 50 ms telemetry limit or the watchdog before the signal
+    # comes (scripts/stress-suite): both have their own tests, so here they are 0.5 s.
+    server = BoardServer(
+        plant,
+        BoardConfig(watchdog_s=0.5),
+        on_advance=lambda t, p: pub.publish(t, p.pose, p.twist),
+    ).start()
     try:
         proc = _wmrtrack(
             "run",
@@ -223,6 +232,8 @@ def test_ctrl_c_and_sigterm_disarm_before_exit(
             "--quiet",
             "--set",
             "synthetic.motion_blur=false",
+            "--set",
+            "safety.telemetry_stale_s=0.5",
         )
         deadline = time.monotonic() + 20.0
         while server.board.state is not BoardState.ARMED and time.monotonic() < deadline:
@@ -237,6 +248,7 @@ def test_ctrl_c_and_sigterm_disarm_before_exit(
             time.sleep(0.001)
         disarmed_after_s = time.monotonic() - t_signal
         assert disarmed_after_s <= SIGNAL_STOP_BOUND_S, f"disarmed {disarmed_after_s:.3f} s late"
+        assert not server.board.faults & FaultBits.WATCHDOG  # the run disarmed it, not the board
         # then the outputs are written (≈ 1.3 s idle, ≈ 2.6 s with both cores busy): the exit
         # is bounded generously, it is no safety promise
         _, err = proc.communicate(timeout=60)
