@@ -50,6 +50,10 @@ class LiveStats:
     frame_overruns: int = 0  # frames whose processing took longer than a frame period
     telemetry_ticks: int = 0
     inner_overruns: int = 0  # inner ticks later than two telemetry periods after the last
+    # the longest the torque law went between two wheel-speed samples: a run whose figure is
+    # far above the telemetry period was starved of the CPU (a busy machine), and tracks
+    # accordingly
+    max_tick_gap_s: float = 0.0
     max_frame_latency_s: float = 0.0  # capture → outer command
     # each frame's way, for summary.json's latency_ms (see app/summary.latency_summary),
     # and when its first command was computed (the viewer's time axis for the chain)
@@ -223,6 +227,9 @@ class LiveRunner:
                         self.stats.latency_s["pose_to_command"].append(waited)
                         self.stats.latency_s["t_command_s"].append(now)
                         self._pose_waiting_since = None
+                    if self.stats.telemetry_ticks:  # not the wait for the first sample
+                        gap = now - last_tick
+                        self.stats.max_tick_gap_s = max(self.stats.max_tick_gap_s, gap)
                     self.stats.telemetry_ticks += 1
                     self.stats.inner_overruns += now - last_tick > 2.0 * tel_period
                     last_tick = now

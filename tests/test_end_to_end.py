@@ -7,6 +7,7 @@ time on the paper scenario with a 4-frame (133 ms) camera latency: it must track
 from __future__ import annotations
 
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -26,8 +27,22 @@ def _cli(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
     )
 
 
-def test_run_synthetic_against_the_emulator_follows_the_paper_path(tmp_path: Path) -> None:
-    sock = str(tmp_path / "pose.sock")
+# The promise is for a loop that gets the CPU on time. With both cores busy beside the suite
+# (scripts/stress-suite) a run's torque loop was seen to go 170-480 ms without a wheel-speed
+# sample, the board holding its last torque meanwhile: the robot is knocked off the path and
+# no controller tracks through that. A real board's 100 ms watchdog would have stopped such a
+# run; here the limits are relaxed so that the run completes, and it reports the longest gap
+# (summary timing.max_tick_gap_ms). A run starved beyond STARVED_MS is not scored, and is
+# tried again; if every attempt was starved the test is skipped with the figures, except in
+# CI, where a skip would hide it.
+STARVED_MS = 100.0
+ATTEMPTS = 3
+
+
+def _live_run(out: Path) -> dict:
+    """`run --camera synthetic` against `emulate --pty` for 10 s; its summary."""
+    out.mkdir(parents=True)
+    sock = str(out / "pose.sock")
     emu = subprocess.Popen(
         [
             sys.executable,
@@ -39,8 +54,8 @@ def test_run_synthetic_against_the_emulator_follows_the_paper_path(tmp_path: Pat
             "paper",
             "--pose-socket",
             sock,
-            # the board's watchdog as relaxed as the run's telemetry limit below (a starved
-            # run went past 0.1 s with both cores busy); it has its own tests
+            # the board's watchdog as relaxed as the run's telemetry limit below; it has its
+            # own tests
             "--watchdog-ms",
             "500",
         ],
@@ -66,7 +81,7 @@ def test_run_synthetic_against_the_emulator_follows_the_paper_path(tmp_path: Pat
                 "--seconds",
                 "10",
                 "--out",
-                str(tmp_path / "out"),
+                str(out / "out"),
                 "--quiet",
                 # Three processes share two cores here, and a process starved for 50 ms is a
                 # safety stop by design. This test is about tracking accuracy across the
@@ -76,32 +91,52 @@ def test_run_synthetic_against_the_emulator_follows_the_paper_path(tmp_path: Pat
                 "--set",
                 "synthetic.motion_blur=false",
                 "--set",
-                # 0.5 s: with both cores busy beside the suite (scripts/stress-suite) a
-                # starved process once went 252 ms without telemetry
                 "safety.telemetry_stale_s=0.5",
                 "--set",
                 "safety.camera_stall_periods=10.0",
                 *LATENCY,
                 # recorded as jpg: png encoding would compete for the two cores
-                *("--record", str(tmp_path / "rec"), "--set", "record.image_format=jpg"),
+                *("--record", str(out / "rec"), "--set", "record.image_format=jpg"),
             ],
             capture_output=True,
             text=True,
             timeout=120,
         )
-        assert run.returncode == 0, run.stderr
-        s = json.loads((tmp_path / "out" / "summary.json").read_text())
-        assert s["stop_reason"] == "duration"
-        assert s["scored_on"] == "true pose"
-        assert s["settle_s"] is not None and s["settle_s"] <= 6.0
-        assert s["cross_track_rms_mm"] <= 2.0
-        assert s["timing"]["frames_no_marker"] == 0
-        lat = s["latency_ms"]
-        assert lat["exposure_to_grab"]["p50"] == pytest.approx(133.3, abs=10.0)
-        assert lat["total"]["p50"] >= lat["exposure_to_grab"]["p50"]
     finally:
         emu.send_signal(signal.SIGTERM)
         emu.wait(timeout=10)
+    s = json.loads((out / "out" / "summary.json").read_text())
+    starved = s["timing"]["max_tick_gap_ms"] > STARVED_MS
+    # a starved run may end on its (relaxed) telemetry limit; any other end is a failure
+    if not (starved and s["stop_reason"] == "telemetry_stale"):
+        assert run.returncode == 0, run.stderr
+        assert s["stop_reason"] == "duration"
+    return s
+
+
+def test_run_synthetic_against_the_emulator_follows_the_paper_path(tmp_path: Path) -> None:
+    gaps = []
+    for k in range(ATTEMPTS):
+        s = _live_run(tmp_path / f"attempt{k}")
+        if s["timing"]["max_tick_gap_ms"] <= STARVED_MS:
+            break
+        gaps.append(s["timing"]["max_tick_gap_ms"])
+    else:
+        why = (
+            f"the machine starved the run's torque loop in all {ATTEMPTS} attempts (longest "
+            f"gaps {gaps} ms, > {STARVED_MS:.0f} ms): tracking is promised for a loop on time"
+        )
+        if os.environ.get("CI"):
+            pytest.fail(why)
+        pytest.skip(why)
+    out = tmp_path / f"attempt{k}"
+    assert s["scored_on"] == "true pose"
+    assert s["settle_s"] is not None and s["settle_s"] <= 6.0
+    assert s["cross_track_rms_mm"] <= 2.0
+    assert s["timing"]["frames_no_marker"] == 0
+    lat = s["latency_ms"]
+    assert lat["exposure_to_grab"]["p50"] == pytest.approx(133.3, abs=10.0)
+    assert lat["total"]["p50"] >= lat["exposure_to_grab"]["p50"]
     # the simulation of the same set-up (motion blur off like the run's camera)
     sim = _cli(
         "sim",
@@ -126,9 +161,9 @@ def test_run_synthetic_against_the_emulator_follows_the_paper_path(tmp_path: Pat
     if s["recording"]["dropped_frames"] == 0:
         check = _cli(
             "replay",
-            str(tmp_path / "rec"),
+            str(out / "rec"),
             "--out",
-            str(tmp_path / "re"),
+            str(out / "re"),
             "--check",
             "--no-plots",
             "--quiet",

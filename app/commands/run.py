@@ -392,6 +392,7 @@ def _run(args: argparse.Namespace, folder: OutputFolder) -> int:
             "max_frame_latency_ms": round(st.max_frame_latency_s * 1e3, 3),
             "telemetry_ticks": st.telemetry_ticks,
             "inner_overruns": st.inner_overruns,
+            "max_tick_gap_ms": round(st.max_tick_gap_s * 1e3, 3),
             "frames_dropped_by_camera": getattr(
                 frames, "dropped", getattr(frames, "frames_dropped", None)
             ),
