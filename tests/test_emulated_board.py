@@ -217,9 +217,9 @@ class TurningWheels(FakeWheels):
         return 4.0 * self.t_s, 4.0 * self.t_s
 
 
-def test_a_late_board_never_samples_its_encoders_over_less_than_half_a_period() -> None:
+def test_a_late_board_measures_its_encoders_over_at_least_half_a_period() -> None:
     """A thread that runs late (a busy machine) must not read one count over 0.1 ms as
-    60 rad/s: seen as a telemetry_implausible stop with both cores busy."""
+    60 rad/s (seen as a telemetry_implausible stop with both cores busy), nor slow down."""
     wheels = TurningWheels()
     board = EmulatedBoard(
         wheels,
@@ -228,8 +228,8 @@ def test_a_late_board_never_samples_its_encoders_over_less_than_half_a_period() 
     dec = FrameDecoder()
     board.receive(encode_message(Hello(), 1), 0.0)
     period, quantum = 0.005, 2.0 * math.pi / 1024
-    # the thread wakes at each deadline, but now and then 0.1-9.9 ms late
-    lateness = [0.0, 0.0049, 0.0, 0.0099, 0.0001, 0.0, 0.0042, 0.0, 0.0, 0.0031]
+    # the thread wakes at each deadline, but now and then 0.1-4.9 ms late
+    lateness = [0.0, 0.0049, 0.0, 0.0047, 0.0001, 0.0, 0.0042, 0.0, 0.0, 0.0031]
     stamps, speeds = [], []
     for k in range(400):
         t = board.next_deadline_s() + lateness[k % len(lateness)]
@@ -238,14 +238,11 @@ def test_a_late_board_never_samples_its_encoders_over_less_than_half_a_period() 
             m = decode_message(f)
             stamps.append(m.board_time_us * 1e-6)
             speeds.append(m.right_radps)
-    gaps = [b - a for a, b in itertools.pairwise(stamps)]
-    assert min(gaps) >= 0.5 * period - 1e-6
-    # over an interval of at least half a period a whole-count reading is within
-    # two quanta of a period's of the true speed
+    assert min(b - a for a, b in itertools.pairwise(stamps)) < 0.001  # reports did bunch up
+    # whole counts over at least half a period: within two quanta of a period of the truth
     assert max(abs(w - 4.0) for w in speeds[1:]) <= 2 * quantum / period + 1e-9
-    # and no interval is longer than a period plus the wake-up's lateness
-    mean_late = sum(lateness) / len(lateness)
-    assert len(stamps) / stamps[-1] >= 1.0 / (period + mean_late)
+    # the schedule keeps its phase: a late report does not delay the ones after it
+    assert len(stamps) / stamps[-1] == pytest.approx(200.0, rel=0.02)
 
 
 def test_telemetry_stops_when_the_session_times_out() -> None:

@@ -163,14 +163,9 @@ class EmulatedBoard:
         if t_s >= self._telemetry_due_s:
             out += self._send(self._telemetry(t_s))
             period_s = 1.0 / self.params[Param.TELEMETRY_RATE_HZ]
-            # A real board samples its encoders on its timer's tick; this one samples when its
-            # thread runs. Late by δ, the next tick at due + period would sample over only
-            # period − δ, and a count over 0.1 ms reads as 60 rad/s (seen with both cores
-            # busy): never sample over less than half a period, and never burst to catch up.
-            due_s = self._telemetry_due_s + period_s
-            if due_s <= t_s:  # a period or more behind
-                due_s = t_s + period_s
-            self._telemetry_due_s = max(due_s, t_s + 0.5 * period_s)
+            self._telemetry_due_s += period_s
+            if self._telemetry_due_s <= t_s:  # fell behind (slow host machine): no burst
+                self._telemetry_due_s = t_s + period_s
         return out
 
     def next_deadline_s(self) -> float:
@@ -269,7 +264,12 @@ class EmulatedBoard:
 
     def _telemetry(self, t_s: float) -> TelemetryMsg:
         if self._encoders is not None:
-            w = self._encoders.read(self.wheels.wheel_angles_rad, t_s)
+            # A real board samples its encoders on its timer's tick; this one samples when its
+            # thread runs, and a report 4.9 ms late is followed by one 0.1 ms later, where a
+            # single count reads as 60 rad/s (a telemetry_implausible stop seen with both
+            # cores busy). Over at least half a period the count is as good as a board's.
+            period_s = 1.0 / self.params[Param.TELEMETRY_RATE_HZ]
+            w = self._encoders.read(self.wheels.wheel_angles_rad, t_s, 0.5 * period_s)
         else:
             w = self.wheels.wheel_speeds
         right, left = w.right_radps, w.left_radps
