@@ -67,18 +67,18 @@ def _measure(cfg: Config, camera: bool) -> dict:
     if camera:
         from wmrtrack.app.perception import Perception
         from wmrtrack.app.sim.camera import (
-            FrameStats,
             detect_start,
             synthetic_camera_model,
             synthetic_scene,
             vision_measure,
         )
+        from wmrtrack.app.vision_log import VisionLog
 
         cam = synthetic_camera_model(cfg)
         scene = synthetic_scene(cfg, cam, SCENARIO.path.points_m)
         perception = Perception(cam, cfg)
         start = detect_start(cfg, SCENARIO, cam, scene, perception)
-        measure, path = vision_measure(scene, perception, FrameStats()), start.path
+        measure, path = vision_measure(scene, perception, VisionLog()), start.path
     res = run_sim(cfg, SCENARIO, measure=measure, path=path)
     cols = records_to_columns(res.records)
     s = control_summary(cols, SCENARIO.path, cfg.reference, cfg.robot.point_offset_m)
