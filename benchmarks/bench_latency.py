@@ -135,7 +135,7 @@ def main(argv: list[str]) -> None:
         LATENCIES,
         ODOMETRY_ERRORS,
         False,
-        seeds[:1],
+        seeds,
     )
     print("\n3. assumed latency one frame off the simulated one (camera none, seed 0)")
     print(
@@ -158,7 +158,7 @@ def main(argv: list[str]) -> None:
             runs = [_measure(_config(frames, True, seed, extra), False) for seed in seeds]
             print(_row(f"{frames:2d} frames, {label}", runs), flush=True)
     if not quick:
-        _table("5. synthetic camera → vision (seed 0)", CAMERA_LATENCIES, [], True, seeds[:1])
+        _table("5. synthetic camera → vision", CAMERA_LATENCIES, [], True, seeds)
 
 
 if __name__ == "__main__":
