@@ -157,15 +157,9 @@ def test_run_synthetic_against_the_emulator_follows_the_paper_path(tmp_path: Pat
     # lag (issue 17) the sim's RMS fell to ~0.24 mm, where a live run's scheduling (0.3-0.5 mm
     # seen) is no longer small beside it
     assert s["cross_track_rms_mm"] <= 1.5 * s_sim["cross_track_rms_mm"] + 0.3
-    # a recording of a live run replays to the same commands
-    if s["recording"]["dropped_frames"] == 0:
-        check = _cli(
-            "replay",
-            str(out / "rec"),
-            "--out",
-            str(out / "re"),
-            "--check",
-            "--no-plots",
-            "--quiet",
-        )
-        assert check.returncode == 0, check.stderr
+    # a recording of a live run replays to the same commands, images dropped by the
+    # recorder or not (frames.csv keeps every processed frame's pose)
+    check = _cli(
+        "replay", str(out / "rec"), "--out", str(out / "re"), "--check", "--no-plots", "--quiet"
+    )
+    assert check.returncode == 0, check.stderr

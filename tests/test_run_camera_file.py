@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import math
+import signal
 import subprocess
 import sys
 import time
@@ -148,6 +149,36 @@ def test_run_with_a_video_file_as_the_camera(clip, board, tmp_path) -> None:
     path = np.loadtxt(out / "path.csv", delimiter=",", skiprows=1)
     d = SCENARIO.path.distance_to(path[:, 0], path[:, 1])
     assert np.median(d) < 1e-3 and len(path) > 100
+
+
+def test_run_with_a_video_file_against_the_emulate_command(clip, tmp_path) -> None:
+    """The user's way exactly: `wmrtrack emulate --pty` in one process, `wmrtrack run --camera
+    clip.avi` in another; the emulator says how the board ended when it is stopped."""
+    video, calib = clip
+    emu = subprocess.Popen(
+        [sys.executable, "-m", "wmrtrack.app.cli", "emulate", "--pty", "--scenario", "paper"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        port = emu.stdout.readline().strip()
+        assert port.startswith("/dev/"), emu.stderr.read()
+        res = _wmrtrack(
+            "run",
+            *("--camera", str(video), "--calib", str(calib), "--port", port),
+            *("--out", str(tmp_path / "out"), "--seconds", "2", "--quiet"),
+        )
+    finally:
+        emu.send_signal(signal.SIGTERM)
+        _, emu_err = emu.communicate(timeout=30)
+    assert res.returncode == 0, res.stderr
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert summary["stop_reason"] == "duration"
+    assert summary["timing"]["frames"] >= 20 and summary["timing"]["frames_no_marker"] == 0
+    assert summary["tau_max_nm"] > 0.0  # it drove
+    assert emu.returncode == 0, emu_err
+    assert "emulate: stopped; state DISARMED" in emu_err  # and left the board disarmed
 
 
 def test_run_with_a_file_of_another_size_than_the_calibration(clip, board, tmp_path) -> None:
