@@ -176,3 +176,28 @@ def test_non_finite_pose_never_reaches_the_motors() -> None:
 
     res = run_sim(cfg, SCENARIO, measure=measure, duration_s=2.0)
     assert all(math.isfinite(r.tau_r_nm) and math.isfinite(r.tau_l_nm) for r in res.records)
+
+
+def test_a_pose_older_than_the_wheel_record_is_a_clear_stop() -> None:
+    """A camera whose timestamps are on another clock (a frame dated seconds ago) cannot be
+    carried to the present by odometry: the loop stops with odometry_error and zero torque
+    rather than steer on a pose it cannot place in time."""
+    cfg = load_config()
+    plant = RobotPlant(plant_config(cfg), SCENARIO.start_pose(0.08))
+    link = DirectSimLink(plant)
+    loop = TrackingLoop(cfg, SCENARIO.path, link)
+    loop.start(0.0)
+    t, last_frame, skew = 0.0, -1.0, 0.0
+    while loop.running and t < 4.0:
+        if t - last_frame >= 1 / 30 - 1e-9:
+            if t >= 2.0:
+                skew = 3.0  # from here each frame says it was exposed 3 s ago
+            loop.on_frame(PoseMeasurement(plant.pose, t - skew), t)
+            last_frame = t
+        loop.on_telemetry(link.telemetry(), t)
+        link.advance(0.005)
+        t = plant.t_s
+    assert loop.stop_reason == "odometry_error"
+    assert "older than the wheel record" in loop.stop_detail
+    assert 2.0 <= t <= 2.0 + 1 / 30 + 0.011  # at the first such frame
+    assert not link.armed and plant.torque == Torques(0.0, 0.0)
