@@ -111,7 +111,9 @@ class Raw:
             for frame in self.dec.feed(data):
                 self.got.append((now, decode_message(frame)))
 
-    def wait(self, pred: Callable[[Message], bool], timeout_s: float = 1.0) -> Message:
+    # 3 s: an answer is no real-time promise (the timing tests below state theirs), and QEMU
+    # with both cores busy was seen to take over 1 s for one
+    def wait(self, pred: Callable[[Message], bool], timeout_s: float = 3.0) -> Message:
         start = self.mark
         deadline = time.monotonic() + timeout_s
         while True:
@@ -124,7 +126,7 @@ class Raw:
                 raise AssertionError(f"no such message within {timeout_s} s")
             self.pump(min(left, 0.01))
 
-    def telemetry_after(self, seq: int, timeout_s: float = 1.0) -> TelemetryMsg:
+    def telemetry_after(self, seq: int, timeout_s: float = 3.0) -> TelemetryMsg:
         """The first TELEMETRY that has processed the frame ``seq`` (and everything before)."""
         return self.wait(
             lambda m: isinstance(m, TelemetryMsg) and ((m.last_seq - seq) & 0xFFFF) < 0x8000,

@@ -33,7 +33,9 @@ def test_emulate_firmware_prints_its_pty_and_ends_qemu_by_quit(sig) -> None:
         assert check.returncode == 0 and "board id 0x574d5202" in check.stdout, check.stderr
     finally:
         emu.send_signal(sig)
-        _, err = emu.communicate(timeout=15)
+        # a signal only sets a flag the main loop sees within 50 ms; QEMU's quit, then its
+        # SIGTERM and SIGKILL fallbacks take up to 5 s, longer with both cores busy
+        _, err = emu.communicate(timeout=30)
     assert emu.returncode == 0, err
     assert "QEMU ended by quit" in err and "Traceback" not in err
     deadline = time.monotonic() + 2.0

@@ -31,6 +31,7 @@ from wmrtrack.control.types import Pose, Torques
 from wmrtrack.drivers.camera import CameraError, CameraSettings, LiveCamera
 from wmrtrack.drivers.protocol import BoardState
 from wmrtrack.drivers.sim.board_server import BoardServer
+from wmrtrack.drivers.sim.emulated_board import BoardConfig
 from wmrtrack.drivers.sim.plant import PlantConfig, RobotPlant
 
 CFG = load_config()
@@ -96,6 +97,16 @@ def test_live_camera_refuses_a_missing_device() -> None:
         LiveCamera(CameraSettings("/dev/video97"))
 
 
+# These tests are about the camera file and the path check: the 50 ms telemetry, 3.5-frame
+# camera and 0.2 s marker limits have their own tests (test_safety_pty.py), and a busy
+# machine (scripts/stress-suite) must not end these runs by them first
+NOT_ABOUT_TIMING = (
+    *("--set", "safety.telemetry_stale_s=0.25"),
+    *("--set", "safety.camera_stall_periods=10"),
+    *("--set", "safety.marker_timeout_s=1.0"),
+)
+
+
 def _wmrtrack(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess:
     return subprocess.run(
         [sys.executable, "-m", "wmrtrack.app.cli", *args],
@@ -108,7 +119,8 @@ def _wmrtrack(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess:
 @pytest.fixture
 def board():
     start = SCENARIO.start_pose(CFG.robot.point_offset_m)
-    with BoardServer(RobotPlant(PlantConfig(), start)) as server:
+    # the watchdog relaxed like the run's telemetry limit (NOT_ABOUT_TIMING)
+    with BoardServer(RobotPlant(PlantConfig(), start), BoardConfig(watchdog_s=0.5)) as server:
         yield server
 
 
@@ -120,6 +132,7 @@ def test_run_with_a_video_file_as_the_camera(clip, board, tmp_path) -> None:
         "run",
         *("--camera", str(video), "--calib", str(calib), "--port", board.path),
         *("--out", str(out), "--seconds", "2", "--quiet"),
+        *NOT_ABOUT_TIMING,
     )
     wall = time.monotonic() - t0
     assert res.returncode == 0, res.stderr
@@ -156,7 +169,11 @@ def test_run_with_a_video_file_against_the_emulate_command(clip, tmp_path) -> No
     clip.avi` in another; the emulator says how the board ended when it is stopped."""
     video, calib = clip
     emu = subprocess.Popen(
-        [sys.executable, "-m", "wmrtrack.app.cli", "emulate", "--pty", "--scenario", "paper"],
+        # the watchdog relaxed like the run's telemetry limit (NOT_ABOUT_TIMING)
+        [
+            *(sys.executable, "-m", "wmrtrack.app.cli", "emulate", "--pty", "--scenario", "paper"),
+            *("--watchdog-ms", "500"),
+        ],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -168,6 +185,7 @@ def test_run_with_a_video_file_against_the_emulate_command(clip, tmp_path) -> No
             "run",
             *("--camera", str(video), "--calib", str(calib), "--port", port),
             *("--out", str(tmp_path / "out"), "--seconds", "2", "--quiet"),
+            *NOT_ABOUT_TIMING,
         )
     finally:
         emu.send_signal(signal.SIGTERM)
@@ -282,9 +300,7 @@ def test_a_path_that_moves_stops_the_run(clip_tape_pulled, board, tmp_path) -> N
         *("--camera", str(video), "--calib", str(calib), "--port", board.path),
         *("--out", str(out), "--seconds", "2.8", "--quiet"),
         *("--set", "safety.path_check_period_s=0.5"),
-        # this test is about the path check: the 50 ms telemetry and 3.5-frame camera limits
-        # have their own tests, and a busy machine must not end this run by them first
-        *("--set", "safety.telemetry_stale_s=0.25", "--set", "safety.camera_stall_periods=10"),
+        *NOT_ABOUT_TIMING,
     )
     assert res.returncode == 5, res.stderr
     assert "path_moved" in res.stderr and "mm from the path" in res.stderr

@@ -36,6 +36,19 @@ from wmrtrack.drivers.sim.plant import PlantConfig, RobotPlant
 
 SCENARIO = load_scenario("paper")
 CFG = load_config()
+# Each test here is about one stop. The board, the torque loop and the camera share this
+# process, and with both cores busy (scripts/stress-suite) a starved thread tripped the
+# 50 ms telemetry limit or the 3.5-frame camera limit before the stop under test: the limits
+# a test is not about are relaxed (each has its own test, here and in test_link_pty.py).
+RELAXED = {
+    "telemetry": "safety.telemetry_stale_s=0.5",
+    "camera": "safety.camera_stall_periods=10.0",
+}
+
+
+def cfg_except(*tested: str):
+    """The default config with every limit but ``tested`` relaxed."""
+    return load_config(None, [v for k, v in RELAXED.items() if k not in tested])
 
 
 class PoseCamera:
@@ -83,7 +96,8 @@ class TruthPerception:
 @pytest.fixture
 def rig():
     plant = RobotPlant(PlantConfig(), SCENARIO.start_pose(CFG.robot.point_offset_m))
-    server = BoardServer(plant).start()
+    # the watchdog relaxed too: a stop must come from the run (_assert_safe checks that)
+    server = BoardServer(plant, BoardConfig(watchdog_s=0.5)).start()
     link = SerialLink(server.path).open()
     link.hello()
     yield server, link, plant
@@ -101,6 +115,7 @@ def _assert_safe(server: BoardServer, plant: RobotPlant) -> None:
     _wait_disarmed(server)
     assert server.board.state is not BoardState.ARMED
     assert plant.torque == Torques(0.0, 0.0)
+    assert not server.board.faults & FaultBits.WATCHDOG  # the run stopped it, not the board
 
 
 def _run_in_thread(runner: LiveRunner, **kw) -> tuple[threading.Thread, dict]:
@@ -120,7 +135,7 @@ def _run_in_thread(runner: LiveRunner, **kw) -> tuple[threading.Thread, dict]:
 def test_tracks_then_stops_when_the_marker_is_lost(rig) -> None:
     server, link, plant = rig
     cam = PoseCamera(plant)
-    runner = LiveRunner(CFG, SCENARIO.path, cam, link, TruthPerception())
+    runner = LiveRunner(cfg_except(), SCENARIO.path, cam, link, TruthPerception())
     th, out = _run_in_thread(runner, max_seconds=10.0)
     time.sleep(1.5)
     assert server.board.state is BoardState.ARMED and plant.state.v_mps > 0.05
@@ -140,7 +155,7 @@ def test_tracks_then_stops_when_the_marker_is_lost(rig) -> None:
 def test_camera_stall_stops(rig) -> None:
     server, link, plant = rig
     cam = PoseCamera(plant)
-    runner = LiveRunner(CFG, SCENARIO.path, cam, link, TruthPerception())
+    runner = LiveRunner(cfg_except("camera"), SCENARIO.path, cam, link, TruthPerception())
     th, out = _run_in_thread(runner, max_seconds=10.0)
     time.sleep(1.0)
     cam.stalled.set()
@@ -151,7 +166,9 @@ def test_camera_stall_stops(rig) -> None:
 
 def test_stale_telemetry_stops(rig) -> None:
     server, link, plant = rig
-    runner = LiveRunner(CFG, SCENARIO.path, PoseCamera(plant), link, TruthPerception())
+    runner = LiveRunner(
+        cfg_except("telemetry"), SCENARIO.path, PoseCamera(plant), link, TruthPerception()
+    )
     th, out = _run_in_thread(runner, max_seconds=10.0)
     time.sleep(1.0)
     server.tx_muted = True  # the board's replies stop reaching the host
@@ -163,7 +180,7 @@ def test_stale_telemetry_stops(rig) -> None:
 
 def test_exception_disarms(rig) -> None:
     server, link, plant = rig
-    runner = LiveRunner(CFG, SCENARIO.path, PoseCamera(plant), link, TruthPerception(20))
+    runner = LiveRunner(cfg_except(), SCENARIO.path, PoseCamera(plant), link, TruthPerception(20))
     th, out = _run_in_thread(runner, max_seconds=10.0)
     th.join(timeout=5.0)
     assert isinstance(out.get("error"), RuntimeError)
@@ -175,7 +192,7 @@ def test_path_end_settles_then_disarms(rig) -> None:
     server, link, plant = rig
     start = plant.pose
     short = ReferencePath.from_segments((start.x_m + 0.09, start.y_m + 0.005), 0.0, [Line(0.15)])
-    runner = LiveRunner(CFG, short, PoseCamera(plant), link, TruthPerception())
+    runner = LiveRunner(cfg_except(), short, PoseCamera(plant), link, TruthPerception())
     th, out = _run_in_thread(runner, max_seconds=10.0)
     th.join(timeout=8.0)
     assert out.get("reason") == "path_end"
@@ -232,8 +249,7 @@ def test_ctrl_c_and_sigterm_disarm_before_exit(
             "--quiet",
             "--set",
             "synthetic.motion_blur=false",
-            "--set",
-            "safety.telemetry_stale_s=0.5",
+            *("--set", RELAXED["telemetry"], "--set", RELAXED["camera"]),
         )
         deadline = time.monotonic() + 20.0
         while server.board.state is not BoardState.ARMED and time.monotonic() < deadline:

@@ -87,6 +87,11 @@ def register(sub: argparse._SubParsersAction) -> None:
 _PYTHON_BOARD_ONLY = ("seed", "noise_radps", "telemetry_hz", "torque_limit_nm")
 
 
+def _restore(handlers: dict) -> None:
+    for sig, handler in handlers.items():
+        signal.signal(sig, handler)
+
+
 def run(args: argparse.Namespace) -> int:
     if args.stdio and args.link:
         raise UserError("--link needs a pty; drop --stdio")
@@ -141,13 +146,17 @@ def run(args: argparse.Namespace) -> int:
     def _on_signal(signum: int, frame: FrameType | None) -> None:
         stop.set()
 
-    old = signal.signal(signal.SIGTERM, _on_signal)
+    # Ctrl-C and SIGTERM only set the flag: a KeyboardInterrupt raised into the middle of
+    # starting or stopping the board (a QMP exchange, a pty being opened) could leave it half
+    # done; the loop below sees the flag within 50 ms
+    old = {sig: signal.signal(sig, _on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         server.start()
     except LinkPathError as exc:  # --link changed since the check above
-        signal.signal(signal.SIGTERM, old)
+        _restore(old)
         raise UserError(f"--link {exc}") from None
     except OSError as exc:
+        _restore(old)
         raise UserError(f"cannot create the pseudo-terminal: {exc}", exit_code=4) from None
     try:
         if not args.stdio:
@@ -163,7 +172,7 @@ def run(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         pass
     finally:
-        signal.signal(signal.SIGTERM, old)
+        _restore(old)
         server.stop()
     b = server.board
     print(
@@ -221,7 +230,10 @@ def run_firmware(args: argparse.Namespace) -> int:
     def _on_signal(signum: int, frame: FrameType | None) -> None:
         stop.set()
 
-    old = signal.signal(signal.SIGTERM, _on_signal)
+    # Ctrl-C and SIGTERM only set the flag: a KeyboardInterrupt raised into the middle of
+    # starting or stopping the board (a QMP exchange, a pty being opened) could leave it half
+    # done; the loop below sees the flag within 50 ms
+    old = {sig: signal.signal(sig, _on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         try:
             board.start()
@@ -243,7 +255,7 @@ def run_firmware(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         pass
     finally:
-        signal.signal(signal.SIGTERM, old)
+        _restore(old)
         crashed = not board.running() and not stop.is_set()
         board.stop()
         if args.link and os.path.islink(args.link):
