@@ -34,7 +34,10 @@ def test_results_do_not_depend_on_the_workers(tmp_path: Path) -> None:
         "sweep.csv",
         "sweep.json",
         "tradeoff.png",
+        ".wmrtrack-output",
     }
+    # a second sweep replaces its own earlier output whole
+    assert main(["sweep", str(spec), "--out", str(tmp_path / "a"), "--jobs", "1", "--quiet"]) == 0
 
 
 def test_bad_specs_are_one_line_errors_and_write_nothing(tmp_path: Path, capsys) -> None:
@@ -42,6 +45,16 @@ def test_bad_specs_are_one_line_errors_and_write_nothing(tmp_path: Path, capsys)
         ('colour = "red"\n' + SPEC, "unknown key 'colour'"),
         (SPEC.split("[grid]")[0] + "[grid]\n", "the grid is empty"),
         (SPEC.replace('"gains.k4"', '"gains.k9"'), "k9"),
+        # a value the config refuses is named with the spec, not as a `--set`
+        (SPEC.replace("25.0, 50.0", "-1.0"), "spec.toml: grid: gains.k4 = -1.0 is out of range"),
+        # 1000 × 1000 values: refused at once with its size, not validated for minutes
+        (
+            SPEC.replace("25.0, 50.0", ", ".join(["1.0"] * 1000))
+            + '"gains.k2" = ['
+            + ", ".join(["1.0"] * 1000)
+            + "]\n",
+            "1000000 runs",
+        ),
     ]
     for i, (text, message) in enumerate(cases):
         out = tmp_path / f"out{i}"
@@ -49,3 +62,39 @@ def test_bad_specs_are_one_line_errors_and_write_nothing(tmp_path: Path, capsys)
         err = capsys.readouterr().err.strip()
         assert message in err and "\n" not in err
         assert not out.exists()
+
+
+def test_out_follows_the_output_rules_before_any_cell_runs(tmp_path: Path, capsys) -> None:
+    """--out like sim's: another program's folder, a file, the spec itself or an unwritable
+    place is refused (exit 2, one line) and left byte-identical; nothing is half-written."""
+    spec = _write(tmp_path, SPEC)
+    spec_bytes = spec.read_bytes()
+    foreign = tmp_path / "results"
+    foreign.mkdir()
+    (foreign / "sweep.csv").write_text("my own results\n")
+    a_file = tmp_path / "notes.txt"
+    a_file.write_text("keep me\n")
+    for out, message in [
+        (foreign, "holds no earlier wmrtrack output"),
+        (a_file, "exists and is not a folder"),
+        (spec, "is the sweep spec"),
+        (tmp_path, "lies inside --out"),
+        (Path("/proc/wmrtrack-sweep"), "cannot write the output folder"),
+    ]:
+        assert main(["sweep", str(spec), "--out", str(out), "--jobs", "1", "--quiet"]) == 2
+        err = capsys.readouterr().err.strip()
+        assert message in err and "\n" not in err, err
+    assert (foreign / "sweep.csv").read_text() == "my own results\n"
+    assert sorted(p.name for p in foreign.iterdir()) == ["sweep.csv"]
+    assert a_file.read_text() == "keep me\n"
+    assert spec.read_bytes() == spec_bytes
+    assert not [p for p in tmp_path.iterdir() if "wmrtrack-tmp" in p.name]
+
+
+def test_jobs_has_a_range(tmp_path: Path, capsys) -> None:
+    spec = _write(tmp_path, SPEC)
+    for jobs in ("0", "-3", "100000", "two"):
+        assert main(["sweep", str(spec), "--out", str(tmp_path / "o"), "--jobs", jobs]) == 2
+        err = capsys.readouterr().err.strip()
+        assert "--jobs" in err and "\n" not in err
+    assert not (tmp_path / "o").exists()

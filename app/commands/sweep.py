@@ -16,17 +16,24 @@ import argparse
 import csv
 import itertools
 import json
+import math
 import os
-import shutil
 import tempfile
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
-from wmrtrack.app.config import load_config, read_toml, short_repr
+from wmrtrack.app.config import Range, load_config, ranged, read_toml, short_repr
 from wmrtrack.app.errors import UserError
+from wmrtrack.app.outputs import OutputFolder
 
 SPEC_KEYS = {"scenarios", "camera", "seeds", "grid"}
+# one process per worker: more than this on a laptop is a mistake, not a speed-up
+JOBS_RANGE = Range(1, 256, "processes")
+# scenarios × seeds × cells; a 20 s sim takes ~1 s, so 10 000 runs is hours on two cores.
+# A bigger grid (a typo like 1000 × 1000 values) would otherwise spend minutes validating
+# and then days running; it is refused with its size instead
+MAX_RUNS = 10_000
 FIGURES = (
     "settle_s",
     "cross_track_rms_mm",
@@ -41,7 +48,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("sweep", help="many sim runs over a grid of settings (local processes)")
     p.add_argument("spec", type=Path, help="sweep spec TOML (see data/sweeps/example.toml)")
     p.add_argument("--out", type=Path, default=Path("out/sweep"), help="output folder")
-    p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="worker processes")
+    p.add_argument(
+        "--jobs",
+        type=ranged(JOBS_RANGE, int),
+        default=min(os.cpu_count() or 1, int(JOBS_RANGE.hi)),
+        help=f"worker processes, {JOBS_RANGE} (default: the cores)",
+    )
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
     p.set_defaults(func=run)
 
@@ -74,10 +86,20 @@ def load_spec(path: Path) -> tuple[list[str], str, list[int], list[dict[str, Any
     for key, values in grid.items():
         if not isinstance(values, list) or not values:
             raise UserError(f"{path}: grid.{key} must be a non-empty list of values")
+    runs = len(scenarios) * len(seeds) * math.prod(len(v) for v in grid.values())
+    if runs > MAX_RUNS:
+        raise UserError(
+            f"{path}: {runs} runs (scenarios × seeds × grid cells); at most {MAX_RUNS} "
+            "in one sweep: split it into several"
+        )
     keys = list(grid)
     cells = [dict(zip(keys, combo, strict=True)) for combo in itertools.product(*grid.values())]
     for cell in cells:  # every value through the config's own checks, before anything runs
-        load_config(overrides=_overrides(cell, 0))
+        try:
+            load_config(overrides=_overrides(cell, 0))
+        except UserError as exc:
+            # the config's message names `--set`; the user wrote the value in the spec
+            raise UserError(f"{path}: grid: {str(exc).removeprefix('--set: ')}") from None
     return scenarios, camera, seeds, cells
 
 
@@ -146,38 +168,35 @@ def _plot(rows: list[dict], file: Path) -> None:
 
 def run(args: argparse.Namespace) -> int:
     scenarios, camera, seeds, cells = load_spec(args.spec)
-    if args.jobs < 1:
-        raise UserError(f"--jobs must be ≥ 1, got {args.jobs}")
     tasks = [(sc, camera, seed, cell) for sc in scenarios for seed in seeds for cell in cells]
-    with ProcessPoolExecutor(min(args.jobs, len(tasks))) as pool:
-        futures = [pool.submit(run_cell, *t) for t in tasks]
-        rows = []
-        for i, f in enumerate(futures):
-            rows.append(f.result())
-            if not args.quiet:
-                print(f"\rsweep: {i + 1}/{len(tasks)} cells", end="", flush=True)
-    if not args.quiet:
-        print()
-    best = {}
-    for sc in scenarios:
-        scored = [r for r in rows if r["scenario"] == sc and r["cross_track_rms_mm"] is not None]
-        if scored:
-            best[sc] = min(scored, key=lambda r: r["cross_track_rms_mm"])
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=".sweep-", dir=args.out.parent))
-    try:
-        fields = list(rows[0])
-        with open(tmp / "sweep.csv", "w", newline="") as fh:
-            w = csv.DictWriter(fh, fieldnames=fields)
+    # like sim's --out: refused before any cell runs when it is another program's folder or
+    # an input (the spec, a scenario file), written whole at the end
+    inputs = [(args.spec, "the sweep spec")] + [
+        (sc, "a scenario file of the spec") for sc in scenarios if Path(sc).is_file()
+    ]
+    with OutputFolder(args.out, "sweep", inputs=inputs) as folder:
+        with ProcessPoolExecutor(min(args.jobs, len(tasks))) as pool:
+            futures = [pool.submit(run_cell, *t) for t in tasks]
+            rows = []
+            for i, f in enumerate(futures):
+                rows.append(f.result())
+                if not args.quiet:
+                    print(f"\rsweep: {i + 1}/{len(tasks)} cells", end="", flush=True)
+        if not args.quiet:
+            print()
+        best = {}
+        for sc in scenarios:
+            scored = [
+                r for r in rows if r["scenario"] == sc and r["cross_track_rms_mm"] is not None
+            ]
+            if scored:
+                best[sc] = min(scored, key=lambda r: r["cross_track_rms_mm"])
+        with open(folder.path / "sweep.csv", "w", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=list(rows[0]))
             w.writeheader()
             w.writerows(rows)
-        (tmp / "sweep.json").write_text(json.dumps({"rows": rows, "best": best}, indent=1))
-        _plot(rows, tmp / "tradeoff.png")
-        args.out.mkdir(parents=True, exist_ok=True)
-        for name in ("sweep.csv", "sweep.json", "tradeoff.png"):
-            os.replace(tmp / name, args.out / name)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
+        (folder.path / "sweep.json").write_text(json.dumps({"rows": rows, "best": best}, indent=1))
+        _plot(rows, folder.path / "tradeoff.png")
     if not args.quiet:
         for sc, r in best.items():
             settings = ", ".join(f"{k}={r[k]}" for k in cells[0])
