@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import signal
 import sys
 import threading
@@ -65,6 +66,19 @@ def main(argv: list[str] | None = None) -> int:
     except UserError as exc:
         print(f"wmrtrack {args.command}: error: {exc}", file=sys.stderr)
         return exc.exit_code
+    except OSError as exc:
+        # A file-system refusal about a path the user gave (a name longer than NAME_MAX or
+        # PATH_MAX, a component that is a file, a loop of symlinks): Path.exists() and
+        # is_dir() raise these instead of answering False, in dozens of input and output
+        # checks. It is the user's to fix, like a missing file: one line, exit 2. An OSError
+        # without a path (a socket, a device) is not this and still shows where it came from.
+        if exc.filename is None:
+            raise
+        print(
+            f"wmrtrack {args.command}: error: {_short_path(exc.filename)}: {exc.strerror or exc}",
+            file=sys.stderr,
+        )
+        return 2
     except KeyboardInterrupt:
         print(f"wmrtrack {args.command}: interrupted", file=sys.stderr)
         return 130
@@ -74,6 +88,15 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         if old_term is not None:
             signal.signal(signal.SIGTERM, old_term)
+
+
+def _short_path(name: object, limit: int = 120) -> str:
+    """A path for an error line: a 5000-character name is shown by its ends."""
+    text = os.fsdecode(name) if isinstance(name, (str, bytes, os.PathLike)) else str(name)
+    if len(text) <= limit:
+        return text
+    half = (limit - 1) // 2
+    return f"{text[:half]}…{text[-half:]}"
 
 
 class Terminated(BaseException):

@@ -490,3 +490,49 @@ def test_too_few_views_names_min_views(three_views: list[Path], tmp_path: Path, 
     # lowering it knowingly calibrates from the three distinct views
     capsys.readouterr()
     assert main([*argv, "--min-views", "3"]) == 0 and out.exists()
+
+
+# ------------------------------------------------------------------ paths the file system refuses
+
+LONG = "n" * 300  # longer than any file system's NAME_MAX (255)
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["config", "show", "--config", f"{LONG}.toml"],
+        ["sim", "--camera", "none", "--seconds", "0.5", "--quiet", "--out", LONG],
+        ["sim", "--scenario", f"{LONG}.toml"],
+        ["detect", "--calib", f"{LONG}.yaml", str(EXAMPLE / "survey.jpg")],
+        [
+            "detect",
+            "--calib",
+            str(EXAMPLE / "calibration.yaml"),
+            "--overlay",
+            f"{LONG}.png",
+            str(EXAMPLE / "survey.jpg"),
+        ],
+        ["replay", LONG],
+        ["identify", str(EXAMPLE), "--out", f"{LONG}.toml"],
+        ["print", "marker", "--out", f"{LONG}.svg"],
+        ["run", "--camera", "synthetic", "--port", "/dev/null", "--out", LONG],
+    ],
+    ids=lambda argv: argv[0] + "-" + next(a for a in argv[1:] if LONG in a)[:1],
+)
+def test_a_name_too_long_is_one_line(argv: list[str], tmp_path: Path, monkeypatch, capsys) -> None:
+    """Path.exists() and is_dir() raise ENAMETOOLONG instead of answering: every input and
+    output check met it as a traceback. One line naming the path (shortened), exit 2."""
+    monkeypatch.chdir(tmp_path)
+    line = _refused(capsys, argv, "File name too long", "…")
+    assert len(line) < 250
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_file_where_a_folder_belongs_in_a_path_is_one_line(
+    tmp_path: Path, monkeypatch, capsys
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    Path("afile").write_text("keep\n")
+    _refused(capsys, ["config", "show", "--config", "afile/x.toml"], "afile/x.toml")
+    _refused(capsys, ["print", "marker", "--out", "afile/m.svg"], "afile")
+    assert Path("afile").read_text() == "keep\n"
