@@ -285,6 +285,35 @@ def _check_covariance_sizes(calib: Calibration) -> None:
             )
 
 
+def _check_principal_point(calib: Calibration) -> None:
+    """A lens's optical axis meets the sensor inside the image; a principal point far
+    outside it is a mistyped or corrupted matrix, which would map every pixel to nonsense."""
+    w, h = calib.image_size
+    cx, cy = float(calib.camera_matrix[0, 2]), float(calib.camera_matrix[1, 2])
+    if not (0.0 <= cx <= w and 0.0 <= cy <= h):
+        raise CalibrationError(
+            f"camera_matrix: principal point ({cx:g}, {cy:g}) px lies outside the {w}x{h} image"
+        )
+
+
+def _check_floor_in_view(model: CameraModel) -> None:
+    """The floor pose must put the camera above the floor (z > 0, the side the robot's
+    marker is on) and the floor in the picture: a camera on the floor plane or looking away
+    from it has no pixel that maps to a floor point, and vision would divide by that."""
+    height_m = float(model.camera_centre_m[2])
+    if not height_m > 0.0:
+        raise CalibrationError(
+            f"floor_to_camera_rvec/tvec: the camera is {height_m:.3g} m from the floor, not "
+            "above it (tvec of the board seen from the camera?)"
+        )
+    w, h = model.image_size
+    grid = np.array([[u, v] for u in np.linspace(0, w - 1, 5) for v in np.linspace(0, h - 1, 5)])
+    if not np.isfinite(model.intersect_plane(grid, 0.0)).all(axis=1).any():
+        raise CalibrationError(
+            "floor_to_camera_rvec/tvec: the camera looks away from the floor (no pixel sees it)"
+        )
+
+
 def load_calibration(
     path: str | Path, expected_image_size: tuple[int, int] | None = None
 ) -> Calibration:
@@ -350,11 +379,13 @@ def load_calibration(
             calib.intrinsics_model()  # validates K (positive focal lengths, last row)
         except CameraModelError as exc:
             raise CalibrationError(f"camera_matrix: {exc}") from exc
+        _check_principal_point(calib)
         if calib.has_floor:
             try:
-                calib.camera_model()
+                model = calib.camera_model()
             except CameraModelError as exc:
                 raise CalibrationError(f"floor_to_camera_rvec/tvec: {exc}") from exc
+            _check_floor_in_view(model)
         _check_covariance_sizes(calib)
     except CalibrationError as exc:
         raise CalibrationError(f"{path}: {exc}") from None

@@ -102,6 +102,29 @@ CALIBRATION_CASES = {
         _replace("-0.65000000000000002", ".nan"),
         "floor_to_camera_tvec: contains non-finite values",
     ),
+    # geometry no camera can have: vision divided by it (NaN tape width, a traceback)
+    "camera-on-the-floor": (
+        _replace(
+            "[ -0.65000000000000002, 0.64177437443589214, 1.92629843282847 ]", "[ 0., 0., 0. ]"
+        ),
+        "the camera is 0 m from the floor, not above it",
+    ),
+    "camera-under-the-floor": (
+        _replace("1.92629843282847 ]", "-1.92629843282847 ]"),
+        "not above it",
+    ),
+    "camera-looking-up": (
+        lambda text: _replace("2.993239667170275", "0.")(
+            _replace(
+                "[ -0.65000000000000002, 0.64177437443589214, 1.92629843282847 ]", "[ 0., 0., -2. ]"
+            )(text)
+        ),
+        "the camera looks away from the floor",
+    ),
+    "principal-point-outside": (
+        _replace("639.5", "1e9"),
+        "camera_matrix: principal point (1e+09, 359.5) px lies outside the 1280x720 image",
+    ),
     "json": (lambda _: '{"image_width": 1280, "image_height": 720}', "camera_matrix: missing"),
     "truncated": (lambda text: text[:300], "not a calibration file (unreadable YAML"),
     "empty": (lambda _: "", "not a calibration file (empty)"),
