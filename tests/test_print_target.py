@@ -91,3 +91,21 @@ def test_bad_output_name_is_one_line(tmp_path, capsys):
     assert main(["print", "marker", "--out", str(tmp_path / "m.txt")]) == 2
     err = capsys.readouterr().err
     assert len(err.strip().splitlines()) == 1 and ".svg or .png" in err
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["marker", "--marker-size", "1", "--dpi", "2400"],  # 10 Gpx: ran for minutes
+        # a 1 km board: numpy was asked for 8 PiB (a traceback)
+        ["chessboard", "--cols", "100", "--rows", "100", "--square", "10", "--dpi", "2400"],
+    ],
+)
+def test_an_absurd_raster_is_refused_before_any_work(tmp_path, capsys, argv):
+    out = tmp_path / "t.png"
+    assert main(["print", *argv, "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "lower --dpi or write .svg" in err and "\n" not in err and "Traceback" not in err
+    assert not out.exists()
+    # the same target as SVG is a few kB of text
+    assert main(["print", *argv, "--out", str(tmp_path / "t.svg")]) == 0

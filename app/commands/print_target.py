@@ -23,6 +23,10 @@ from wmrtrack.calibration.targets import LABEL_MM, PAGE_MARGIN_MM, SCALE_BAR_MM,
 
 DPI_RANGE = Range(50, 2400, "dpi")
 MM_PER_INCH = 25.4
+# the raster is one byte per pixel in memory: a 330 x 267 mm board at 2400 dpi is 0.8 Gpx,
+# ~1 GB and 9 s. A 1 m marker at 2400 dpi (10 Gpx) ran for minutes, a 100 x 100 board of
+# 10 m squares asked numpy for 8 PiB: refused, with the size, before any work
+MAX_RASTER_PX = 1_000_000_000
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -92,10 +96,16 @@ def _svg(t: Target) -> str:
     return "\n".join(out) + "\n"
 
 
+def raster_size(t: Target, dpi: int) -> tuple[int, int]:
+    """(width, height) [px] of the target rasterised at ``dpi``."""
+    px_per_mm = dpi / MM_PER_INCH
+    return round(t.width_mm * px_per_mm), round(t.height_mm * px_per_mm)
+
+
 def rasterise(t: Target, dpi: int) -> np.ndarray:
     """The target as a grey image at ``dpi`` (anti-aliased edges)."""
     px_per_mm = dpi / MM_PER_INCH
-    w, h = round(t.width_mm * px_per_mm), round(t.height_mm * px_per_mm)
+    w, h = raster_size(t, dpi)
     img = np.full((h, w), 255, np.uint8)
     shift = 4  # 1/16 px vertices; a pixel's centre is at (i + 0.5) on the page
     scale = px_per_mm * (1 << shift)
@@ -123,6 +133,14 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--out {args.out}: must end in .svg or .png")
     check_output_file("--out", args.out, [(args.config, "the --config file")])
     target = _target(args)
+    if suffix == ".png":
+        w, h = raster_size(target, args.dpi)
+        if w * h > MAX_RASTER_PX:
+            raise UserError(
+                f"--out {args.out}: {target.width_mm:.0f} x {target.height_mm:.0f} mm at "
+                f"--dpi {args.dpi} is {w} x {h} px, more than {MAX_RASTER_PX:.0e} px; "
+                "lower --dpi or write .svg"
+            )
     try:
         if suffix == ".svg":
             args.out.write_text(_svg(target), encoding="utf-8")
