@@ -388,6 +388,16 @@ def test_run_pose_socket_onto_a_file_is_refused(tmp_path: Path, capsys) -> None:
     assert snapshot(tmp_path) == before
 
 
+def test_a_pose_socket_path_too_long_for_a_unix_socket_is_refused(tmp_path: Path, capsys) -> None:
+    """sun_path holds 107 bytes: the emulator served on and published into the void (its
+    sendto errors are dropped by design), the synthetic camera never saw the robot."""
+    sock = tmp_path / ("p" * 120)
+    _assert_refused(_emulate("--pose-socket", str(sock)), "a UNIX socket path has at most 107")
+    argv = ["run", "--camera", "synthetic", "--port", "/dev/nonexistent", "--pose-socket"]
+    refused(capsys, [*argv, str(sock), "--out", str(tmp_path / "o")], 2, "at most 107")
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_the_pose_subscriber_replaces_a_stale_socket_only(tmp_path: Path) -> None:
     from wmrtrack.drivers.sim.pose_channel import PoseChannelError, PoseSubscriber
 

@@ -28,9 +28,22 @@ class PoseChannelError(ValueError):
     """The socket path names something that is not a socket; it is never deleted."""
 
 
+# sun_path of struct sockaddr_un is 108 bytes on Linux, the last one the terminating NUL
+_MAX_SOCKET_PATH_BYTES = 107
+
+
 def check_socket_path(path: str) -> None:
     """Refuse a path holding anything but a (stale) socket, or in a missing folder: the
-    subscriber deletes and re-binds a socket there, and nothing else may be deleted."""
+    subscriber deletes and re-binds a socket there, and nothing else may be deleted. Also
+    a path too long for a UNIX socket address: the publisher's sendto() fails on it every
+    time, silently by design (nobody listening), so the emulator would run and the synthetic
+    camera never see the robot."""
+    size = len(os.fsencode(path))
+    if size > _MAX_SOCKET_PATH_BYTES:
+        raise PoseChannelError(
+            f"{path[:40]}…: {size} bytes, a UNIX socket path has at most "
+            f"{_MAX_SOCKET_PATH_BYTES} (pick a shorter one, e.g. in /tmp)"
+        )
     parent = os.path.dirname(os.path.abspath(path))
     if not os.path.isdir(parent):
         raise PoseChannelError(f"{path}: no folder {parent}")
