@@ -32,7 +32,7 @@ import os
 import shutil
 import sys
 import tempfile
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 from types import TracebackType
 
@@ -256,3 +256,26 @@ def check_output_file(option: str, path: Path | str, inputs: Iterable[Input] = (
         raise UserError(f"{option} {p}: cannot write in {p.parent}: {exc.strerror}") from None
     os.close(fd)
     os.unlink(probe)
+
+
+@contextlib.contextmanager
+def replaced_file(path: Path | str) -> Iterator[Path]:
+    """A single-file output written whole: yields a temporary sibling (same suffix, so an
+    image encoder picks the same format) that is renamed over ``path`` when the block ends
+    without an exception and deleted otherwise. An interrupted or failed write (Ctrl-C in a
+    9 s PNG encode, a full disk) leaves the earlier file as it was, never half of a new one.
+    A symlink at ``path`` is written through, as open() would."""
+    final = _real(path)
+    fd, name = tempfile.mkstemp(
+        prefix=f".{final.name}.wmrtrack-tmp-", suffix=final.suffix, dir=final.parent
+    )
+    os.close(fd)
+    tmp = Path(name)
+    try:
+        yield tmp
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes it private (0600)
+        os.replace(tmp, final)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise

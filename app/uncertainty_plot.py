@@ -9,6 +9,7 @@ import cv2
 import numpy as np
 
 from wmrtrack.app.errors import UserError
+from wmrtrack.app.outputs import replaced_file
 from wmrtrack.calibration.camera import CameraModel
 from wmrtrack.calibration.uncertainty import sigma_map
 
@@ -68,8 +69,8 @@ def uncertainty_image(
 
 def write_uncertainty_png(path: Path, image: np.ndarray) -> None:
     try:
-        ok = cv2.imwrite(str(path), image)
-    except cv2.error:
-        ok = False
-    if not ok:
-        raise UserError(f"{path}: cannot write the uncertainty picture")
+        with replaced_file(path) as tmp:
+            if not cv2.imwrite(str(tmp), image):
+                raise OSError("cannot encode the image")
+    except (cv2.error, OSError):
+        raise UserError(f"{path}: cannot write the uncertainty picture") from None

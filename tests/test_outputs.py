@@ -514,3 +514,37 @@ def test_sigterm_during_a_sim_leaves_no_temporary_folder(tmp_path) -> None:
     assert err.strip().splitlines() == ["wmrtrack sim: terminated"]
     assert not list(tmp_path.glob(".out.wmrtrack-*"))
     assert {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()} == before
+
+
+@pytest.mark.parametrize("command", ["print", "detect"])
+def test_an_interrupted_image_write_leaves_the_earlier_file(
+    command: str, tmp_path: Path, monkeypatch
+) -> None:
+    """print --out and detect --overlay are written whole: Ctrl-C in the middle of the
+    encode (a 2400 dpi board takes 9 s) leaves the earlier file, not half of a new one."""
+    import cv2
+
+    out = tmp_path / "picture.png"
+    out.write_bytes(b"the earlier picture")
+    real_imwrite = cv2.imwrite
+
+    def interrupted(name: str, image: np.ndarray, *args) -> bool:
+        assert real_imwrite(name, image, *args)
+        with open(name, "r+b") as fh:
+            fh.truncate(os.path.getsize(name) // 2)  # the encoder got half-way
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cv2, "imwrite", interrupted)
+    image = str(EXAMPLE / "frames" / "000005.jpg")
+    calib = str(EXAMPLE / "calibration.yaml")
+    argv = {
+        "print": ["print", "marker", "--out", str(out)],
+        "detect": ["detect", "--calib", calib, "--overlay", str(out), image],
+    }[command]
+    assert main(argv) == 130
+    assert out.read_bytes() == b"the earlier picture"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["picture.png"]
+    monkeypatch.setattr(cv2, "imwrite", real_imwrite)
+    assert main(argv) == 0
+    assert cv2.imread(str(out)) is not None
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["picture.png"]

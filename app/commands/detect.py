@@ -20,7 +20,7 @@ import numpy as np
 from wmrtrack.app import palette
 from wmrtrack.app.config import RANGES, Range, ranged
 from wmrtrack.app.errors import UserError
-from wmrtrack.app.outputs import check_output_file
+from wmrtrack.app.outputs import check_output_file, replaced_file
 from wmrtrack.calibration.calib_file import load_calibration
 from wmrtrack.calibration.errors import CalibrationError
 from wmrtrack.calibration.marker_spec import MarkerError, MarkerSpec
@@ -265,14 +265,13 @@ def run(args: argparse.Namespace) -> int:
         result["pieces_seen"] = _pieces_json(others)
     print(json.dumps(result))
     if args.overlay is not None:
+        overlay = _draw_overlay(image, camera, det, line, others)
         try:
-            written = cv2.imwrite(
-                str(args.overlay), _draw_overlay(image, camera, det, line, others)
-            )
-        except cv2.error:
-            written = False
-        if not written:
-            raise UserError(f"{args.overlay}: cannot write the overlay image")
+            with replaced_file(args.overlay) as tmp:
+                if not cv2.imwrite(str(tmp), overlay):
+                    raise OSError("cannot encode the image")
+        except (cv2.error, OSError):
+            raise UserError(f"{args.overlay}: cannot write the overlay image") from None
     code = 0
     if line is not None and tape.polarity == "auto":
         print(f"wmrtrack detect: tape looks {describe(line.tape)} (auto)", file=sys.stderr)

@@ -17,7 +17,7 @@ import numpy as np
 
 from wmrtrack.app.config import RANGES, Range, ranged
 from wmrtrack.app.errors import UserError
-from wmrtrack.app.outputs import check_output_file
+from wmrtrack.app.outputs import check_output_file, replaced_file
 from wmrtrack.calibration.marker_spec import MarkerError
 from wmrtrack.calibration.targets import LABEL_MM, PAGE_MARGIN_MM, SCALE_BAR_MM, Target
 
@@ -142,10 +142,11 @@ def run(args: argparse.Namespace) -> int:
                 "lower --dpi or write .svg"
             )
     try:
-        if suffix == ".svg":
-            args.out.write_text(_svg(target), encoding="utf-8")
-        elif not cv2.imwrite(str(args.out), rasterise(target, args.dpi)):
-            raise OSError("cannot encode the image")
+        with replaced_file(args.out) as tmp:
+            if suffix == ".svg":
+                tmp.write_text(_svg(target), encoding="utf-8")
+            elif not cv2.imwrite(str(tmp), rasterise(target, args.dpi)):
+                raise OSError("cannot encode the image")
     except OSError as exc:
         raise UserError(
             f"--out {args.out}: cannot write: {getattr(exc, 'strerror', exc)}"
