@@ -119,6 +119,33 @@ def test_identify_recovers_the_plant(excited, tmp_path: Path, capsys) -> None:
     assert set(raw) == {"robot", "marker", "camera"}
 
 
+def test_identify_outputs_never_overwrite_files_of_the_users(excited, tmp_path: Path, capsys):
+    """--out's plots folder is an output folder (refused when someone else's files are in
+    it, replaced whole), and the overlay goes through a temporary of its own: a params.toml.tmp
+    of the user's was overwritten before."""
+    folder, _ = excited
+    out = tmp_path / "params.toml"
+    mine = tmp_path / "params.toml.tmp"
+    mine.write_text("my notes\n")
+    plots = tmp_path / "params-plots"
+    plots.mkdir()
+    (plots / "fig.png").write_text("my figure\n")
+    assert main(["identify", str(folder), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "params-plots" in err and "no earlier wmrtrack output" in err and "\n" not in err
+    assert not out.exists() and (plots / "fig.png").read_text() == "my figure\n"
+    (plots / "fig.png").unlink()
+    for _ in range(2):  # the second run replaces the first's plots whole
+        assert main(["identify", str(folder), "--out", str(out), "--quiet"]) == 0
+    assert mine.read_text() == "my notes\n"
+    assert (plots / "latency_alignment.png").is_file()
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "params-plots",
+        "params.toml",
+        "params.toml.tmp",
+    ]
+
+
 def test_identify_refuses_a_recording_without_telemetry(excited, tmp_path: Path, capsys) -> None:
     import shutil
 

@@ -8,6 +8,7 @@ overlay (`--out`, loadable with `--config`) and plots beside it.
 from __future__ import annotations
 
 import argparse
+import contextlib
 from pathlib import Path
 
 import numpy as np
@@ -16,6 +17,7 @@ import tomli_w
 from wmrtrack.app.config import load_config
 from wmrtrack.app.errors import UserError
 from wmrtrack.app.identify import Identified, identify, marker_values, overlay
+from wmrtrack.app.outputs import OutputFolder, replaced_file
 
 HEADER = "# wmrtrack identify: measured from "
 UNITS = {  # printed unit and factor from SI
@@ -100,10 +102,11 @@ def report(ident: Identified) -> str:
 def write_overlay(ident: Identified, out: Path, recording: Path) -> None:
     out.parent.mkdir(parents=True, exist_ok=True)
     text = f"{HEADER}{recording}\n# load with: --config {out}\n" + tomli_w.dumps(overlay(ident))
-    tmp = out.with_name(out.name + ".tmp")
-    tmp.write_text(text, encoding="utf-8")
-    load_config(tmp)  # what --config will read: it must load (keys, ranges)
-    tmp.replace(out)
+    # a temporary sibling of its own (an OUT.tmp of the user's was overwritten, and left
+    # behind when the overlay did not load)
+    with replaced_file(out) as tmp:
+        tmp.write_text(text, encoding="utf-8")
+        load_config(tmp)  # what --config will read: it must load (keys, ranges)
 
 
 def write_plots(ident: Identified, folder: Path) -> list[Path]:
@@ -171,11 +174,18 @@ def run(args: argparse.Namespace) -> int:
     if not args.recording.is_dir():
         raise UserError(f"{args.recording}: not a recording folder")
     _check_out(args.out, args.recording)
-    ident = identify(args.recording)
-    write_overlay(ident, args.out, args.recording)
-    plots = (
-        [] if args.no_plots else write_plots(ident, args.out.with_name(args.out.stem + "-plots"))
-    )
+    plots_dir = args.out.with_name(args.out.stem + "-plots")
+    with contextlib.ExitStack() as stack:
+        # the plots folder is an output folder like sim's --out: refused before the fit when
+        # it holds files of someone else's, replaced whole (no plots of an earlier run left)
+        folder = None
+        if not args.no_plots:
+            inputs = [(args.recording, "the recording"), (args.out, "the --out overlay")]
+            folder = stack.enter_context(OutputFolder(plots_dir, "identify", inputs=inputs))
+        ident = identify(args.recording)
+        files = [] if folder is None else write_plots(ident, folder.path)
+        write_overlay(ident, args.out, args.recording)
+    plots = [] if folder is None else [folder.shown_path(f) for f in files]
     if not args.quiet:
         print(report(ident))
         print("wrote " + ", ".join(str(p) for p in [args.out, *plots]))
