@@ -422,6 +422,19 @@ def with_assumed_latency(cfg: Config, simulated: bool) -> Config:
     return dataclasses.replace(cfg, camera=camera)
 
 
+def with_video_rate(cfg: Config, fps_hz: float, video: object, hint: str = "") -> Config:
+    """``cfg`` with the loop's camera rate set to a video file's own (stall detection, the
+    frame period); refused like any ``rates.camera_hz`` outside its range. A container that
+    claims 1e-9 or 1e6 fps (or ``--fps`` saying so) made a replay drop all frames but the
+    first and exit 0."""
+    rng = RANGES["rates.camera_hz"]
+    if fps_hz not in rng:
+        raise UserError(
+            f"{video}: frame rate {fps_hz:g} Hz is out of range {rng} (rates.camera_hz){hint}"
+        )
+    return dataclasses.replace(cfg, rates=dataclasses.replace(cfg.rates, camera_hz=fps_hz))
+
+
 def wheel_speed_limit_radps(cfg: Config) -> float:
     """The fastest wheel speed [rad/s] a plausible telemetry sample may report.
 

@@ -306,6 +306,32 @@ def test_a_bare_video_of_another_size_than_the_calibration(tmp_path: Path, capsy
     _refused(capsys, argv, "640x480", "1280x720")
 
 
+def test_a_bare_video_replays_only_at_a_frame_rate_in_range(tmp_path: Path, capsys) -> None:
+    """The video's rate becomes the loop's camera rate: a container claiming 0.001 fps, or
+    --fps 1e-9, replayed the first frame only (stalled on the next) and exited 0."""
+    import struct
+
+    video = tmp_path / "v.avi"
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 30.0, (1280, 720))
+    image = cv2.imread(str(EXAMPLE / "frames" / "000005.jpg"))
+    for _ in range(5):
+        writer.write(image)
+    writer.release()
+    data = bytearray(video.read_bytes())
+    strh = data.index(b"strh") + 8  # AVISTREAMHEADER: dwScale, dwRate at +20, +24
+    struct.pack_into("<II", data, strh + 20, 1000, 1)  # 1/1000 frames per second
+    video.write_bytes(data)
+    before = video.read_bytes()
+    calib = str(EXAMPLE / "calibration.yaml")
+    argv = ["replay", str(video), "--calib", calib, "--quiet", "--no-plots"]
+    out = str(tmp_path / "o")
+    _refused(capsys, [*argv, "--out", out], str(video), "0.001 Hz is out of range", "--fps")
+    _refused(capsys, [*argv, "--out", out, "--fps", "1e-9"], "--fps", "out of range [1, 1000]")
+    assert not (tmp_path / "o").exists()
+    assert main([*argv, "--out", out, "--fps", "30"]) == 0  # the way out the message names
+    assert video.read_bytes() == before
+
+
 # ------------------------------------------------------------------ configs
 
 

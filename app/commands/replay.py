@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import sys
 import time
 from pathlib import Path
 
 from wmrtrack.app import report
-from wmrtrack.app.config import add_config_arguments, load_config
+from wmrtrack.app.config import RANGES, add_config_arguments, load_config, ranged, with_video_rate
 from wmrtrack.app.errors import UserError
 from wmrtrack.app.outputs import OutputFolder
 from wmrtrack.app.perception import Perception
@@ -42,8 +41,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--fps",
-        type=float,
-        help="bare video only: its frame rate when the container's is missing or wrong",
+        type=ranged(RANGES["rates.camera_hz"]),
+        help="bare video only: its frame rate when the container's is missing or wrong, "
+        f"{RANGES['rates.camera_hz']}",
     )
     p.add_argument("--no-plots", action="store_true", help="skip plots/")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
@@ -68,7 +68,11 @@ def _replay_video(args: argparse.Namespace, folder: OutputFolder) -> int:
     except (CalibrationError, CameraError) as exc:
         raise UserError(str(exc)) from None
     # the loop's frame period (stall detection, the end-of-video tick) follows the video
-    cfg = dataclasses.replace(cfg, rates=dataclasses.replace(cfg.rates, camera_hz=frames.fps))
+    try:
+        cfg = with_video_rate(cfg, frames.fps, args.source, "; give --fps")
+    except UserError:
+        frames.close()
+        raise
     out = folder.path
     log = RunLogWriter(out / "log.csv")
     seen = VisionLog(out / VISION_CSV)

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import dataclasses
 import os
 import sys
 import time
@@ -27,6 +26,7 @@ from wmrtrack.app.config import (
     load_config,
     ranged,
     with_assumed_latency,
+    with_video_rate,
 )
 from wmrtrack.app.errors import EXIT_SAFETY_STOP, UserError
 from wmrtrack.app.excite import add_excite_arguments, excitation_from_args
@@ -255,9 +255,7 @@ def _run(args: argparse.Namespace, folder: OutputFolder) -> int:
         frames, scene, truth = _frame_source(args, cfg, camera, stack)
         if scene is None and getattr(frames, "paced", False):
             # a video file sets the pace: stall detection and the summary follow its rate
-            cfg = dataclasses.replace(
-                cfg, rates=dataclasses.replace(cfg.rates, camera_hz=frames.fps)
-            )
+            cfg = with_video_rate(cfg, frames.fps, args.camera)
         perception = Perception(camera, cfg, _calibration_covariance(args))
         first, robot = _find_marker(frames, perception, camera.image_size)
         if args.survey is not None:
