@@ -97,6 +97,14 @@ class QemuBoard:
             raise QemuError(why)
         if not self.elf.is_file():
             raise QemuError(f"no firmware image {self.elf} (make -C firmware builds it)")
+        try:
+            with open(self.elf, "rb") as fh:
+                magic = fh.read(4)
+        except OSError as exc:
+            raise QemuError(f"{self.elf}: cannot read: {exc.strerror}") from None
+        if magic != b"\x7fELF":
+            # QEMU would load it, fail, and drop its QMP socket mid-handshake
+            raise QemuError(f"{self.elf} is not an ELF image (make -C firmware builds one)")
         self._tmp = tempfile.TemporaryDirectory(prefix="wmr-qemu-")
         qmp_path = os.path.join(self._tmp.name, "qmp.sock")
         cmd = [
@@ -212,12 +220,26 @@ class QemuBoard:
     def _qmp_read(self) -> dict:
         assert self._qmp is not None
         while b"\n" not in self._qmp_buf:
-            chunk = self._qmp.recv(65536)
+            try:
+                chunk = self._qmp.recv(65536)
+            except ConnectionError:
+                chunk = b""  # QEMU died mid-handshake (a reset, not a clean close)
             if not chunk:
-                raise QemuError("QMP connection closed")
+                raise QemuError(f"QMP connection closed{self._exit_reason()}")
             self._qmp_buf += chunk
         line, self._qmp_buf = self._qmp_buf.split(b"\n", 1)
         return json.loads(line)
+
+    def _exit_reason(self) -> str:
+        """': QEMU's last stderr line' once QEMU has exited, else ''."""
+        proc = self._proc
+        if proc is None or proc.poll() is None or proc.stderr is None:
+            return ""
+        with contextlib.suppress(OSError, ValueError):
+            err = proc.stderr.read().decode(errors="replace").strip()
+            if err:
+                return f": {err.splitlines()[-1]}"
+        return ""
 
     def _qmp_command(self, name: str, timeout_s: float = _START_TIMEOUT_S) -> object:
         if self._qmp is None:
