@@ -87,6 +87,21 @@ def ranged(rng: Range, kind: type = float) -> Callable[[str], Any]:
     return parse
 
 
+VIEWER_SCHEMES = ("rerun://", "rerun+http://", "rerun+https://")
+
+
+def viewer_url(text: str) -> str:
+    """An argparse ``type=`` for ``--connect``: a rerun viewer's address. rerun raised a
+    RuntimeError (a traceback) for anything else, after the run had been set up."""
+    from urllib.parse import urlsplit
+
+    if not text.startswith(VIEWER_SCHEMES) or not urlsplit(text).netloc:
+        raise argparse.ArgumentTypeError(
+            f"expected a viewer address like rerun+http://HOST:9876/proxy, got {text!r}"
+        )
+    return text
+
+
 def _pos(hi: float, unit: str = "") -> Range:
     """(0, hi]: a positive quantity with an upper bound that still makes physical sense."""
     return Range(0.0, hi, unit, open_lo=True)

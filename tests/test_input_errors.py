@@ -585,3 +585,38 @@ def test_a_file_where_a_folder_belongs_in_a_path_is_one_line(
     _refused(capsys, ["config", "show", "--config", "afile/x.toml"], "afile/x.toml")
     _refused(capsys, ["print", "marker", "--out", "afile/m.svg"], "afile")
     assert Path("afile").read_text() == "keep\n"
+
+
+@pytest.mark.parametrize("url", ["not a url", "http://localhost:9876", "rerun+http://"])
+@pytest.mark.parametrize("command", ["sim", "run"])
+def test_a_viewer_address_that_is_not_one_is_refused(
+    command: str, url: str, tmp_path: Path, capsys
+) -> None:
+    """rerun raised a RuntimeError (a traceback) for it, once the run was set up."""
+    argv = {
+        "sim": ["sim", "--camera", "none", "--seconds", "0.5", "--quiet"],
+        "run": ["run", "--camera", "synthetic", "--port", "/dev/nonexistent"],
+    }[command]
+    out = tmp_path / "o"
+    _refused(capsys, [*argv, "--out", str(out), "--connect", url], "--connect", "rerun+http://")
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("closed", [0, 1])
+def test_emulate_stdio_with_a_closed_stdin_or_stdout_is_one_line(closed: int) -> None:
+    """Python makes sys.stdin/stdout None when fd 0/1 is closed at start: an AttributeError
+    traceback before."""
+    res = subprocess.run(
+        [sys.executable, "-m", "wmrtrack.app.cli", "emulate", "--stdio"],
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        timeout=60,
+        preexec_fn=lambda: os.close(closed),
+    )
+    name = ("stdin", "stdout")[closed]
+    assert res.returncode == 2, res.stderr
+    assert (
+        res.stderr.strip() == f"wmrtrack emulate: error: --stdio needs an open {name}; it is closed"
+    )

@@ -25,6 +25,7 @@ from wmrtrack.app.config import (
     controller_overrides,
     load_config,
     ranged,
+    viewer_url,
     with_assumed_latency,
     with_video_rate,
 )
@@ -78,7 +79,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--seconds", type=ranged(SECONDS_RANGE), help=f"stop after this long, {SECONDS_RANGE}"
     )
     p.add_argument("--viewer", action="store_true", help="stream to a spawned rerun viewer")
-    p.add_argument("--connect", metavar="URL", help="stream to a running rerun viewer")
+    p.add_argument(
+        "--connect", metavar="URL", type=viewer_url, help="stream to a running rerun viewer"
+    )
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
     p.set_defaults(func=run)
 

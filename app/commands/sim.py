@@ -21,6 +21,7 @@ from wmrtrack.app.config import (
     controller_overrides,
     load_config,
     ranged,
+    viewer_url,
     with_assumed_latency,
 )
 from wmrtrack.app.errors import EXIT_SAFETY_STOP, UserError
@@ -126,7 +127,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="record frames, log, config and calibration for `wmrtrack replay`",
     )
     p.add_argument("--viewer", action="store_true", help="also stream to a spawned rerun viewer")
-    p.add_argument("--connect", metavar="URL", help="also stream to a running rerun viewer")
+    p.add_argument(
+        "--connect", metavar="URL", type=viewer_url, help="also stream to a running rerun viewer"
+    )
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
     p.set_defaults(func=run)
 
