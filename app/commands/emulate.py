@@ -87,6 +87,21 @@ def register(sub: argparse._SubParsersAction) -> None:
 _PYTHON_BOARD_ONLY = ("seed", "noise_radps", "telemetry_hz", "torque_limit_nm")
 
 
+def _stdio_fds() -> tuple[int, int]:
+    """The link's (read, write) descriptors for --stdio. Python sets sys.stdin/stdout to
+    None when fd 0 or 1 was closed at start (`wmrtrack emulate --stdio >&-`): an
+    AttributeError traceback before."""
+    fds = []
+    for name, stream in (("stdin", sys.stdin), ("stdout", sys.stdout)):
+        try:
+            fd = stream.fileno()
+            os.fstat(fd)
+        except (AttributeError, OSError, ValueError):
+            raise UserError(f"--stdio needs an open {name}; it is closed") from None
+        fds.append(fd)
+    return fds[0], fds[1]
+
+
 def run(args: argparse.Namespace) -> int:
     if args.stdio and args.link:
         raise UserError("--link needs a pty; drop --stdio")
@@ -126,7 +141,7 @@ def run(args: argparse.Namespace) -> int:
         def on_advance(t_s: float, p: RobotPlant) -> None:
             publisher.publish(t_s, p.pose, p.twist)
 
-    fds = (sys.stdin.fileno(), sys.stdout.fileno()) if args.stdio else None
+    fds = _stdio_fds() if args.stdio else None
     server = BoardServer(
         plant,
         config,
