@@ -5,7 +5,10 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
+import errno
 import importlib
+import io
 import os
 import signal
 import sys
@@ -53,6 +56,69 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    original = sys.stdout
+    # fd 1 closed at start (`wmrtrack config show >&-`) makes sys.stdout None
+    sys.stdout = _GuardedOutput(original if original is not None else _ClosedOutput())
+    try:
+        code = _main(argv)
+        sys.stdout.flush()  # here, not at exit, where a failure is a traceback-like warning
+        return code
+    except OutputError as exc:
+        return _output_failed(exc)
+    finally:
+        if isinstance(sys.stdout, _GuardedOutput):
+            sys.stdout = original
+
+
+class OutputError(OSError):
+    """Standard output cannot be written: a full disk or /dev/full, a closed descriptor, a
+    reader that went away (a broken pipe)."""
+
+
+class _GuardedOutput:
+    """sys.stdout for the command's time: a failed write or flush raises OutputError, so
+    that it is told apart from a failed write to a file (which has no filename either)."""
+
+    def __init__(self, stream: Any) -> None:
+        self._stream = stream
+
+    def write(self, text: str) -> int:
+        try:
+            return self._stream.write(text)
+        except OSError as exc:
+            raise OutputError(exc.errno, exc.strerror) from None
+
+    def flush(self) -> None:
+        try:
+            self._stream.flush()
+        except OSError as exc:
+            raise OutputError(exc.errno, exc.strerror) from None
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._stream, name)  # fileno, isatty, encoding, buffer …
+
+
+class _ClosedOutput(io.TextIOBase):
+    """Standard output when fd 1 was closed at start: writing fails as on a closed fd."""
+
+    def writable(self) -> bool:
+        return True
+
+    def write(self, text: str) -> int:
+        raise OSError(errno.EBADF, "it is closed")
+
+
+def _output_failed(exc: OSError) -> int:
+    """One line on stderr, exit 2, instead of a traceback."""
+    print(f"wmrtrack: error: cannot write the standard output: {exc.strerror}", file=sys.stderr)
+    # what is still buffered for fd 1 would fail again when the interpreter exits
+    with contextlib.suppress(OSError, ValueError, AttributeError):
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.__stdout__.fileno())
+    return 2
+
+
+def _main(argv: list[str] | None) -> int:
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
@@ -72,7 +138,7 @@ def main(argv: list[str] | None = None) -> int:
         # is_dir() raise these instead of answering False, in dozens of input and output
         # checks. It is the user's to fix, like a missing file: one line, exit 2. An OSError
         # without a path (a socket, a device) is not this and still shows where it came from.
-        if exc.filename is None:
+        if exc.filename is None or isinstance(exc, OutputError):
             raise
         print(
             f"wmrtrack {args.command}: error: {_short_path(exc.filename)}: {exc.strerror or exc}",

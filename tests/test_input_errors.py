@@ -620,3 +620,31 @@ def test_emulate_stdio_with_a_closed_stdin_or_stdout_is_one_line(closed: int) ->
     assert (
         res.stderr.strip() == f"wmrtrack emulate: error: --stdio needs an open {name}; it is closed"
     )
+
+
+@pytest.mark.parametrize("where", ["/dev/full", "closed"])
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["config", "show"],
+        ["detect", "--calib", str(EXAMPLE / "calibration.yaml"), str(EXAMPLE / "survey.jpg")],
+    ],
+    ids=lambda argv: argv[0],
+)
+def test_a_standard_output_that_cannot_be_written_is_one_line(where: str, argv: list[str]) -> None:
+    """`wmrtrack config show > /dev/full` (a full disk) or `>&-`: an OSError or
+    AttributeError traceback before; the data is not lost silently either (exit 2)."""
+    with open("/dev/full", "w") as full:
+        res = subprocess.run(
+            [sys.executable, "-m", "wmrtrack.app.cli", *argv],
+            stdin=subprocess.DEVNULL,
+            stdout=full if where == "/dev/full" else subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+            timeout=60,
+            preexec_fn=None if where == "/dev/full" else (lambda: os.close(1)),
+        )
+    reason = "No space left on device" if where == "/dev/full" else "it is closed"
+    lines = [ln for ln in res.stderr.splitlines() if not ln.startswith("wmrtrack detect: ")]
+    assert res.returncode == 2, res.stderr
+    assert lines == [f"wmrtrack: error: cannot write the standard output: {reason}"], res.stderr
