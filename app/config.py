@@ -74,13 +74,14 @@ def ranged(rng: Range, kind: type = float) -> Callable[[str], Any]:
     """
 
     def parse(text: str) -> Any:
+        shown = text if len(text) <= 60 else text[:59] + "…"  # a 5000-digit --seed
         try:
             value = kind(text)
         except ValueError:
             noun = "an integer" if kind is int else "a number"
-            raise argparse.ArgumentTypeError(f"expected {noun}, got {text!r}") from None
+            raise argparse.ArgumentTypeError(f"expected {noun}, got {shown!r}") from None
         if value not in rng:
-            raise argparse.ArgumentTypeError(f"{text} is out of range {rng}")
+            raise argparse.ArgumentTypeError(f"{shown} is out of range {rng}")
         return value
 
     parse.__name__ = kind.__name__
@@ -632,6 +633,10 @@ def read_toml(path: Path) -> dict[str, Any]:
         raise UserError(f"{path}: not valid TOML: {exc}") from None
     except UnicodeDecodeError as exc:
         raise UserError(f"{path}: not valid TOML: not UTF-8 at byte {exc.start}") from None
+    except ValueError as exc:
+        # int() inside tomllib refuses an integer of more than 4300 digits (a ValueError
+        # that is not a TOMLDecodeError)
+        raise UserError(f"{path}: not valid TOML: {str(exc).split(';')[0]}") from None
     except RecursionError:
         raise UserError(f"{path}: not valid TOML: nested too deeply") from None
     except OSError as exc:
@@ -645,8 +650,10 @@ def parse_override(text: str) -> dict[str, Any]:
     key, raw = text.split("=", 1)
     try:
         value = tomllib.loads(f"v = {raw}")["v"]
-    except (tomllib.TOMLDecodeError, RecursionError):
-        value = raw  # a bare word is a string
+    except (ValueError, RecursionError):
+        # a bare word is a string; ValueError, not only TOMLDecodeError: an integer of more
+        # than 4300 digits is refused by int() inside tomllib
+        value = raw
     out: dict[str, Any] = {}
     node = out
     parts = key.strip().split(".")

@@ -648,3 +648,30 @@ def test_a_standard_output_that_cannot_be_written_is_one_line(where: str, argv: 
     lines = [ln for ln in res.stderr.splitlines() if not ln.startswith("wmrtrack detect: ")]
     assert res.returncode == 2, res.stderr
     assert lines == [f"wmrtrack: error: cannot write the standard output: {reason}"], res.stderr
+
+
+BIG = "9" * 5000  # int() refuses more than 4300 digits: a ValueError inside tomllib
+
+
+@pytest.mark.parametrize("where", ["--set", "--config", "sweep spec", "scenario", "option"])
+def test_an_integer_of_thousands_of_digits_is_one_line(where: str, tmp_path: Path, capsys):
+    """tomllib raised int()'s ValueError (not a TOMLDecodeError) out of every TOML loader."""
+    toml = tmp_path / "x.toml"
+    if where == "--set":
+        argv, needles = ["config", "show", "--set", f"gains.k1={BIG}"], ["gains.k1: expected"]
+    elif where == "--config":
+        toml.write_text(f"[gains]\nk1 = {BIG}\n")
+        argv, needles = ["config", "show", "--config", str(toml)], [str(toml), "4300 digits"]
+    elif where == "sweep spec":
+        toml.write_text(f'seeds = [{BIG}]\n[grid]\n"gains.k2" = [1.0]\n')
+        argv = ["sweep", str(toml), "--out", str(tmp_path / "o")]
+        needles = [str(toml), "4300 digits"]
+    elif where == "scenario":
+        toml.write_text(SCENARIO.replace("duration_s = 20.0", f"duration_s = {BIG}"))
+        argv = ["sim", "--scenario", str(toml), "--out", str(tmp_path / "o")]
+        needles = [str(toml), "4300 digits"]
+    else:
+        argv, needles = ["sim", "--seed", BIG, "--out", str(tmp_path / "o")], ["--seed", "…"]
+    line = _refused(capsys, argv, *needles)
+    assert len(line) < 300
+    assert not (tmp_path / "o").exists()
