@@ -182,6 +182,27 @@ def test_run_with_a_camera_that_is_not_there(clip, board, tmp_path, camera, code
     assert board.board.state is not BoardState.ARMED
 
 
+@pytest.mark.parametrize(
+    ("content", "words"),
+    [(b"", "not a video OpenCV can decode"), (bytes(range(256)) * 40, "not a video")],
+)
+def test_run_with_a_file_that_is_not_a_video(clip, board, tmp_path, content, words) -> None:
+    """A file is the user's to fix (exit 2, named as a video file, as replay says it); it
+    was 'cannot open camera …: no such device' with exit 4, as for a missing camera."""
+    _, calib = clip
+    video = tmp_path / "clip.avi"
+    video.write_bytes(content)
+    res = _wmrtrack(
+        "run",
+        *("--camera", str(video), "--calib", str(calib), "--port", board.path),
+        *("--out", str(tmp_path / "out"), "--quiet"),
+    )
+    assert res.returncode == 2, res.stderr
+    assert res.stderr.count("\n") == 1 and f"video file {video}: {words}" in res.stderr
+    assert board.board.state is not BoardState.ARMED
+    assert video.read_bytes() == content
+
+
 def test_run_refuses_a_black_survey_image(clip, board, tmp_path) -> None:
     """No tape seen is no path: the run does not arm (it once drove a phantom 1 m line)."""
     video, calib = clip

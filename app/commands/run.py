@@ -139,7 +139,15 @@ def _frame_source(args, cfg, camera, stack: contextlib.ExitStack):
 
     c = cfg.camera
     if is_video_file(args.camera):
-        # a video file stands in for the camera: it plays at its own rate and size
+        # a video file stands in for the camera: it plays at its own rate and size. A file
+        # that is not a video, or has no frame, is the user's to fix (exit 2, as replay
+        # says it), not a camera that is not there (exit 4, "no such device")
+        from wmrtrack.drivers.video_file import VideoFileSource
+
+        try:
+            VideoFileSource(args.camera).close()
+        except CameraError as exc:
+            raise UserError(str(exc)) from None
         settings = CameraSettings(args.camera)
     elif args.camera.isdigit() or args.camera.startswith("/dev/"):
         if tuple(camera.image_size) != (c.width, c.height):
