@@ -275,6 +275,13 @@ def _run(args: argparse.Namespace, folder: OutputFolder) -> int:
             survey = cv2.imread(str(args.survey), cv2.IMREAD_COLOR)
             if survey is None:
                 raise UserError(f"cannot read the survey image {args.survey}")
+            if (survey.shape[1], survey.shape[0]) != tuple(camera.image_size):
+                # bad input (exit 2), as detect says it, not "no path found" (exit 3)
+                w, h = camera.image_size
+                raise UserError(
+                    f"--survey {args.survey}: image is {survey.shape[1]}x{survey.shape[0]} "
+                    f"but the calibration is for {w}x{h}; not arming"
+                )
         elif scene is not None:
             survey = scene.render(None, first.t_s)[0]
         else:
