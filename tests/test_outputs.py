@@ -353,6 +353,13 @@ def test_emulate_link_in_a_missing_folder_is_one_line() -> None:
     _assert_refused(_emulate("--link", "/nonexistent/dir/link"), "no folder /nonexistent/dir")
 
 
+def test_emulate_link_with_a_name_too_long_is_bad_input(tmp_path: Path) -> None:
+    """lexists() said False for it and the symlink failed later, reported as "cannot create
+    the pseudo-terminal" with exit 4 (hardware not reachable)."""
+    _assert_refused(_emulate("--link", str(tmp_path / ("l" * 300))), "File name too long")
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_emulate_replaces_a_stale_pty_link_and_removes_only_its_own(tmp_path: Path) -> None:
     from wmrtrack.control.types import Pose
     from wmrtrack.drivers.sim.board_server import BoardServer

@@ -40,6 +40,15 @@ def check_link_path(path: str) -> None:
     parent = os.path.dirname(os.path.abspath(path))
     if not os.path.isdir(parent):
         raise LinkPathError(f"{path}: no folder {parent}")
+    try:
+        os.lstat(path)
+    except FileNotFoundError:
+        pass
+    except OSError as exc:
+        # a name too long for the file system: lexists() says False and the symlink call
+        # failed later, reported as "cannot create the pseudo-terminal" (exit 4)
+        shown = path if len(path) <= 60 else path[:59] + "…"
+        raise LinkPathError(f"{shown}: {exc.strerror}") from None
     if os.path.lexists(path) and not _is_pty_link(path):
         what = "a folder" if os.path.isdir(path) else "a file, not a symlink to a pty"
         raise LinkPathError(f"{path} exists and is {what}; it is not replaced")
