@@ -406,16 +406,22 @@ def identify(folder: Path) -> Identified:
         raise UserError(f"{folder}: {int(s.excited.sum())} ticks moving; needs {MIN_TICKS}")
     p = s.cfg.robot
     configured = WheelGeometry(p.radius_right_m, p.radius_left_m, p.half_axle_m)
-    before = _shift(s, configured)
-    geo = _geometry(s, before.shift_s, configured)
-    after = _shift(s, geo.geometry)
-    geo = _geometry(s, after.shift_s, geo.geometry)
-    # a mount error moves the camera's P_o as the robot turns, which the scale fit would
-    # take for wheel travel: mount, geometry without the mount's share, mount again
-    mount = _mount(s, after.shift_s, geo.geometry)
-    geo = _geometry(s, after.shift_s, geo.geometry, mount)
-    mount = _mount(s, after.shift_s, geo.geometry)
-    dyn, measured, predicted = _dynamics(s, geo.geometry)
+    try:
+        before = _shift(s, configured)
+        geo = _geometry(s, before.shift_s, configured)
+        after = _shift(s, geo.geometry)
+        geo = _geometry(s, after.shift_s, geo.geometry)
+        # a mount error moves the camera's P_o as the robot turns, which the scale fit would
+        # take for wheel travel: mount, geometry without the mount's share, mount again
+        mount = _mount(s, after.shift_s, geo.geometry)
+        geo = _geometry(s, after.shift_s, geo.geometry, mount)
+        mount = _mount(s, after.shift_s, geo.geometry)
+        dyn, measured, predicted = _dynamics(s, geo.geometry)
+    except ValueError as exc:
+        # the fits' own refusals (control/identify.py: a flat cost in the time shift, fewer
+        # rows than parameters; numpy's LinAlgError is one too) on a recording in which the
+        # robot did not move or turn: a traceback before
+        raise UserError(f"{folder}: too little excitation to identify the robot: {exc}") from None
     mcd, mcd_err = dyn.value("mc_d_kgm"), dyn.error("mc_d_kgm")
     ident = Identified(
         s,

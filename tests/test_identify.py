@@ -146,6 +146,29 @@ def test_identify_outputs_never_overwrite_files_of_the_users(excited, tmp_path: 
     ]
 
 
+def test_identify_refuses_a_camera_that_saw_no_motion(excited, tmp_path: Path, capsys) -> None:
+    """Every frame at one pose: the time-shift fit's cost is flat and it raised a
+    ValueError (a traceback); now one line saying there is too little excitation."""
+    import csv
+    import shutil
+
+    folder, _ = excited
+    copy = tmp_path / "rec"
+    shutil.copytree(folder, copy)
+    rows = list(csv.reader((copy / "frames.csv").open()))
+    for name in ("x_m", "y_m", "heading_rad"):
+        i = rows[0].index(name)
+        for row in rows[1:]:
+            row[i] = "0.1"
+    with (copy / "frames.csv").open("w", newline="") as fh:
+        csv.writer(fh).writerows(rows)
+    out = tmp_path / "p.toml"
+    assert main(["identify", str(copy), "--out", str(out), "--no-plots"]) == 2
+    err = capsys.readouterr().err
+    assert "too little excitation" in err and err.count("\n") == 1 and "Traceback" not in err
+    assert not out.exists()
+
+
 def test_identify_refuses_a_recording_without_telemetry(excited, tmp_path: Path, capsys) -> None:
     import shutil
 
