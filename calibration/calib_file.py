@@ -107,6 +107,11 @@ def save_calibration(path: str | Path, calib: Calibration) -> None:
         fs.write("n_views", int(calib.n_views))
         fs.write("calibration_time", calib.calibration_time)
         fs.release()
+        # mkstemp makes the file private (0600): give it the mode open() would have (the
+        # calibration is read by other users' runs and copied into recordings)
+        mask = os.umask(0o022)
+        os.umask(mask)
+        os.chmod(tmp, 0o666 & ~mask)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+import os
+import stat
 from pathlib import Path
 
 import cv2
@@ -95,6 +97,12 @@ def test_intrinsics_then_floor_recovers_the_camera(intrinsics, tmp_path, capsys)
     assert "above the floor" in printed
     assert "1-sigma position on the floor" in printed and "worst corner" in printed
     assert cv2.imread(str(tmp_path / "camera_uncertainty.png")) is not None
+    # written through private temporaries (mkstemp: 0600), they get open()'s mode: the
+    # calibration was readable by its owner only
+    mask = os.umask(0o022)
+    os.umask(mask)
+    for written in (out, intrinsics, tmp_path / "camera_uncertainty.png"):
+        assert stat.S_IMODE(written.stat().st_mode) == 0o666 & ~mask, written
     assert load_calibration(out).calibration_covariance.shape == (15, 15)
     cam = load_calibration(out, expected_image_size=truth.image_size).camera_model()
     assert cam.camera_centre_m[2] == pytest.approx(truth.camera_centre_m[2], abs=5e-3)
