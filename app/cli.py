@@ -118,7 +118,29 @@ def _output_failed(exc: OSError) -> int:
     return 2
 
 
+def _undecodable_argument(argv: list[str]) -> str | None:
+    """The first argument that is not valid UTF-8 (a file name in another encoding, which
+    Python keeps as lone surrogates), shown as its bytes; None when all are."""
+    for arg in argv:
+        try:
+            arg.encode("utf-8")
+        except UnicodeEncodeError:
+            return repr(arg.encode("utf-8", "surrogateescape"))[2:-1]
+    return None
+
+
 def _main(argv: list[str] | None) -> int:
+    bad = _undecodable_argument(sys.argv[1:] if argv is None else argv)
+    if bad is not None:
+        # OpenCV's Python binding crashes the process (SIGSEGV) on such a path in imread,
+        # imwrite, VideoCapture or FileStorage: no one-line error, no safe stop, no cleanup.
+        # Every path the commands open comes from an argument or from UTF-8 text files
+        print(
+            f"wmrtrack: error: argument '{bad}' is not valid UTF-8; OpenCV cannot open such "
+            "a file name: rename it",
+            file=sys.stderr,
+        )
+        return 2
     parser = build_parser()
     try:
         args = parser.parse_args(argv)

@@ -675,3 +675,32 @@ def test_an_integer_of_thousands_of_digits_is_one_line(where: str, tmp_path: Pat
     line = _refused(capsys, argv, *needles)
     assert len(line) < 300
     assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("command", ["detect", "print", "replay"])
+def test_a_file_name_that_is_not_utf8_is_refused_not_a_crash(command: str, tmp_path: Path) -> None:
+    """OpenCV's binding segfaults on such a path (imread, imwrite, VideoCapture): exit -11,
+    no message, nothing cleaned up. A subprocess: a crash must not take the test run along."""
+    name = b"\xff\xfe"
+    image = os.path.join(os.fsencode(tmp_path), name + b".jpg")
+    shutil.copyfile(EXAMPLE / "frames" / "000005.jpg", image)
+    calib = os.fsencode(EXAMPLE / "calibration.yaml")
+    argv = {
+        "detect": [b"detect", b"--calib", calib, image],
+        "print": [
+            b"print",
+            b"marker",
+            b"--out",
+            os.path.join(os.fsencode(tmp_path), name + b".png"),
+        ],
+        "replay": [b"replay", image, b"--calib", calib, b"--out", os.fsencode(tmp_path / "o")],
+    }[command]
+    res = subprocess.run(
+        [os.fsencode(sys.executable), b"-m", b"wmrtrack.app.cli", *argv],
+        capture_output=True,
+        timeout=60,
+    )
+    err = res.stderr.decode("utf-8", "replace").strip()
+    assert res.returncode == 2, err
+    assert len(err.splitlines()) == 1 and "is not valid UTF-8" in err and "\\xff\\xfe" in err
+    assert sorted(os.listdir(os.fsencode(tmp_path))) == [name + b".jpg"]
