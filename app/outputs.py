@@ -264,13 +264,16 @@ def replaced_file(path: Path | str) -> Iterator[Path]:
     image encoder picks the same format) that is renamed over ``path`` when the block ends
     without an exception and deleted otherwise. An interrupted or failed write (Ctrl-C in a
     9 s PNG encode, a full disk) leaves the earlier file as it was, never half of a new one.
-    A symlink at ``path`` is written through, as open() would."""
-    final = _real(path)
+    A symlink at ``path`` is written through, as open() would. A relative path stays
+    relative (OpenCV crashes on an absolute one through a folder whose name is not UTF-8)."""
+    final = Path(path)
+    if final.is_symlink():
+        final = _real(final)
     fd, name = tempfile.mkstemp(
         prefix=f".{final.name}.wmrtrack-tmp-", suffix=final.suffix, dir=final.parent
     )
     os.close(fd)
-    tmp = Path(name)
+    tmp = final.parent / Path(name).name  # mkstemp's name is absolute: keep the user's form
     try:
         yield tmp
         os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes it private (0600)

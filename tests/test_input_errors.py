@@ -704,3 +704,29 @@ def test_a_file_name_that_is_not_utf8_is_refused_not_a_crash(command: str, tmp_p
     assert res.returncode == 2, err
     assert len(err.splitlines()) == 1 and "is not valid UTF-8" in err and "\\xff\\xfe" in err
     assert sorted(os.listdir(os.fsencode(tmp_path))) == [name + b".jpg"]
+
+
+def test_single_file_outputs_work_in_a_folder_whose_name_is_not_utf8(tmp_path: Path) -> None:
+    """The temporary of a single-file output keeps the path's relative form: an absolute
+    one through such a folder crashes OpenCV (SIGSEGV)."""
+    cwd = os.path.join(os.fsencode(tmp_path), b"\xf7")
+    os.mkdir(cwd)
+    for argv in (
+        [b"print", b"marker", b"--out", b"m.png"],
+        [
+            b"detect",
+            b"--calib",
+            os.fsencode(EXAMPLE / "calibration.yaml"),
+            b"--overlay",
+            b"o.png",
+            os.fsencode(EXAMPLE / "frames" / "000005.jpg"),
+        ],
+    ):
+        res = subprocess.run(
+            [os.fsencode(sys.executable), b"-m", b"wmrtrack.app.cli", *argv],
+            cwd=cwd,
+            capture_output=True,
+            timeout=60,
+        )
+        assert res.returncode == 0, res.stderr
+    assert sorted(os.listdir(cwd)) == [b"m.png", b"o.png"]
