@@ -80,8 +80,11 @@ def save_calibration(path: str | Path, calib: Calibration) -> None:
     """Write ``calib`` to ``path`` atomically (a failed write leaves no partial file)."""
     path = Path(path)
     directory = path.parent if str(path.parent) else Path(".")
-    fd, tmp = tempfile.mkstemp(suffix=".yaml", dir=directory)
+    fd, name = tempfile.mkstemp(suffix=".yaml", dir=directory)
     os.close(fd)
+    # mkstemp's name is absolute; a relative one stays relative: OpenCV crashes (SIGSEGV)
+    # on an absolute path through a folder whose name is not UTF-8
+    tmp = str(directory / Path(name).name)
     try:
         fs = cv2.FileStorage(tmp, cv2.FILE_STORAGE_WRITE | cv2.FILE_STORAGE_FORMAT_YAML)
         fs.write("image_width", int(calib.image_size[0]))

@@ -707,8 +707,9 @@ def test_a_file_name_that_is_not_utf8_is_refused_not_a_crash(command: str, tmp_p
 
 
 def test_single_file_outputs_work_in_a_folder_whose_name_is_not_utf8(tmp_path: Path) -> None:
-    """The temporary of a single-file output keeps the path's relative form: an absolute
-    one through such a folder crashes OpenCV (SIGSEGV)."""
+    """The temporary of a single-file output (an image, the recording's calibration.yaml)
+    keeps the path's relative form: an absolute one through such a folder crashes OpenCV
+    (SIGSEGV); `sim --record` died so at its calibration file."""
     cwd = os.path.join(os.fsencode(tmp_path), b"\xf7")
     os.mkdir(cwd)
     for argv in (
@@ -721,6 +722,7 @@ def test_single_file_outputs_work_in_a_folder_whose_name_is_not_utf8(tmp_path: P
             b"o.png",
             os.fsencode(EXAMPLE / "frames" / "000005.jpg"),
         ],
+        [b"sim", b"--seconds", b"1", b"--quiet", b"--no-plots", b"--out", b"o", b"--record", b"r"],
     ):
         res = subprocess.run(
             [os.fsencode(sys.executable), b"-m", b"wmrtrack.app.cli", *argv],
@@ -729,4 +731,5 @@ def test_single_file_outputs_work_in_a_folder_whose_name_is_not_utf8(tmp_path: P
             timeout=60,
         )
         assert res.returncode == 0, res.stderr
-    assert sorted(os.listdir(cwd)) == [b"m.png", b"o.png"]
+    assert sorted(os.listdir(cwd)) == [b"m.png", b"o", b"o.png", b"r"]
+    assert (Path(os.fsdecode(cwd)) / "r" / "calibration.yaml").is_file()
