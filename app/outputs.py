@@ -245,6 +245,8 @@ def check_output_file(option: str, path: Path | str, inputs: Iterable[Input] = (
     p = Path(path)
     if p.is_dir():
         raise UserError(f"{option} {p} is a folder")
+    if p.exists() and not p.is_file():
+        raise UserError(f"{option} {p} exists and is not a regular file; it is not replaced")
     check_clear_of_inputs(option, p, inputs)
     parent = _real(p).parent
     if not parent.is_dir():
@@ -266,11 +268,14 @@ def replaced_file(path: Path | str) -> Iterator[Path]:
     9 s PNG encode, a full disk) leaves the earlier file as it was, never half of a new one.
     A symlink at ``path`` is written through, as open() would. A relative path stays
     relative (OpenCV crashes on an absolute one through a folder whose name is not UTF-8)."""
-    final = Path(path)
-    if final.is_symlink():
-        final = _real(final)
+    given = Path(path)
+    final = _real(given) if given.is_symlink() else given
+    if final.exists() and not final.is_file():
+        # a FIFO, a device (a symlink to /dev/null), a socket: renaming over it would
+        # delete it (as root even /dev/null), writing into it could block
+        raise UserError(f"{given} exists and is not a regular file; it is not replaced")
     fd, name = tempfile.mkstemp(
-        prefix=f".{final.name}.wmrtrack-tmp-", suffix=final.suffix, dir=final.parent
+        prefix=f".{final.name}.wmrtrack-tmp-", suffix=given.suffix, dir=final.parent
     )
     os.close(fd)
     tmp = final.parent / Path(name).name  # mkstemp's name is absolute: keep the user's form

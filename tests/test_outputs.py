@@ -12,6 +12,7 @@ import hashlib
 import json
 import os
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -555,3 +556,49 @@ def test_an_interrupted_image_write_leaves_the_earlier_file(
     assert main(argv) == 0
     assert cv2.imread(str(out)) is not None
     assert sorted(p.name for p in tmp_path.iterdir()) == ["picture.png"]
+
+
+@pytest.mark.parametrize("kind", ["fifo", "symlink to a fifo"])
+@pytest.mark.parametrize("command", ["print", "detect"])
+def test_a_file_output_onto_a_fifo_is_refused(command: str, kind: str, tmp_path: Path, capsys):
+    """Renaming the finished file over it would delete the FIFO (or, through a symlink to
+    /dev/null, the device, as root); writing into it would block. Refused before any work,
+    the FIFO left in place."""
+    fifo = tmp_path / "pipe.png"
+    os.mkfifo(fifo)
+    out = fifo if kind == "fifo" else tmp_path / "link.png"
+    if kind != "fifo":
+        out.symlink_to(fifo)
+    argv = {
+        "print": ["print", "marker", "--out", str(out)],
+        "detect": [
+            "detect",
+            "--calib",
+            str(EXAMPLE / "calibration.yaml"),
+            "--overlay",
+            str(out),
+            str(EXAMPLE / "frames" / "000005.jpg"),
+        ],
+    }[command]
+
+    def _hung(signum, frame):
+        raise TimeoutError("the command opened the FIFO and waited for a reader")
+
+    old = signal.signal(signal.SIGALRM, _hung)
+    signal.alarm(60)
+    try:
+        refused(capsys, argv, 2, "exists and is not a regular file")
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, old)
+    assert fifo.is_fifo()
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted({fifo.name, out.name})
+
+
+def test_a_file_output_through_a_symlink_writes_its_target(tmp_path: Path) -> None:
+    target = tmp_path / "real.png"
+    link = tmp_path / "link.png"
+    link.symlink_to(target.name)
+    assert main(["print", "marker", "--out", str(link)]) == 0
+    assert link.is_symlink() and target.is_file()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["link.png", "real.png"]

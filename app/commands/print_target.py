@@ -147,9 +147,9 @@ def run(args: argparse.Namespace) -> int:
                 tmp.write_text(_svg(target), encoding="utf-8")
             elif not cv2.imwrite(str(tmp), rasterise(target, args.dpi)):
                 raise OSError("cannot encode the image")
-    except OSError as exc:
+    except (OSError, cv2.error) as exc:
         raise UserError(
-            f"--out {args.out}: cannot write: {getattr(exc, 'strerror', exc)}"
+            f"--out {args.out}: cannot write: {getattr(exc, 'strerror', None) or exc}"
         ) from None
     print(f"wrote {args.out} ({target.width_mm:.0f} x {target.height_mm:.0f} mm): {target.label}")
     return 0
