@@ -74,17 +74,33 @@ def ranged(rng: Range, kind: type = float) -> Callable[[str], Any]:
     """
 
     def parse(text: str) -> Any:
+        shown = text if len(text) <= 60 else text[:59] + "…"  # a 5000-digit --seed
         try:
             value = kind(text)
         except ValueError:
             noun = "an integer" if kind is int else "a number"
-            raise argparse.ArgumentTypeError(f"expected {noun}, got {text!r}") from None
+            raise argparse.ArgumentTypeError(f"expected {noun}, got {shown!r}") from None
         if value not in rng:
-            raise argparse.ArgumentTypeError(f"{text} is out of range {rng}")
+            raise argparse.ArgumentTypeError(f"{shown} is out of range {rng}")
         return value
 
     parse.__name__ = kind.__name__
     return parse
+
+
+VIEWER_SCHEMES = ("rerun://", "rerun+http://", "rerun+https://")
+
+
+def viewer_url(text: str) -> str:
+    """An argparse ``type=`` for ``--connect``: a rerun viewer's address. rerun raised a
+    RuntimeError (a traceback) for anything else, after the run had been set up."""
+    from urllib.parse import urlsplit
+
+    if not text.startswith(VIEWER_SCHEMES) or not urlsplit(text).netloc:
+        raise argparse.ArgumentTypeError(
+            f"expected a viewer address like rerun+http://HOST:9876/proxy, got {text!r}"
+        )
+    return text
 
 
 def _pos(hi: float, unit: str = "") -> Range:
@@ -422,6 +438,19 @@ def with_assumed_latency(cfg: Config, simulated: bool) -> Config:
     return dataclasses.replace(cfg, camera=camera)
 
 
+def with_video_rate(cfg: Config, fps_hz: float, video: object, hint: str = "") -> Config:
+    """``cfg`` with the loop's camera rate set to a video file's own (stall detection, the
+    frame period); refused like any ``rates.camera_hz`` outside its range. A container that
+    claims 1e-9 or 1e6 fps (or ``--fps`` saying so) made a replay drop all frames but the
+    first and exit 0."""
+    rng = RANGES["rates.camera_hz"]
+    if fps_hz not in rng:
+        raise UserError(
+            f"{video}: frame rate {fps_hz:g} Hz is out of range {rng} (rates.camera_hz){hint}"
+        )
+    return dataclasses.replace(cfg, rates=dataclasses.replace(cfg.rates, camera_hz=fps_hz))
+
+
 def wheel_speed_limit_radps(cfg: Config) -> float:
     """The fastest wheel speed [rad/s] a plausible telemetry sample may report.
 
@@ -604,6 +633,10 @@ def read_toml(path: Path) -> dict[str, Any]:
         raise UserError(f"{path}: not valid TOML: {exc}") from None
     except UnicodeDecodeError as exc:
         raise UserError(f"{path}: not valid TOML: not UTF-8 at byte {exc.start}") from None
+    except ValueError as exc:
+        # int() inside tomllib refuses an integer of more than 4300 digits (a ValueError
+        # that is not a TOMLDecodeError)
+        raise UserError(f"{path}: not valid TOML: {str(exc).split(';')[0]}") from None
     except RecursionError:
         raise UserError(f"{path}: not valid TOML: nested too deeply") from None
     except OSError as exc:
@@ -617,8 +650,10 @@ def parse_override(text: str) -> dict[str, Any]:
     key, raw = text.split("=", 1)
     try:
         value = tomllib.loads(f"v = {raw}")["v"]
-    except (tomllib.TOMLDecodeError, RecursionError):
-        value = raw  # a bare word is a string
+    except (ValueError, RecursionError):
+        # a bare word is a string; ValueError, not only TOMLDecodeError: an integer of more
+        # than 4300 digits is refused by int() inside tomllib
+        value = raw
     out: dict[str, Any] = {}
     node = out
     parts = key.strip().split(".")

@@ -119,6 +119,56 @@ def test_identify_recovers_the_plant(excited, tmp_path: Path, capsys) -> None:
     assert set(raw) == {"robot", "marker", "camera"}
 
 
+def test_identify_outputs_never_overwrite_files_of_the_users(excited, tmp_path: Path, capsys):
+    """--out's plots folder is an output folder (refused when someone else's files are in
+    it, replaced whole), and the overlay goes through a temporary of its own: a params.toml.tmp
+    of the user's was overwritten before."""
+    folder, _ = excited
+    out = tmp_path / "params.toml"
+    mine = tmp_path / "params.toml.tmp"
+    mine.write_text("my notes\n")
+    plots = tmp_path / "params-plots"
+    plots.mkdir()
+    (plots / "fig.png").write_text("my figure\n")
+    assert main(["identify", str(folder), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "params-plots" in err and "no earlier wmrtrack output" in err and "\n" not in err
+    assert not out.exists() and (plots / "fig.png").read_text() == "my figure\n"
+    (plots / "fig.png").unlink()
+    for _ in range(2):  # the second run replaces the first's plots whole
+        assert main(["identify", str(folder), "--out", str(out), "--quiet"]) == 0
+    assert mine.read_text() == "my notes\n"
+    assert (plots / "latency_alignment.png").is_file()
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "params-plots",
+        "params.toml",
+        "params.toml.tmp",
+    ]
+
+
+def test_identify_refuses_a_camera_that_saw_no_motion(excited, tmp_path: Path, capsys) -> None:
+    """Every frame at one pose: the time-shift fit's cost is flat and it raised a
+    ValueError (a traceback); now one line saying there is too little excitation."""
+    import csv
+    import shutil
+
+    folder, _ = excited
+    copy = tmp_path / "rec"
+    shutil.copytree(folder, copy)
+    rows = list(csv.reader((copy / "frames.csv").open()))
+    for name in ("x_m", "y_m", "heading_rad"):
+        i = rows[0].index(name)
+        for row in rows[1:]:
+            row[i] = "0.1"
+    with (copy / "frames.csv").open("w", newline="") as fh:
+        csv.writer(fh).writerows(rows)
+    out = tmp_path / "p.toml"
+    assert main(["identify", str(copy), "--out", str(out), "--no-plots"]) == 2
+    err = capsys.readouterr().err
+    assert "too little excitation" in err and err.count("\n") == 1 and "Traceback" not in err
+    assert not out.exists()
+
+
 def test_identify_refuses_a_recording_without_telemetry(excited, tmp_path: Path, capsys) -> None:
     import shutil
 

@@ -102,6 +102,29 @@ CALIBRATION_CASES = {
         _replace("-0.65000000000000002", ".nan"),
         "floor_to_camera_tvec: contains non-finite values",
     ),
+    # geometry no camera can have: vision divided by it (NaN tape width, a traceback)
+    "camera-on-the-floor": (
+        _replace(
+            "[ -0.65000000000000002, 0.64177437443589214, 1.92629843282847 ]", "[ 0., 0., 0. ]"
+        ),
+        "the camera is 0 m from the floor, not above it",
+    ),
+    "camera-under-the-floor": (
+        _replace("1.92629843282847 ]", "-1.92629843282847 ]"),
+        "not above it",
+    ),
+    "camera-looking-up": (
+        lambda text: _replace("2.993239667170275", "0.")(
+            _replace(
+                "[ -0.65000000000000002, 0.64177437443589214, 1.92629843282847 ]", "[ 0., 0., -2. ]"
+            )(text)
+        ),
+        "the camera looks away from the floor",
+    ),
+    "principal-point-outside": (
+        _replace("639.5", "1e9"),
+        "camera_matrix: principal point (1e+09, 359.5) px lies outside the 1280x720 image",
+    ),
     "json": (lambda _: '{"image_width": 1280, "image_height": 720}', "camera_matrix: missing"),
     "truncated": (lambda text: text[:300], "not a calibration file (unreadable YAML"),
     "empty": (lambda _: "", "not a calibration file (empty)"),
@@ -281,6 +304,32 @@ def test_a_bare_video_of_another_size_than_the_calibration(tmp_path: Path, capsy
     calib = str(EXAMPLE / "calibration.yaml")
     argv = ["replay", str(video), "--calib", calib, "--out", str(tmp_path / "o"), "--quiet"]
     _refused(capsys, argv, "640x480", "1280x720")
+
+
+def test_a_bare_video_replays_only_at_a_frame_rate_in_range(tmp_path: Path, capsys) -> None:
+    """The video's rate becomes the loop's camera rate: a container claiming 0.001 fps, or
+    --fps 1e-9, replayed the first frame only (stalled on the next) and exited 0."""
+    import struct
+
+    video = tmp_path / "v.avi"
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 30.0, (1280, 720))
+    image = cv2.imread(str(EXAMPLE / "frames" / "000005.jpg"))
+    for _ in range(5):
+        writer.write(image)
+    writer.release()
+    data = bytearray(video.read_bytes())
+    strh = data.index(b"strh") + 8  # AVISTREAMHEADER: dwScale, dwRate at +20, +24
+    struct.pack_into("<II", data, strh + 20, 1000, 1)  # 1/1000 frames per second
+    video.write_bytes(data)
+    before = video.read_bytes()
+    calib = str(EXAMPLE / "calibration.yaml")
+    argv = ["replay", str(video), "--calib", calib, "--quiet", "--no-plots"]
+    out = str(tmp_path / "o")
+    _refused(capsys, [*argv, "--out", out], str(video), "0.001 Hz is out of range", "--fps")
+    _refused(capsys, [*argv, "--out", out, "--fps", "1e-9"], "--fps", "out of range [1, 1000]")
+    assert not (tmp_path / "o").exists()
+    assert main([*argv, "--out", out, "--fps", "30"]) == 0  # the way out the message names
+    assert video.read_bytes() == before
 
 
 # ------------------------------------------------------------------ configs
@@ -490,3 +539,197 @@ def test_too_few_views_names_min_views(three_views: list[Path], tmp_path: Path, 
     # lowering it knowingly calibrates from the three distinct views
     capsys.readouterr()
     assert main([*argv, "--min-views", "3"]) == 0 and out.exists()
+
+
+# ------------------------------------------------------------------ paths the file system refuses
+
+LONG = "n" * 300  # longer than any file system's NAME_MAX (255)
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["config", "show", "--config", f"{LONG}.toml"],
+        ["sim", "--camera", "none", "--seconds", "0.5", "--quiet", "--out", LONG],
+        ["sim", "--scenario", f"{LONG}.toml"],
+        ["detect", "--calib", f"{LONG}.yaml", str(EXAMPLE / "survey.jpg")],
+        [
+            "detect",
+            "--calib",
+            str(EXAMPLE / "calibration.yaml"),
+            "--overlay",
+            f"{LONG}.png",
+            str(EXAMPLE / "survey.jpg"),
+        ],
+        ["replay", LONG],
+        ["identify", str(EXAMPLE), "--out", f"{LONG}.toml"],
+        ["print", "marker", "--out", f"{LONG}.svg"],
+        ["run", "--camera", "synthetic", "--port", "/dev/null", "--out", LONG],
+    ],
+    ids=lambda argv: argv[0] + "-" + next(a for a in argv[1:] if LONG in a)[:1],
+)
+def test_a_name_too_long_is_one_line(argv: list[str], tmp_path: Path, monkeypatch, capsys) -> None:
+    """Path.exists() and is_dir() raise ENAMETOOLONG instead of answering: every input and
+    output check met it as a traceback. One line naming the path (shortened), exit 2."""
+    monkeypatch.chdir(tmp_path)
+    line = _refused(capsys, argv, "File name too long", "…")
+    assert len(line) < 250
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_file_where_a_folder_belongs_in_a_path_is_one_line(
+    tmp_path: Path, monkeypatch, capsys
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    Path("afile").write_text("keep\n")
+    _refused(capsys, ["config", "show", "--config", "afile/x.toml"], "afile/x.toml")
+    _refused(capsys, ["print", "marker", "--out", "afile/m.svg"], "afile")
+    assert Path("afile").read_text() == "keep\n"
+
+
+@pytest.mark.parametrize("url", ["not a url", "http://localhost:9876", "rerun+http://"])
+@pytest.mark.parametrize("command", ["sim", "run"])
+def test_a_viewer_address_that_is_not_one_is_refused(
+    command: str, url: str, tmp_path: Path, capsys
+) -> None:
+    """rerun raised a RuntimeError (a traceback) for it, once the run was set up."""
+    argv = {
+        "sim": ["sim", "--camera", "none", "--seconds", "0.5", "--quiet"],
+        "run": ["run", "--camera", "synthetic", "--port", "/dev/nonexistent"],
+    }[command]
+    out = tmp_path / "o"
+    _refused(capsys, [*argv, "--out", str(out), "--connect", url], "--connect", "rerun+http://")
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("closed", [0, 1])
+def test_emulate_stdio_with_a_closed_stdin_or_stdout_is_one_line(closed: int) -> None:
+    """Python makes sys.stdin/stdout None when fd 0/1 is closed at start: an AttributeError
+    traceback before."""
+    res = subprocess.run(
+        [sys.executable, "-m", "wmrtrack.app.cli", "emulate", "--stdio"],
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        timeout=60,
+        preexec_fn=lambda: os.close(closed),
+    )
+    name = ("stdin", "stdout")[closed]
+    assert res.returncode == 2, res.stderr
+    assert (
+        res.stderr.strip() == f"wmrtrack emulate: error: --stdio needs an open {name}; it is closed"
+    )
+
+
+@pytest.mark.parametrize("where", ["/dev/full", "closed"])
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["config", "show"],
+        ["detect", "--calib", str(EXAMPLE / "calibration.yaml"), str(EXAMPLE / "survey.jpg")],
+    ],
+    ids=lambda argv: argv[0],
+)
+def test_a_standard_output_that_cannot_be_written_is_one_line(where: str, argv: list[str]) -> None:
+    """`wmrtrack config show > /dev/full` (a full disk) or `>&-`: an OSError or
+    AttributeError traceback before; the data is not lost silently either (exit 2)."""
+    with open("/dev/full", "w") as full:
+        res = subprocess.run(
+            [sys.executable, "-m", "wmrtrack.app.cli", *argv],
+            stdin=subprocess.DEVNULL,
+            stdout=full if where == "/dev/full" else subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+            timeout=60,
+            preexec_fn=None if where == "/dev/full" else (lambda: os.close(1)),
+        )
+    reason = "No space left on device" if where == "/dev/full" else "it is closed"
+    lines = [ln for ln in res.stderr.splitlines() if not ln.startswith("wmrtrack detect: ")]
+    assert res.returncode == 2, res.stderr
+    assert lines == [f"wmrtrack: error: cannot write the standard output: {reason}"], res.stderr
+
+
+BIG = "9" * 5000  # int() refuses more than 4300 digits: a ValueError inside tomllib
+
+
+@pytest.mark.parametrize("where", ["--set", "--config", "sweep spec", "scenario", "option"])
+def test_an_integer_of_thousands_of_digits_is_one_line(where: str, tmp_path: Path, capsys):
+    """tomllib raised int()'s ValueError (not a TOMLDecodeError) out of every TOML loader."""
+    toml = tmp_path / "x.toml"
+    if where == "--set":
+        argv, needles = ["config", "show", "--set", f"gains.k1={BIG}"], ["gains.k1: expected"]
+    elif where == "--config":
+        toml.write_text(f"[gains]\nk1 = {BIG}\n")
+        argv, needles = ["config", "show", "--config", str(toml)], [str(toml), "4300 digits"]
+    elif where == "sweep spec":
+        toml.write_text(f'seeds = [{BIG}]\n[grid]\n"gains.k2" = [1.0]\n')
+        argv = ["sweep", str(toml), "--out", str(tmp_path / "o")]
+        needles = [str(toml), "4300 digits"]
+    elif where == "scenario":
+        toml.write_text(SCENARIO.replace("duration_s = 20.0", f"duration_s = {BIG}"))
+        argv = ["sim", "--scenario", str(toml), "--out", str(tmp_path / "o")]
+        needles = [str(toml), "4300 digits"]
+    else:
+        argv, needles = ["sim", "--seed", BIG, "--out", str(tmp_path / "o")], ["--seed", "…"]
+    line = _refused(capsys, argv, *needles)
+    assert len(line) < 300
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("command", ["detect", "print", "replay"])
+def test_a_file_name_that_is_not_utf8_is_refused_not_a_crash(command: str, tmp_path: Path) -> None:
+    """OpenCV's binding segfaults on such a path (imread, imwrite, VideoCapture): exit -11,
+    no message, nothing cleaned up. A subprocess: a crash must not take the test run along."""
+    name = b"\xff\xfe"
+    image = os.path.join(os.fsencode(tmp_path), name + b".jpg")
+    shutil.copyfile(EXAMPLE / "frames" / "000005.jpg", image)
+    calib = os.fsencode(EXAMPLE / "calibration.yaml")
+    argv = {
+        "detect": [b"detect", b"--calib", calib, image],
+        "print": [
+            b"print",
+            b"marker",
+            b"--out",
+            os.path.join(os.fsencode(tmp_path), name + b".png"),
+        ],
+        "replay": [b"replay", image, b"--calib", calib, b"--out", os.fsencode(tmp_path / "o")],
+    }[command]
+    res = subprocess.run(
+        [os.fsencode(sys.executable), b"-m", b"wmrtrack.app.cli", *argv],
+        capture_output=True,
+        timeout=60,
+    )
+    err = res.stderr.decode("utf-8", "replace").strip()
+    assert res.returncode == 2, err
+    assert len(err.splitlines()) == 1 and "is not valid UTF-8" in err and "\\xff\\xfe" in err
+    assert sorted(os.listdir(os.fsencode(tmp_path))) == [name + b".jpg"]
+
+
+def test_single_file_outputs_work_in_a_folder_whose_name_is_not_utf8(tmp_path: Path) -> None:
+    """The temporary of a single-file output (an image, the recording's calibration.yaml)
+    keeps the path's relative form: an absolute one through such a folder crashes OpenCV
+    (SIGSEGV); `sim --record` died so at its calibration file."""
+    cwd = os.path.join(os.fsencode(tmp_path), b"\xf7")
+    os.mkdir(cwd)
+    for argv in (
+        [b"print", b"marker", b"--out", b"m.png"],
+        [
+            b"detect",
+            b"--calib",
+            os.fsencode(EXAMPLE / "calibration.yaml"),
+            b"--overlay",
+            b"o.png",
+            os.fsencode(EXAMPLE / "frames" / "000005.jpg"),
+        ],
+        [b"sim", b"--seconds", b"1", b"--quiet", b"--no-plots", b"--out", b"o", b"--record", b"r"],
+    ):
+        res = subprocess.run(
+            [os.fsencode(sys.executable), b"-m", b"wmrtrack.app.cli", *argv],
+            cwd=cwd,
+            capture_output=True,
+            timeout=60,
+        )
+        assert res.returncode == 0, res.stderr
+    assert sorted(os.listdir(cwd)) == [b"m.png", b"o", b"o.png", b"r"]
+    assert (Path(os.fsdecode(cwd)) / "r" / "calibration.yaml").is_file()

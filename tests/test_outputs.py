@@ -12,6 +12,7 @@ import hashlib
 import json
 import os
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -353,6 +354,13 @@ def test_emulate_link_in_a_missing_folder_is_one_line() -> None:
     _assert_refused(_emulate("--link", "/nonexistent/dir/link"), "no folder /nonexistent/dir")
 
 
+def test_emulate_link_with_a_name_too_long_is_bad_input(tmp_path: Path) -> None:
+    """lexists() said False for it and the symlink failed later, reported as "cannot create
+    the pseudo-terminal" with exit 4 (hardware not reachable)."""
+    _assert_refused(_emulate("--link", str(tmp_path / ("l" * 300))), "File name too long")
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_emulate_replaces_a_stale_pty_link_and_removes_only_its_own(tmp_path: Path) -> None:
     from wmrtrack.control.types import Pose
     from wmrtrack.drivers.sim.board_server import BoardServer
@@ -386,6 +394,16 @@ def test_run_pose_socket_onto_a_file_is_refused(tmp_path: Path, capsys) -> None:
     argv = ["run", "--camera", "synthetic", "--port", "/dev/nonexistent", "--pose-socket"]
     refused(capsys, [*argv, str(sock), "--out", str(tmp_path / "o")], 2, "is not a socket")
     assert snapshot(tmp_path) == before
+
+
+def test_a_pose_socket_path_too_long_for_a_unix_socket_is_refused(tmp_path: Path, capsys) -> None:
+    """sun_path holds 107 bytes: the emulator served on and published into the void (its
+    sendto errors are dropped by design), the synthetic camera never saw the robot."""
+    sock = tmp_path / ("p" * 120)
+    _assert_refused(_emulate("--pose-socket", str(sock)), "a UNIX socket path has at most 107")
+    argv = ["run", "--camera", "synthetic", "--port", "/dev/nonexistent", "--pose-socket"]
+    refused(capsys, [*argv, str(sock), "--out", str(tmp_path / "o")], 2, "at most 107")
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_the_pose_subscriber_replaces_a_stale_socket_only(tmp_path: Path) -> None:
@@ -504,3 +522,83 @@ def test_sigterm_during_a_sim_leaves_no_temporary_folder(tmp_path) -> None:
     assert err.strip().splitlines() == ["wmrtrack sim: terminated"]
     assert not list(tmp_path.glob(".out.wmrtrack-*"))
     assert {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()} == before
+
+
+@pytest.mark.parametrize("command", ["print", "detect"])
+def test_an_interrupted_image_write_leaves_the_earlier_file(
+    command: str, tmp_path: Path, monkeypatch
+) -> None:
+    """print --out and detect --overlay are written whole: Ctrl-C in the middle of the
+    encode (a 2400 dpi board takes 9 s) leaves the earlier file, not half of a new one."""
+    import cv2
+
+    out = tmp_path / "picture.png"
+    out.write_bytes(b"the earlier picture")
+    real_imwrite = cv2.imwrite
+
+    def interrupted(name: str, image: np.ndarray, *args) -> bool:
+        assert real_imwrite(name, image, *args)
+        with open(name, "r+b") as fh:
+            fh.truncate(os.path.getsize(name) // 2)  # the encoder got half-way
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cv2, "imwrite", interrupted)
+    image = str(EXAMPLE / "frames" / "000005.jpg")
+    calib = str(EXAMPLE / "calibration.yaml")
+    argv = {
+        "print": ["print", "marker", "--out", str(out)],
+        "detect": ["detect", "--calib", calib, "--overlay", str(out), image],
+    }[command]
+    assert main(argv) == 130
+    assert out.read_bytes() == b"the earlier picture"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["picture.png"]
+    monkeypatch.setattr(cv2, "imwrite", real_imwrite)
+    assert main(argv) == 0
+    assert cv2.imread(str(out)) is not None
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["picture.png"]
+
+
+@pytest.mark.parametrize("kind", ["fifo", "symlink to a fifo"])
+@pytest.mark.parametrize("command", ["print", "detect"])
+def test_a_file_output_onto_a_fifo_is_refused(command: str, kind: str, tmp_path: Path, capsys):
+    """Renaming the finished file over it would delete the FIFO (or, through a symlink to
+    /dev/null, the device, as root); writing into it would block. Refused before any work,
+    the FIFO left in place."""
+    fifo = tmp_path / "pipe.png"
+    os.mkfifo(fifo)
+    out = fifo if kind == "fifo" else tmp_path / "link.png"
+    if kind != "fifo":
+        out.symlink_to(fifo)
+    argv = {
+        "print": ["print", "marker", "--out", str(out)],
+        "detect": [
+            "detect",
+            "--calib",
+            str(EXAMPLE / "calibration.yaml"),
+            "--overlay",
+            str(out),
+            str(EXAMPLE / "frames" / "000005.jpg"),
+        ],
+    }[command]
+
+    def _hung(signum, frame):
+        raise TimeoutError("the command opened the FIFO and waited for a reader")
+
+    old = signal.signal(signal.SIGALRM, _hung)
+    signal.alarm(60)
+    try:
+        refused(capsys, argv, 2, "exists and is not a regular file")
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, old)
+    assert fifo.is_fifo()
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted({fifo.name, out.name})
+
+
+def test_a_file_output_through_a_symlink_writes_its_target(tmp_path: Path) -> None:
+    target = tmp_path / "real.png"
+    link = tmp_path / "link.png"
+    link.symlink_to(target.name)
+    assert main(["print", "marker", "--out", str(link)]) == 0
+    assert link.is_symlink() and target.is_file()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["link.png", "real.png"]

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import dataclasses
 import os
 import sys
 import time
@@ -26,7 +25,9 @@ from wmrtrack.app.config import (
     controller_overrides,
     load_config,
     ranged,
+    viewer_url,
     with_assumed_latency,
+    with_video_rate,
 )
 from wmrtrack.app.errors import EXIT_SAFETY_STOP, UserError
 from wmrtrack.app.excite import add_excite_arguments, excitation_from_args
@@ -78,7 +79,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--seconds", type=ranged(SECONDS_RANGE), help=f"stop after this long, {SECONDS_RANGE}"
     )
     p.add_argument("--viewer", action="store_true", help="stream to a spawned rerun viewer")
-    p.add_argument("--connect", metavar="URL", help="stream to a running rerun viewer")
+    p.add_argument(
+        "--connect", metavar="URL", type=viewer_url, help="stream to a running rerun viewer"
+    )
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
     p.set_defaults(func=run)
 
@@ -136,7 +139,15 @@ def _frame_source(args, cfg, camera, stack: contextlib.ExitStack):
 
     c = cfg.camera
     if is_video_file(args.camera):
-        # a video file stands in for the camera: it plays at its own rate and size
+        # a video file stands in for the camera: it plays at its own rate and size. A file
+        # that is not a video, or has no frame, is the user's to fix (exit 2, as replay
+        # says it), not a camera that is not there (exit 4, "no such device")
+        from wmrtrack.drivers.video_file import VideoFileSource
+
+        try:
+            VideoFileSource(args.camera).close()
+        except CameraError as exc:
+            raise UserError(str(exc)) from None
         settings = CameraSettings(args.camera)
     elif args.camera.isdigit() or args.camera.startswith("/dev/"):
         if tuple(camera.image_size) != (c.width, c.height):
@@ -255,9 +266,7 @@ def _run(args: argparse.Namespace, folder: OutputFolder) -> int:
         frames, scene, truth = _frame_source(args, cfg, camera, stack)
         if scene is None and getattr(frames, "paced", False):
             # a video file sets the pace: stall detection and the summary follow its rate
-            cfg = dataclasses.replace(
-                cfg, rates=dataclasses.replace(cfg.rates, camera_hz=frames.fps)
-            )
+            cfg = with_video_rate(cfg, frames.fps, args.camera)
         perception = Perception(camera, cfg, _calibration_covariance(args))
         first, robot = _find_marker(frames, perception, camera.image_size)
         if args.survey is not None:
@@ -266,6 +275,13 @@ def _run(args: argparse.Namespace, folder: OutputFolder) -> int:
             survey = cv2.imread(str(args.survey), cv2.IMREAD_COLOR)
             if survey is None:
                 raise UserError(f"cannot read the survey image {args.survey}")
+            if (survey.shape[1], survey.shape[0]) != tuple(camera.image_size):
+                # bad input (exit 2), as detect says it, not "no path found" (exit 3)
+                w, h = camera.image_size
+                raise UserError(
+                    f"--survey {args.survey}: image is {survey.shape[1]}x{survey.shape[0]} "
+                    f"but the calibration is for {w}x{h}; not arming"
+                )
         elif scene is not None:
             survey = scene.render(None, first.t_s)[0]
         else:
