@@ -252,33 +252,27 @@ def test_run_with_a_file_that_is_not_a_video(clip, board, tmp_path, content, wor
     assert video.read_bytes() == content
 
 
-def test_run_refuses_a_survey_of_another_size(clip, board, tmp_path) -> None:
-    """Bad input, exit 2 (as detect says it); it was exit 3, "no usable path"."""
+@pytest.mark.parametrize(
+    ("size", "code", "words"),
+    [
+        # bad input, exit 2 (as detect says it); it was exit 3, "no usable path"
+        ((1, 1), 2, "image is 1x1 but the calibration is for"),
+        # no tape seen is no path: the run does not arm (it once drove a phantom 1 m line)
+        ((720, 1280), 3, "no tape"),
+    ],
+    ids=["another-size", "black"],
+)
+def test_run_refuses_a_survey_it_cannot_use(clip, board, tmp_path, size, code, words) -> None:
     video, calib = clip
-    tiny = tmp_path / "tiny.png"
-    cv2.imwrite(str(tiny), np.zeros((1, 1, 3), np.uint8))
+    survey = tmp_path / "survey.png"
+    cv2.imwrite(str(survey), np.zeros((*size, 3), np.uint8))
     res = _wmrtrack(
         "run",
         *("--camera", str(video), "--calib", str(calib), "--port", board.path),
-        *("--survey", str(tiny), "--out", str(tmp_path / "out"), "--quiet"),
+        *("--survey", str(survey), "--out", str(tmp_path / "out"), "--quiet"),
     )
-    assert res.returncode == 2, res.stderr
-    assert res.stderr.count("\n") == 1 and "image is 1x1 but the calibration is for" in res.stderr
-    assert board.board.state is not BoardState.ARMED
-
-
-def test_run_refuses_a_black_survey_image(clip, board, tmp_path) -> None:
-    """No tape seen is no path: the run does not arm (it once drove a phantom 1 m line)."""
-    video, calib = clip
-    black = tmp_path / "black.png"
-    cv2.imwrite(str(black), np.zeros((720, 1280, 3), np.uint8))
-    res = _wmrtrack(
-        "run",
-        *("--camera", str(video), "--calib", str(calib), "--port", board.path),
-        *("--survey", str(black), "--out", str(tmp_path / "out"), "--quiet"),
-    )
-    assert res.returncode == 3, res.stderr
-    assert res.stderr.count("\n") == 1 and "no tape" in res.stderr
+    assert res.returncode == code, res.stderr
+    assert res.stderr.count("\n") == 1 and words in res.stderr
     assert board.board.state is not BoardState.ARMED
     assert board.board.torque_ignored == 0 and board.board.tau == Torques(0.0, 0.0)
 
