@@ -230,8 +230,10 @@ def test_parameters_defaults_ranges_and_refusals(raw) -> None:
     before = raw.telemetry_after(raw.seq - 1).rx_errors
     # malformed messages: an unknown type and an ARM with a payload
     seq = raw.seq
-    raw.write(encode_frame(0x20, seq, b""))
-    raw.write(encode_frame(Arm.TYPE, seq + 1, b"\x01"))
+    # one write: wait() looks at what arrived since the last write, and a board that
+    # answered the first frame before a second write (a slow test process on a busy
+    # machine) had its NACK counted as old
+    raw.write(encode_frame(0x20, seq, b"") + encode_frame(Arm.TYPE, seq + 1, b"\x01"))
     raw.seq += 2
     assert raw.wait(is_(Nack, seq=seq)).reason == NackReason.UNKNOWN_TYPE
     assert raw.wait(is_(Nack, seq=seq + 1)).reason == NackReason.BAD_LENGTH
