@@ -373,7 +373,10 @@ def test_host_unplugged_while_armed_faults_and_a_reconnect_comes_back_disarmed(p
         link.clear_fault()
         link.arm()
         assert link.wait_for(lambda: link.health().armed, 0.5)
-        assert h.reconnects == 0 and h.bad_frames == 0
+        # at most one bad frame: the fragment of the report the board was sending when the
+        # host attached (the pty kept what the unplugged host had not read; seen with both
+        # cores busy)
+        assert h.reconnects == 0 and h.bad_frames <= 1
 
 
 # ---------------------------------------------------------------------- a noisy line
