@@ -15,6 +15,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from emulator_process import start_emulate
 
 LATENCY = ("--set", "sim.camera_latency_s=0.1333333")  # 4 frames, for run's synthetic camera
 
@@ -60,29 +61,11 @@ def _live_run(out: Path) -> dict:
     """`run --camera synthetic` against `emulate --pty` for 10 s; its summary."""
     out.mkdir(parents=True)
     sock = str(out / "pose.sock")
-    emu = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "wmrtrack.app.cli",
-            "emulate",
-            "--pty",
-            "--scenario",
-            "paper",
-            "--pose-socket",
-            sock,
-            # the board's watchdog as relaxed as the run's telemetry limit below; it has its
-            # own tests
-            "--watchdog-ms",
-            "500",
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
+    # the board's watchdog as relaxed as the run's telemetry limit below; it has its own tests
+    emu, port = start_emulate(
+        "--pty", "--scenario", "paper", "--pose-socket", sock, "--watchdog-ms", "500"
     )
     try:
-        port = emu.stdout.readline().strip()
-        assert port.startswith("/dev/"), emu.stderr.read()
         run = subprocess.run(
             [
                 sys.executable,

@@ -32,6 +32,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from emulator_process import start_emulate
 from firmware_build import require_firmware
 
 CLI = [sys.executable, "-m", "wmrtrack.app.cli"]
@@ -40,15 +41,8 @@ CLI = [sys.executable, "-m", "wmrtrack.app.cli"]
 def test_run_synthetic_against_the_firmware_tracks_the_paper_path(tmp_path: Path) -> None:
     require_firmware()
     sock = str(tmp_path / "pose.sock")
-    emu = subprocess.Popen(
-        [*CLI, "emulate", "--firmware", "--scenario", "paper", "--pose-socket", sock],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    emu, port = start_emulate("--firmware", "--scenario", "paper", "--pose-socket", sock)
     try:
-        port = emu.stdout.readline().strip()
-        assert port.startswith("/dev/"), emu.stderr.read()
         run = subprocess.run(
             [
                 *CLI,

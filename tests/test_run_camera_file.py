@@ -21,6 +21,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from emulator_process import start_emulate
 
 from wmrtrack.app.config import load_config
 from wmrtrack.app.sim.camera import synthetic_camera_model, synthetic_scene
@@ -168,19 +169,9 @@ def test_run_with_a_video_file_against_the_emulate_command(clip, tmp_path) -> No
     """The user's way exactly: `wmrtrack emulate --pty` in one process, `wmrtrack run --camera
     clip.avi` in another; the emulator says how the board ended when it is stopped."""
     video, calib = clip
-    emu = subprocess.Popen(
-        # the watchdog relaxed like the run's telemetry limit (NOT_ABOUT_TIMING)
-        [
-            *(sys.executable, "-m", "wmrtrack.app.cli", "emulate", "--pty", "--scenario", "paper"),
-            *("--watchdog-ms", "500"),
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    # the watchdog relaxed like the run's telemetry limit (NOT_ABOUT_TIMING)
+    emu, port = start_emulate("--pty", "--scenario", "paper", "--watchdog-ms", "500")
     try:
-        port = emu.stdout.readline().strip()
-        assert port.startswith("/dev/"), emu.stderr.read()
         res = _wmrtrack(
             "run",
             *("--camera", str(video), "--calib", str(calib), "--port", port),
