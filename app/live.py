@@ -218,6 +218,10 @@ class LiveRunner:
                 if self._signalled is not None:
                     self.loop.stop(self._signalled)
                 if not self.loop.running:
+                    if self.stats.telemetry_ticks:
+                        # the wait that ended the run counts too (a telemetry_stale stop)
+                        gap = now - last_tick
+                        self.stats.max_tick_gap_s = max(self.stats.max_tick_gap_s, gap)
                     return
                 if tel is not None and tel.received_t_s != last_rx:
                     last_rx = tel.received_t_s

@@ -7,7 +7,6 @@ time on the paper scenario with a 4-frame (133 ms) camera latency: it must track
 from __future__ import annotations
 
 import json
-import os
 import re
 import signal
 import subprocess
@@ -16,6 +15,7 @@ from pathlib import Path
 
 import pytest
 from emulator_process import start_emulate
+from starvation import ATTEMPTS, give_up, starved
 
 LATENCY = ("--set", "sim.camera_latency_s=0.1333333")  # 4 frames, for run's synthetic camera
 
@@ -29,32 +29,7 @@ def _cli(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
     )
 
 
-# The promise is for a loop that gets the CPU on time. With both cores busy beside the suite
-# (scripts/stress-suite) a run's torque loop was seen to go 170-480 ms without a wheel-speed
-# sample, the board holding its last torque meanwhile, and frames to reach the loop 270 ms
-# late: the robot is knocked off the path, and no controller tracks through that. A real
-# board's 100 ms watchdog would have stopped such a run; here the limits are relaxed so that
-# most runs complete, and the run reports the longest gap (summary timing.max_tick_gap_ms)
-# and the latest frame (max_frame_latency_ms). A run starved beyond STARVED_MS (ticks, or
-# frames beyond the camera's latency), or ended by a timing stop, is not scored, only
-# checked safe, and is tried again; if every attempt was starved the test is skipped with
-# the figures, except in CI, where a skip would hide it.
-STARVED_MS = 100.0
 CAMERA_LATENCY_MS = 133.3
-TIMING_STOPS = {"telemetry_stale", "camera_stalled", "marker_lost", "board_disarmed"}
-ATTEMPTS = 3
-
-
-def _starved(s: dict) -> str:
-    """Why a run was starved of the CPU, or "" when it was not."""
-    t = s["timing"]
-    if s["stop_reason"] in TIMING_STOPS:
-        return f"{s['stop_reason']} ({s.get('stop_detail') or 'timing'})"
-    if t["max_tick_gap_ms"] > STARVED_MS:
-        return f"torque loop {t['max_tick_gap_ms']:.0f} ms without a sample"
-    if t["max_frame_latency_ms"] > CAMERA_LATENCY_MS + STARVED_MS:
-        return f"a frame {t['max_frame_latency_ms']:.0f} ms after its exposure"
-    return ""
 
 
 def _live_run(out: Path) -> dict:
@@ -110,7 +85,7 @@ def _live_run(out: Path) -> dict:
     state = re.search(r"emulate: stopped; state (\w+)", emu_err)
     assert state and state[1] in ("DISARMED", "FAULT"), emu_err
     s = json.loads((out / "out" / "summary.json").read_text())
-    if not _starved(s):
+    if not starved(s, CAMERA_LATENCY_MS):
         assert run.returncode == 0, run.stderr
         assert s["stop_reason"] == "duration"
     else:
@@ -122,18 +97,12 @@ def test_run_synthetic_against_the_emulator_follows_the_paper_path(tmp_path: Pat
     whys = []
     for k in range(ATTEMPTS):
         s = _live_run(tmp_path / f"attempt{k}")
-        why = _starved(s)
+        why = starved(s, CAMERA_LATENCY_MS)
         if not why:
             break
         whys.append(why)
     else:
-        why = (
-            f"the machine starved all {ATTEMPTS} runs ({'; '.join(whys)}): tracking is "
-            "promised for a loop that gets the CPU on time"
-        )
-        if os.environ.get("CI"):
-            pytest.fail(why)
-        pytest.skip(why)
+        give_up(whys)
     out = tmp_path / f"attempt{k}"
     assert s["scored_on"] == "true pose"
     assert s["settle_s"] is not None and s["settle_s"] <= 6.0

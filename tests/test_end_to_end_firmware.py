@@ -15,6 +15,11 @@ measured as the board's telemetry rate against its 200 Hz (over the run's last s
 the summary reports it): the lag varies during the run, and the bound is on the largest
 |e1|.
 
+A run starved of the CPU (tests/starvation.py: the torque loop 100 ms without a sample, a
+frame 100 ms later than the camera's latency, or a timing stop) is not scored and is tried
+again, as in tests/test_end_to_end.py: with both cores busy a run was seen at |e1| 31 mm
+with the guest clock at 100 % over the last second.
+
 Below 70 % the emulator is too starved for tracking to be judged (at 60 % the reference runs
 40 % ahead of the robot): the test then skips saying so, except where the firmware tests
 are required (CI, WMR_REQUIRE_FIRMWARE=1), where it fails.
@@ -34,13 +39,17 @@ from pathlib import Path
 import pytest
 from emulator_process import start_emulate
 from firmware_build import require_firmware
+from starvation import ATTEMPTS, give_up, starved
 
 CLI = [sys.executable, "-m", "wmrtrack.app.cli"]
+CAMERA_LATENCY_MS = 133.3  # the run's 4-frame synthetic camera latency
 
 
-def test_run_synthetic_against_the_firmware_tracks_the_paper_path(tmp_path: Path) -> None:
-    require_firmware()
-    sock = str(tmp_path / "pose.sock")
+def _firmware_run(out: Path) -> tuple[dict, subprocess.CompletedProcess]:
+    """`run` against the firmware for 10 s, then `link-check` against the same emulator;
+    the run's summary and link-check's result."""
+    out.mkdir(parents=True)
+    sock = str(out / "pose.sock")
     emu, port = start_emulate("--firmware", "--scenario", "paper", "--pose-socket", sock)
     try:
         run = subprocess.run(
@@ -48,7 +57,7 @@ def test_run_synthetic_against_the_firmware_tracks_the_paper_path(tmp_path: Path
                 *CLI,
                 "run",
                 *("--camera", "synthetic", "--port", port, "--pose-socket", sock),
-                *("--seconds", "10", "--out", str(tmp_path / "out"), "--quiet"),
+                *("--seconds", "10", "--out", str(out / "out"), "--quiet"),
                 *("--set", "synthetic.motion_blur=false"),
                 *("--set", "safety.telemetry_stale_s=0.5"),  # as test_end_to_end.py, for busy cores
                 *("--set", "safety.camera_stall_periods=10.0"),
@@ -58,7 +67,6 @@ def test_run_synthetic_against_the_firmware_tracks_the_paper_path(tmp_path: Path
             text=True,
             timeout=120,
         )
-        assert run.returncode == 0, run.stderr
         check = subprocess.run(
             [*CLI, "link-check", "--port", port, "--seconds", "1"],
             capture_output=True,
@@ -69,10 +77,29 @@ def test_run_synthetic_against_the_firmware_tracks_the_paper_path(tmp_path: Path
         emu.send_signal(signal.SIGTERM)
         _, err = emu.communicate(timeout=15)
     assert emu.returncode == 0 and "QEMU ended by quit" in err, err
-    s = json.loads((tmp_path / "out" / "summary.json").read_text())
-    assert s["stop_reason"] == "duration"
+    s = json.loads((out / "out" / "summary.json").read_text())
+    if not starved(s, CAMERA_LATENCY_MS):
+        assert run.returncode == 0, run.stderr
+        assert s["stop_reason"] == "duration"
+    else:
+        assert run.returncode in (0, 5), run.stderr  # done, or a safety stop: never a crash
+    return s, check
+
+
+def test_run_synthetic_against_the_firmware_tracks_the_paper_path(tmp_path: Path) -> None:
+    require_firmware()
+    whys = []
+    for k in range(ATTEMPTS):
+        s, check = _firmware_run(tmp_path / f"attempt{k}")
+        why = starved(s, CAMERA_LATENCY_MS)
+        if not why:
+            break
+        whys.append(why)
+    else:
+        give_up(whys)
+    out = tmp_path / f"attempt{k}" / "out"
     assert s["timing"]["frames_no_marker"] == 0
-    rows = list(csv.DictReader((tmp_path / "out" / "log.csv").open()))
+    rows = list(csv.DictReader((out / "log.csv").open()))
     t0 = float(rows[0]["t_s"])
     late = [r for r in rows if r["phase"] == "tracking" and float(r["t_s"]) - t0 > 6.0]
     assert len(late) > 100

@@ -174,6 +174,9 @@ def test_stale_telemetry_stops(rig) -> None:
     server.tx_muted = True  # the board's replies stop reaching the host
     th.join(timeout=3.0)
     assert out.get("reason") == "telemetry_stale"
+    # the longest gap the run reports is the one that stopped it, not the last one before
+    limit = runner.cfg.safety.telemetry_stale_s
+    assert runner.stats.max_tick_gap_s >= limit
     server.tx_muted = False
     _assert_safe(server, plant)
 

@@ -1,0 +1,46 @@
+"""When a live run was starved of the CPU, for the end-to-end tests that score tracking.
+
+The tracking promise is for a loop that gets the CPU on time. With both cores busy beside
+the suite (scripts/stress-suite) a run's torque loop was seen to go 170-480 ms without a
+wheel-speed sample, the board holding its last torque meanwhile, and frames to reach the
+loop 270 ms late: the robot is knocked off the path, and no controller tracks through that.
+A real board's 100 ms watchdog would have stopped such a run; the end-to-end tests relax
+the limits so that most runs complete, and the run reports the longest gap (summary
+timing.max_tick_gap_ms) and the latest frame (max_frame_latency_ms). A run starved beyond
+STARVED_MS (ticks, or frames beyond the camera's latency), or ended by a timing stop, is
+not scored, only checked safe, and is tried again; if every attempt was starved the test is
+skipped with the figures, except in CI, where a skip would hide it.
+"""
+
+from __future__ import annotations
+
+import os
+
+import pytest
+
+STARVED_MS = 100.0
+TIMING_STOPS = {"telemetry_stale", "camera_stalled", "marker_lost", "board_disarmed"}
+ATTEMPTS = 3
+
+
+def starved(summary: dict, camera_latency_ms: float) -> str:
+    """Why a run was starved of the CPU, or "" when it was not."""
+    t = summary["timing"]
+    if summary["stop_reason"] in TIMING_STOPS:
+        return f"{summary['stop_reason']} ({summary.get('stop_detail') or 'timing'})"
+    if t["max_tick_gap_ms"] > STARVED_MS:
+        return f"torque loop {t['max_tick_gap_ms']:.0f} ms without a sample"
+    if t["max_frame_latency_ms"] > camera_latency_ms + STARVED_MS:
+        return f"a frame {t['max_frame_latency_ms']:.0f} ms after its exposure"
+    return ""
+
+
+def give_up(whys: list[str]) -> None:
+    """Every attempt was starved: skip with the figures, or fail in CI."""
+    why = (
+        f"the machine starved all {len(whys)} runs ({'; '.join(whys)}): tracking is "
+        "promised for a loop that gets the CPU on time"
+    )
+    if os.environ.get("CI"):
+        pytest.fail(why)
+    pytest.skip(why)
