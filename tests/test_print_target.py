@@ -38,6 +38,22 @@ def _svg_target(text: str) -> Target:
     return Target(polys, w, h, "")
 
 
+def _pdf_raster(file, board) -> np.ndarray:
+    """The PDF's one page rasterised by PDFium at DPI; the page is the target's size."""
+    import pypdfium2 as pdfium
+
+    from wmrtrack.calibration.targets import board_target
+
+    pdf = pdfium.PdfDocument(str(file))
+    assert len(pdf) == 1
+    page = pdf[0]
+    want = board_target(board)
+    w_pt, h_pt = page.get_size()
+    assert w_pt == pytest.approx(want.width_mm * 72 / 25.4, abs=0.01)
+    assert h_pt == pytest.approx(want.height_mm * 72 / 25.4, abs=0.01)
+    return page.render(scale=DPI / 72, grayscale=True).to_numpy()
+
+
 BOARDS = {
     "chessboard": (ChessboardSpec(9, 6, 0.03), ["--cols", "9", "--rows", "6", "--square", "0.03"]),
     "charuco": (
@@ -59,13 +75,15 @@ BOARDS = {
 
 
 @pytest.mark.parametrize("kind", list(BOARDS))
-@pytest.mark.parametrize("fmt", ["png", "svg"])
+@pytest.mark.parametrize("fmt", ["png", "svg", "pdf"])
 def test_printed_board_reads_back_at_true_scale(tmp_path, kind, fmt):
     board, argv = BOARDS[kind]
     out = tmp_path / f"board.{fmt}"
     assert main(["print", kind, *argv, "--dpi", str(DPI), "--out", str(out)]) == 0
     if fmt == "png":
         image = cv2.imread(str(out), cv2.IMREAD_GRAYSCALE)
+    elif fmt == "pdf":
+        image = _pdf_raster(out, board)
     else:
         image = rasterise(_svg_target(out.read_text()), DPI)
     got = _square_mm(image, board)
@@ -74,10 +92,16 @@ def test_printed_board_reads_back_at_true_scale(tmp_path, kind, fmt):
     assert abs(got / want - 1) < 1e-3
 
 
-def test_marker_print_is_detected(tmp_path):
-    out = tmp_path / "marker.png"
+@pytest.mark.parametrize("fmt", ["png", "pdf"])
+def test_marker_print_is_detected(tmp_path, fmt):
+    out = tmp_path / f"marker.{fmt}"
     assert main(["print", "marker", "--marker-id", "3", "--dpi", str(DPI), "--out", str(out)]) == 0
-    image = cv2.imread(str(out), cv2.IMREAD_GRAYSCALE)
+    if fmt == "png":
+        image = cv2.imread(str(out), cv2.IMREAD_GRAYSCALE)
+    else:
+        import pypdfium2 as pdfium
+
+        image = pdfium.PdfDocument(str(out))[0].render(scale=DPI / 72, grayscale=True).to_numpy()
     aruco = cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_4X4_50))
     corners, ids, _ = aruco.detectMarkers(image)
     assert ids is not None and ids.ravel().tolist() == [3]

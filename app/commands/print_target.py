@@ -1,9 +1,10 @@
-"""`wmrtrack print marker|chessboard|charuco --out FILE.svg|.png`: a target at true scale.
+"""`wmrtrack print marker|chessboard|charuco --out FILE.pdf|.svg|.png`: a target at true scale.
 
 The robot's marker (from the config's [marker], with its quiet zone outlined for cutting)
 or a calibration board, its sizes and ids printed in the margin next to a 100 mm scale bar:
-print at 100 % (no "fit to page") and check the bar with a ruler. PNG is rasterised at
---dpi.
+print at 100 % (no "fit to page") and check the bar with a ruler. PDF and SVG are vector
+pages of the target's own size (PDF through matplotlib, already a dependency for the plots);
+PNG is rasterised at --dpi.
 """
 
 from __future__ import annotations
@@ -34,12 +35,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
     p = subparsers.add_parser(
         "print",
-        help="the robot's marker or a calibration board at true scale (SVG or PNG)",
+        help="the robot's marker or a calibration board at true scale (PDF, SVG or PNG)",
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("target", choices=("marker", "chessboard", "charuco"))
-    p.add_argument("--out", type=Path, required=True, help="FILE.svg or FILE.png")
+    p.add_argument("--out", type=Path, required=True, help="FILE.pdf, FILE.svg or FILE.png")
     p.add_argument("--dpi", type=ranged(DPI_RANGE, int), default=300, help="PNG resolution")
     p.add_argument("--config", type=Path, help="TOML config ([marker] section)")
     p.add_argument("--marker-id", type=ranged(RANGES["marker.marker_id"], int))
@@ -96,6 +97,51 @@ def _svg(t: Target) -> str:
     return "\n".join(out) + "\n"
 
 
+PT_PER_MM = 72.0 / MM_PER_INCH
+LABEL_FONT_MM = 3.5  # as the SVG's font-size
+
+
+def _pdf(t: Target, file: Path) -> None:
+    """One page of exactly the target's size, the polygons filled in page millimetres."""
+    from matplotlib.backends.backend_pdf import FigureCanvasPdf
+    from matplotlib.figure import Figure
+    from matplotlib.patches import Polygon, Rectangle
+
+    fig = Figure(figsize=(t.width_mm / MM_PER_INCH, t.height_mm / MM_PER_INCH))
+    FigureCanvasPdf(fig)
+    ax = fig.add_axes((0.0, 0.0, 1.0, 1.0))
+    ax.set_axis_off()
+    ax.set_xlim(0.0, t.width_mm)
+    ax.set_ylim(t.height_mm, 0.0)  # y down, as the Target's page coordinates
+    for poly in t.polygons:
+        # no outline: a stroke would widen every black square by its line width
+        ax.add_patch(Polygon(poly, closed=True, facecolor="black", edgecolor="none", lw=0))
+    if t.cut_box_mm is not None:
+        x0, y0, x1, y1 = t.cut_box_mm
+        ax.add_patch(
+            Rectangle(
+                (x0, y0),
+                x1 - x0,
+                y1 - y0,
+                fill=False,
+                edgecolor="#999999",
+                lw=0.2 * PT_PER_MM,
+                linestyle=(0, (10, 10)),  # in line widths: 2 mm dashes, as the SVG's
+            )
+        )
+    y = t.height_mm - PAGE_MARGIN_MM - LABEL_MM + 4
+    ax.add_patch(Rectangle((PAGE_MARGIN_MM, y), SCALE_BAR_MM, 1.0, facecolor="black", lw=0))
+    ax.text(
+        PAGE_MARGIN_MM,
+        y + 6,
+        f"{t.label}; bar = {SCALE_BAR_MM:g} mm, print at 100 %",
+        fontsize=LABEL_FONT_MM * PT_PER_MM,
+        family="sans-serif",
+        va="baseline",
+    )
+    fig.savefig(file, format="pdf", metadata={"Title": t.label, "Creator": "wmrtrack print"})
+
+
 def raster_size(t: Target, dpi: int) -> tuple[int, int]:
     """(width, height) [px] of the target rasterised at ``dpi``."""
     px_per_mm = dpi / MM_PER_INCH
@@ -129,8 +175,8 @@ def rasterise(t: Target, dpi: int) -> np.ndarray:
 
 def run(args: argparse.Namespace) -> int:
     suffix = args.out.suffix.lower()
-    if suffix not in (".svg", ".png"):
-        raise UserError(f"--out {args.out}: must end in .svg or .png")
+    if suffix not in (".pdf", ".svg", ".png"):
+        raise UserError(f"--out {args.out}: must end in .pdf, .svg or .png")
     check_output_file("--out", args.out, [(args.config, "the --config file")])
     target = _target(args)
     if suffix == ".png":
@@ -145,6 +191,8 @@ def run(args: argparse.Namespace) -> int:
         with replaced_file(args.out) as tmp:
             if suffix == ".svg":
                 tmp.write_text(_svg(target), encoding="utf-8")
+            elif suffix == ".pdf":
+                _pdf(target, tmp)
             elif not cv2.imwrite(str(tmp), rasterise(target, args.dpi)):
                 raise OSError("cannot encode the image")
     except (OSError, cv2.error) as exc:
