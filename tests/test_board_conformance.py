@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import pytest
 import serial
 from firmware_build import require_firmware
+from watchdog_timing import STATE_WAIT_S, assert_watchdog_timing
 
 from wmrtrack.control.types import Pose
 from wmrtrack.drivers.protocol import (
@@ -58,6 +59,9 @@ SCHED_ALLOWANCE_S = 0.015  # [s] board thread or QEMU, reader and test share 2 b
 # guest clock's lag behind the wall on a busy host (QEMU restarts SysTick late: ~3 % measured
 # at load 6 on 2 cores, 5 % allowed, 5 ms of 100)
 FIRMWARE_ALLOWANCE_S = 0.005 + 0.005
+# the Python board's own share of the watchdog's bound: none beyond its period (it checks
+# the watchdog when it wakes); its scheduling is met by retrying (tests/watchdog_timing.py)
+PYTHON_ALLOWANCE_S = 0.0
 
 
 @dataclass
@@ -67,7 +71,7 @@ class Peer:
 
     @property
     def allowance_s(self) -> float:
-        return SCHED_ALLOWANCE_S + (FIRMWARE_ALLOWANCE_S if self.kind == "firmware" else 0.0)
+        return FIRMWARE_ALLOWANCE_S if self.kind == "firmware" else PYTHON_ALLOWANCE_S
 
 
 @pytest.fixture(params=["python", "firmware"])
@@ -276,58 +280,17 @@ def armed_link(path: str) -> SerialLink:
     link.hello()
     link.clear_fault()
     link.arm()
-    assert link.wait_for(lambda: link.health().armed, 0.5)
+    assert link.wait_for(lambda: link.health().armed, STATE_WAIT_S)
     return link
 
 
 def test_watchdog_zeroes_torque_no_sooner_than_100ms_and_within_one_period_more(peer) -> None:
-    """Seen by the host: the zero torque comes no sooner than 100 ms after the last TORQUE
-    left, and at most 100 ms + one telemetry period + the allowance after the board had it.
-
-    "Had it" is when the host saw the first report echoing that TORQUE. For the Python board
-    that is within a millisecond of sending; QEMU's USART model takes one byte per round
-    trip between its threads (3-30 KB/s measured on this machine), so under load a TORQUE
-    can spend tens of ms in the emulator's input; that time is the emulator's, not the
-    firmware's, and is reported, not bounded."""
+    """Timed on the board's clock, best of three (tests/watchdog_timing.py). The firmware's
+    allowance is its 5 ms tick (the watchdog is checked once a tick) and its guest clock's
+    lag behind the wall on a busy host."""
     link = armed_link(peer.path)
-    echoes: dict[int, float] = {}
-    applied: list[float] = []
-    on_telemetry = link.host._on_telemetry
-
-    def tap(msg: TelemetryMsg, now: float) -> None:
-        echoes.setdefault(msg.last_seq, now)
-        applied.append(msg.tau_right_nm)
-        on_telemetry(msg, now)
-
-    link.host._on_telemetry = tap
     try:
-        t_last = run_torque(link, 0.3)
-        last_seq = (link.host._tx_seq - 1) & 0xFFFF
-        # the board applied the torque (a report said so): asked of the reports, not of the
-        # newest one, which a host late by 100 ms on a busy machine finds already zeroed
-        assert any(tau == pytest.approx(0.2, rel=1e-6) for tau in applied)
-
-        def zero_seen() -> bool:
-            tel = link.host.board_telemetry()
-            return tel.tau_right_nm == 0.0 and tel.tau_left_nm == 0.0
-
-        assert link.wait_for(zero_seen, 1.0)
-        t_zero = link.telemetry().received_t_s
-        # the last torque left the host at t_last and reached the board after it: the board's
-        # 100 ms start then, so the zero cannot be seen before t_last + 100 ms (2 ms: the
-        # host clock read after the write)
-        assert t_zero - t_last >= 0.1 - 0.002
-        in_transit_s = echoes[last_seq] - t_last
-        assert t_zero - echoes[last_seq] <= 0.1 + TELEMETRY_PERIOD_S + peer.allowance_s
-        print(
-            f"{peer.kind}: zero torque {(t_zero - t_last) * 1e3:.1f} ms after the last TORQUE "
-            f"was sent, {(t_zero - echoes[last_seq]) * 1e3:.1f} ms after its echo "
-            f"(in transit {in_transit_s * 1e3:.1f} ms)"
-        )
-        if peer.kind == "python":
-            assert in_transit_s <= SCHED_ALLOWANCE_S
-        h = link.health()
-        assert h.board_state is BoardState.FAULT and h.faults == FaultBits.WATCHDOG
+        assert_watchdog_timing(link, peer.allowance_s, peer.kind)
     finally:
         link.close()
 
@@ -338,13 +301,13 @@ def test_rearming_after_a_fault_needs_clear_fault_then_arm(peer) -> None:
         run_torque(link, 0.05)
         assert link.wait_for(lambda: link.health().board_state is BoardState.FAULT, 1.0)
         link.arm()
-        assert link.wait_for(lambda: "FAULT_LATCHED" in link.health().refusal, 0.5)
+        assert link.wait_for(lambda: "FAULT_LATCHED" in link.health().refusal, STATE_WAIT_S)
         assert link.send_torque(0.2, 0.2) is False
         link.clear_fault()
-        assert link.wait_for(lambda: link.health().board_state is BoardState.DISARMED, 0.5)
+        assert link.wait_for(lambda: link.health().board_state is BoardState.DISARMED, STATE_WAIT_S)
         assert link.send_torque(0.2, 0.2) is False  # cleared is not armed
         link.arm()
-        assert link.wait_for(lambda: link.health().armed, 0.5)
+        assert link.wait_for(lambda: link.health().armed, STATE_WAIT_S)
         run_torque(link, 0.05, tau=0.3)
         assert link.host.board_telemetry().tau_right_nm == pytest.approx(0.3, rel=1e-6)
     finally:
@@ -364,7 +327,7 @@ def test_host_unplugged_while_armed_faults_and_a_reconnect_comes_back_disarmed(p
     time.sleep(0.3)
     with SerialLink(peer.path) as link:
         link.hello()
-        assert link.wait_for(lambda: link.health().board_state is not None, 0.5)
+        assert link.wait_for(lambda: link.health().board_state is not None, STATE_WAIT_S)
         h = link.health()
         # the watchdog latched while nobody was there, and the fault outlived the session
         assert h.board_state is BoardState.FAULT and h.faults & FaultBits.WATCHDOG
@@ -372,7 +335,7 @@ def test_host_unplugged_while_armed_faults_and_a_reconnect_comes_back_disarmed(p
         assert link.send_torque(0.2, 0.2) is False
         link.clear_fault()
         link.arm()
-        assert link.wait_for(lambda: link.health().armed, 0.5)
+        assert link.wait_for(lambda: link.health().armed, STATE_WAIT_S)
         # at most one bad frame: the fragment of the report the board was sending when the
         # host attached (the pty kept what the unplugged host had not read; seen with both
         # cores busy)

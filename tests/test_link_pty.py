@@ -11,6 +11,7 @@ import time
 from collections.abc import Iterator
 
 import pytest
+from watchdog_timing import STATE_WAIT_S, assert_watchdog_timing
 
 from wmrtrack.control.types import Pose
 from wmrtrack.drivers.protocol import BoardState, FaultBits
@@ -50,7 +51,7 @@ def run_torque(link: SerialLink, seconds: float, tau: float = 0.2) -> float:
 
 
 def armed(link: SerialLink) -> bool:
-    return link.wait_for(lambda: link.health().armed, 0.5)
+    return link.wait_for(lambda: link.health().armed, STATE_WAIT_S)
 
 
 def test_by_id_style_symlink_is_accepted_and_resolved(server, link) -> None:
@@ -65,22 +66,8 @@ def test_port_is_opened_exclusively(server, link) -> None:
 
 
 def test_watchdog_zeroes_torque_within_100ms_plus_one_telemetry_period(link) -> None:
-    link.arm()
-    assert armed(link)
-    t_last = run_torque(link, 0.3)
-    assert link.host.board_telemetry().tau_right_nm == pytest.approx(0.2, rel=1e-6)
-
-    def zero_seen() -> bool:
-        tel = link.host.board_telemetry()
-        return tel.tau_right_nm == 0.0 and tel.tau_left_nm == 0.0
-
-    assert link.wait_for(zero_seen, 1.0)
-    zeroed_after_s = link.telemetry().received_t_s - t_last
-    assert zeroed_after_s <= 0.1 + TELEMETRY_PERIOD_S + SCHED_ALLOWANCE_S
-    assert zeroed_after_s >= 0.1 - 0.002  # and not early: the board waited its 100 ms
-    h = link.health()
-    assert h.board_state is BoardState.FAULT and h.faults == FaultBits.WATCHDOG | FaultBits.RESET
-    assert link.send_torque(0.2, 0.2) is False and "clear_fault" in h.refusal
+    # on the board's clock, best of three (tests/watchdog_timing.py)
+    assert_watchdog_timing(link, 0.0, "python board")
 
 
 def test_rearming_needs_clear_fault_then_arm(server, link) -> None:
@@ -89,11 +76,11 @@ def test_rearming_needs_clear_fault_then_arm(server, link) -> None:
     run_torque(link, 0.05)
     assert link.wait_for(lambda: link.health().board_state is BoardState.FAULT, 1.0)
     link.arm()  # arm alone after a fault: refused by the board
-    assert link.wait_for(lambda: "FAULT_LATCHED" in link.health().refusal, 0.5)
+    assert link.wait_for(lambda: "FAULT_LATCHED" in link.health().refusal, STATE_WAIT_S)
     assert link.send_torque(0.2, 0.2) is False
     assert server.board.state is BoardState.FAULT
     link.clear_fault()
-    assert link.wait_for(lambda: link.health().board_state is BoardState.DISARMED, 0.5)
+    assert link.wait_for(lambda: link.health().board_state is BoardState.DISARMED, STATE_WAIT_S)
     assert link.send_torque(0.2, 0.2) is False  # cleared is not armed
     link.arm()
     assert armed(link)
