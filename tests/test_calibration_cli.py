@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import stat
 from pathlib import Path
 
@@ -282,3 +283,26 @@ def test_chessboard_without_its_size_is_a_usage_error(tmp_path, capsys):
         capsys,
         "--cols",
     )
+
+
+def test_capture_goes_on_until_the_grid_is_covered_and_logs_it_to_the_viewer(tmp_path, capsys):
+    """--views is a minimum: capture stops when the 4x4 grid of `calibrate intrinsics` is
+    complete too, printing it after each view, and --rrd holds each view and its grid."""
+    import rerun.chunk as rrc
+
+    out, rrd = tmp_path / "views", tmp_path / "capture.rrd"
+    argv = ["calibrate", "capture", "--camera", "synthetic", "--out", str(out), *CHARUCO]
+    assert main([*argv, "--views", "3", "--rrd", str(rrd)]) == 0
+    printed = capsys.readouterr().out
+    saved = sorted(out.glob("view_*.png"))
+    assert len(saved) > 3  # three views leave cells empty (the renderer's poses fill 45 %)
+    assert "hold no corner" in printed and printed.count("coverage:") == len(saved)
+    assert f"coverage complete with {len(saved)} views" in printed
+    grids = [ln.strip() for ln in printed.splitlines() if re.fullmatch(r"\s+[#.]{4}", ln)]
+    assert len(grids) == 4 * len(saved) and "." not in "".join(grids[-4:])
+    rows: dict[str, int] = {}
+    for chunk in rrc.RrdReader(rrd).stream():
+        if not chunk.is_static:
+            rows[chunk.entity_path] = rows.get(chunk.entity_path, 0) + chunk.num_rows
+    for entity in ("/camera/image", "/camera/corners", "/coverage/grid", "/advice"):
+        assert rows.get(entity) == len(saved), (entity, rows)

@@ -39,7 +39,7 @@ from wmrtrack.calibration.calib_file import Calibration, load_calibration, save_
 from wmrtrack.calibration.camera import CameraModel
 from wmrtrack.calibration.errors import CalibrationError
 from wmrtrack.calibration.floor import floor_extrinsics
-from wmrtrack.calibration.intrinsics import calibrate_intrinsics, coverage_of
+from wmrtrack.calibration.intrinsics import calibrate_intrinsics, grid_coverage_of
 from wmrtrack.calibration.marker_spec import MarkerSpec
 from wmrtrack.calibration.uncertainty import centre_and_worst_corner
 
@@ -121,7 +121,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     pk.add_argument("image", type=Path, help="image of the floor board in its calibrated place")
     pk.set_defaults(step_func=run_check)
 
-    pc = sub.add_parser("capture", help="save frames showing the board in new poses")
+    pc = sub.add_parser(
+        "capture",
+        help="save frames showing the board in new poses, until the image is covered",
+        description="Saves a frame each time the board is in a new pose, prints the 4x4 "
+        "coverage grid after each, and stops when at least --views are saved and every cell "
+        "of the grid holds corners (or after --max-frames).",
+    )
     _board_args(pc)
     pc.add_argument(
         "--camera", required=True, help="device index, video file, or 'synthetic' (renderer)"
@@ -131,7 +137,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--views",
         type=ranged(VIEWS_RANGE, int),
         default=15,
-        help=f"views to collect, {VIEWS_RANGE} (default 15)",
+        help=f"views to collect at least, {VIEWS_RANGE} (default 15); capture goes on "
+        "until the coverage grid is complete too",
+    )
+    pc.add_argument("--rrd", type=Path, help="write the views and the coverage to a rerun file")
+    pc.add_argument(
+        "--viewer", action="store_true", help="show the views and the coverage in a rerun viewer"
     )
     pc.add_argument(
         "--max-frames",
@@ -510,7 +521,8 @@ class _SyntheticBoardSource:
 def _open_capture_source(camera: str, board: BoardSpec, n_views: int):
     """A callable returning the next BGR frame or None, and a closer."""
     if camera == "synthetic":
-        src = _SyntheticBoardSource(board, n_views + 5)
+        # more poses than views: some are refused as repeats, and the grid may need more
+        src = _SyntheticBoardSource(board, 2 * n_views + 5)
         return src.read, src.close
     from wmrtrack.drivers.camera import CameraError, CameraSettings, LiveCamera
     from wmrtrack.drivers.video_file import VideoFileSource
@@ -573,6 +585,8 @@ def run_capture(args: argparse.Namespace) -> int:
     board = board_from_args(args)
     earlier = _earlier_views(args.out, args.append)
     first = earlier[-1][0] + 1 if earlier else 0  # numbering continues after the highest
+    if args.rrd is not None:
+        check_output_file("--rrd", args.rrd, [])
     try:
         args.out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -581,6 +595,12 @@ def run_capture(args: argparse.Namespace) -> int:
     known = _detections_in([p for _, p in earlier], board)
     saved: list[BoardDetection] = []
     size = None
+    grid = None
+    view = None
+    if args.rrd is not None or args.viewer:
+        from wmrtrack.app.capture_view import CaptureView
+
+        view = CaptureView(args.rrd, spawn=args.viewer)
     try:
         for _ in range(args.max_frames):
             image = read()
@@ -594,18 +614,26 @@ def run_capture(args: argparse.Namespace) -> int:
             if path.exists() or not cv2.imwrite(str(path), image):
                 raise UserError(f"{path}: could not be written")
             saved.append(det)
-            cov = coverage_of([d.image_points_px for d in known + saved], size)
-            print(
-                f"saved {path} ({len(saved)}/{args.views}); coverage {cov.fraction:.0%}"
-                + (f", missing {', '.join(cov.missing)}" if cov.missing else "")
-            )
-            if len(saved) >= args.views:
+            # the same 4x4 grid `calibrate intrinsics` reports, over every view in the folder
+            grid = grid_coverage_of([d.image_points_px for d in known + saved], size)
+            print(f"saved {path} ({len(saved)}/{args.views}); coverage:")
+            print("  " + grid.text().replace("\n", "\n  "))
+            if grid.empty_cells:
+                print(f"  {grid.describe()}")
+            if view is not None:
+                view.log(first + len(saved) - 1, image, det.image_points_px, grid)
+            if len(saved) >= args.views and not grid.empty_cells:
+                print(f"coverage complete with {len(known) + len(saved)} views")
                 break
     finally:
         close()
+        if view is not None:
+            view.close()
     if len(saved) < args.views:
         print(f"only {len(saved)} of {args.views} views collected", file=sys.stderr)
         return 3 if not saved else 0
+    if grid is not None and grid.empty_cells:
+        print(f"coverage incomplete: {grid.describe()}", file=sys.stderr)
     return 0
 
 
