@@ -9,7 +9,10 @@ for fx fy cx cy and the distortion coefficients), ``intrinsics_covariance`` (P×
 order), ``calibration_covariance`` ((P+6)×(P+6): θ and the floor pose's small rotation ω
 [rad] and shift [m] of floor_to_camera), ``calibration_corners_px`` (N×2, the corners the
 intrinsics saw), ``floor_corners_px`` (N×2, the floor board's). Files without them load
-with no uncertainty. This is the package's one module that
+with no uncertainty. Optional, for `calibrate check` and `run` without the floor board
+(calibration/floor_markers.py): ``floor_markers`` (N×9: a fixed floor marker's id, then its
+four corners' floor x y [m] in ArUco order) and ``floor_markers_dictionary`` (their ArUco
+dictionary); files without them load with none. This is the package's one module that
 touches files; every problem raises :class:`CalibrationError` naming the field.
 """
 
@@ -26,6 +29,7 @@ import numpy as np
 
 from wmrtrack.calibration.camera import CameraModel, CameraModelError
 from wmrtrack.calibration.errors import CalibrationError
+from wmrtrack.calibration.floor_markers import FloorMarkers
 
 
 @dataclass(frozen=True)
@@ -47,6 +51,7 @@ class Calibration:
     calibration_covariance: np.ndarray | None = None  # (P+6, P+6)
     calibration_corners_px: np.ndarray | None = None  # (N, 2)
     floor_corners_px: np.ndarray | None = None  # (N, 2)
+    floor_markers: FloorMarkers | None = None
 
     @property
     def covariance(self) -> np.ndarray | None:
@@ -106,6 +111,9 @@ def save_calibration(path: str | Path, calib: Calibration) -> None:
             if value is not None:
                 arr = np.asarray(value, np.float64)
                 fs.write(name, arr.reshape(1, -1) if arr.ndim == 1 else arr)
+        if calib.floor_markers is not None:
+            fs.write("floor_markers", calib.floor_markers.as_rows())
+            fs.write("floor_markers_dictionary", calib.floor_markers.dictionary)
         fs.write("board", calib.board)
         fs.write("n_views", int(calib.n_views))
         fs.write("calibration_time", calib.calibration_time)
@@ -277,6 +285,28 @@ class _Field:
         return name
 
 
+# more fixed floor markers than any dictionary in use has ids (DICT_ARUCO_ORIGINAL: 1024)
+MAX_FLOOR_MARKERS = 1024
+
+
+def _floor_markers(fs: cv2.FileStorage, at: _Field) -> FloorMarkers | None:
+    node = fs.getNode(at("floor_markers"))
+    if node.empty() or node.isNone():
+        return None
+    rows = node.getNode("rows") if node.isMap() else None
+    if rows is None or not rows.isInt() or not 1 <= int(rows.real()) <= MAX_FLOOR_MARKERS:
+        raise CalibrationError(
+            f"floor_markers: rows must be an integer in [1, {MAX_FLOOR_MARKERS}] (one a marker)"
+        )
+    n = int(rows.real())
+    mat = _matrix(fs, "floor_markers", (9 * n,), True)
+    dictionary = _optional_string(fs, at("floor_markers_dictionary"))
+    if not dictionary:
+        raise CalibrationError("floor_markers_dictionary: missing (floor_markers are there)")
+    at("floor_markers")
+    return FloorMarkers.from_rows(dictionary, mat.reshape(n, -1))
+
+
 def _check_covariance_sizes(calib: Calibration) -> None:
     p = 4 + calib.dist_coeffs.size
     for name, n in (
@@ -376,6 +406,7 @@ def load_calibration(
                 n_views=_count(fs, at("n_views")),
                 calibration_time=_optional_string(fs, at("calibration_time")),
                 **{name: _array(fs, at(name)) for name in _ARRAY_FIELDS},
+                floor_markers=_floor_markers(fs, at),
             )
         except CalibrationError:
             raise

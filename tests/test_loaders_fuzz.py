@@ -226,6 +226,12 @@ def calibration_fields(draw: st.DrawFn) -> bytes:
     if draw(st.booleans()):
         text += matrix("floor_to_camera_rvec", 3, 1, ["2.99", "0.", "0."])
         text += matrix("floor_to_camera_tvec", 3, 1, ["-0.65", "0.64", "1.93"])
+    if draw(st.booleans()):
+        # fixed floor markers: id, then four corners' floor x y [m]
+        row = ["40.", "0.1", "0.2", "0.18", "0.2", "0.18", "0.12", "0.1", "0.12"]
+        text += matrix("floor_markers", 1, 9, row)
+        names = st.sampled_from(["DICT_4X4_50", "DICT_NOPE", "getPredefinedDictionary", "''"])
+        text += f"floor_markers_dictionary: {mostly('DICT_4X4_50', names | NUMBER_TEXT)}\n"
     text += f"rms_px: {mostly('0.1', NUMBER_TEXT)}\nn_views: {mostly('8', NUMBER_TEXT)}\n"
     return text.encode("utf-8", "surrogatepass")
 
