@@ -112,6 +112,8 @@ class EmulatedBoard:
         self.decoder = FrameDecoder()
         self.malformed = 0  # valid frames whose message was unknown or the wrong size
         self.torque_ignored = 0  # TORQUE frames received while not armed
+        self.arms = 0  # ARM commands that armed it (a test's "was it ever armed?")
+        self.torques_applied = 0  # TORQUE frames acted on (armed)
         self.last_seq = 0
         self.session_open = False
         self._t0_s = t_s
@@ -197,6 +199,7 @@ class EmulatedBoard:
             if self.state is BoardState.FAULT:
                 return self._send(Nack(seq, msg.TYPE, NackReason.FAULT_LATCHED))
             self.state = BoardState.ARMED
+            self.arms += 1
             self._watchdog_deadline_s = t_s + self.params[Param.WATCHDOG_S]
             return self._send(Ack(seq, msg.TYPE))
         if isinstance(msg, Disarm):
@@ -223,6 +226,7 @@ class EmulatedBoard:
         if not (math.isfinite(msg.right_nm) and math.isfinite(msg.left_nm)):
             # a host that sends NaN has lost track of something: stop, and make it say so
             return self._latch(FaultBits.BAD_TORQUE, t_s)
+        self.torques_applied += 1
         lim = self.params[Param.TORQUE_LIMIT_NM]
         self._set_torque(
             Torques(max(-lim, min(lim, msg.right_nm)), max(-lim, min(lim, msg.left_nm)))

@@ -4,7 +4,11 @@ through a :class:`~wmrtrack.calibration.camera.CameraModel`, with exact ground t
 Interface
 ---------
 ``SyntheticScene(camera, path_xy_m, marker=MarkerSpec(), tape=TapeSpec(),
-degradation=Degradation(), seed=0, robot_body=True, floor_texture=True, body=BodySpec())``
+degradation=Degradation(), seed=0, robot_body=True, floor_texture=True, body=BodySpec(),
+floor_markers=())``
+
+- ``floor_markers``: fixed :class:`FloorMarker` s taped on the floor, drawn into the static
+  floor (``floor_marker_corners()`` gives their exact corners).
 
 - ``render(pose, t_s, twist=None) -> (image BGR uint8, FrameTruth)``: the robot at ``pose``
   (None: no robot in view). With ``degradation.motion_blur`` and a ``twist`` the robot is
@@ -39,7 +43,7 @@ Blur, noise and JPEG, if asked for, are whole-image operations and cost what Ope
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import cv2
@@ -70,6 +74,27 @@ class TapeSpec:
 
     width_m: float = 0.019
     colour_bgr: tuple[int, int, int] = (40, 40, 40)
+
+
+@dataclass(frozen=True)
+class FloorMarker:
+    """A fixed ArUco marker lying flat on the floor, with a white quiet zone one cell wide.
+
+    Its top edge (ArUco corner 0 → 1) faces ``yaw_rad`` from the floor's +x, as the robot's
+    marker faces the robot's front; ``size_m`` is the black square's side.
+    """
+
+    marker_id: int
+    centre_m: tuple[float, float]
+    size_m: float = 0.08
+    yaw_rad: float = 0.0
+    dictionary: str = "DICT_4X4_50"
+
+    def corners_floor(self) -> np.ndarray:
+        """The four corners (4, 3) on the floor, ArUco order."""
+        spec = MarkerSpec(self.dictionary, self.marker_id, self.size_m, 0.0)
+        pose = Pose(self.centre_m[0], self.centre_m[1], self.yaw_rad)
+        return marker_corners_floor(spec, pose)
 
 
 @dataclass(frozen=True)
@@ -256,6 +281,7 @@ class SyntheticScene:
         floor_texture: bool = True,
         body: BodySpec | None = None,
         supersample: int = 4,
+        floor_markers: Sequence[FloorMarker] = (),
     ) -> None:
         self.camera = camera
         self.marker = marker or MarkerSpec()
@@ -282,6 +308,12 @@ class SyntheticScene:
         self._rng = np.random.default_rng(seed)
         self._albedo = self._render_floor(floor_texture)
         self._light = self._brightness_map((h, w))
+        self.floor_markers = tuple(floor_markers)
+        for fm in self.floor_markers:
+            # each on its own: one batch would fill their common bounding box, most of the
+            # image, at the boards' 8× supersampling
+            polys = marker_polygons(fm.dictionary, fm.marker_id, fm.corners_floor())
+            self._draw_objects(self._albedo, [polys], self._board_raster, lit=False)
         self._background = self._apply_light(self._albedo, self._light)
         self._marker_polys_robot = marker_polygons(
             self.marker.dictionary, self.marker.marker_id, marker_corners_robot(self.marker)
@@ -474,11 +506,20 @@ class SyntheticScene:
         )
         return self._degrade(img, t_s, roi), BoardTruth(px, obj, inside, pose)
 
+    def floor_marker_corners(self) -> dict[int, np.ndarray]:
+        """The floor markers' exact corners: id → (4, 2) [px], ArUco order."""
+        return {fm.marker_id: self.camera.project(fm.corners_floor()) for fm in self.floor_markers}
+
     def _draw_objects(
-        self, img: np.ndarray, polygon_sets: list[list], raster: Rasteriser | None = None
+        self,
+        img: np.ndarray,
+        polygon_sets: list[list],
+        raster: Rasteriser | None = None,
+        lit: bool = True,
     ) -> tuple[int, int, int, int]:
         """Paint one object (or its motion-blur copies, averaged) over the albedo; the
-        region (x0, y0, x1, y1) painted over (empty when nothing was)."""
+        region (x0, y0, x1, y1) painted over (empty when nothing was). ``lit=False`` leaves
+        out the brightness map: for painting into the albedo itself."""
         raster = raster or self.raster
         # every polygon of every sub-pose through the camera in one batch
         flat = raster.outlines_px([p for polys in polygon_sets for p, _ in polys])
@@ -515,7 +556,7 @@ class SyntheticScene:
                 acc = small.astype(np.float32) if acc is None else acc + small
         if len(outlines) > 1:
             acc = np.clip(acc / len(outlines) + 0.5, 0, 255).astype(np.uint8)
-        img[y0:y1, x0:x1] = self._apply_light(acc, self._light, x0, y0)
+        img[y0:y1, x0:x1] = self._apply_light(acc, self._light if lit else None, x0, y0)
         return x0, y0, x1, y1
 
     # ------------------------------------------------------------- degradations
