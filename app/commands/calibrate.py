@@ -6,7 +6,12 @@
       --squares-y 6 --square 0.15 --marker 0.11 --dict DICT_4X4_50 --out camera.yaml IMAGE
   wmrtrack calibrate capture --camera 0|video.mp4|synthetic --out DIR [--append] --board ...
 
-  wmrtrack calibrate check --calib camera.yaml --board charuco ... IMAGE   (exit 1: moved)
+  wmrtrack calibrate check --calib camera.yaml [--board charuco ...] IMAGE   (exit 1: moved)
+
+`floor` also records the fixed ArUco markers taped on the floor in its image (the [marker]
+dictionary, any id but the robot's and the board's; --floor-markers): `check` then uses
+them when they are in its image, so the board need not be laid back, and `run` checks them
+in its first frame before it arms.
 
 Exit code 2 for bad input (unreadable images, mixed sizes, board not found, too few usable
 views, a file that is not a calibration); nothing is written then.
@@ -37,6 +42,7 @@ from wmrtrack.calibration.boards import (
 )
 from wmrtrack.calibration.calib_file import Calibration, load_calibration, save_calibration
 from wmrtrack.calibration.camera import CameraModel
+from wmrtrack.calibration.check import check_floor_board
 from wmrtrack.calibration.errors import CalibrationError
 from wmrtrack.calibration.floor import floor_extrinsics
 from wmrtrack.calibration.intrinsics import calibrate_intrinsics, coverage_of
@@ -99,6 +105,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="height of the robot's marker for the uncertainty report [m] (default "
         f"{MarkerSpec().height_m})",
     )
+    pf.add_argument(
+        "--floor-markers",
+        default="auto",
+        metavar="auto|none|ID,ID,...",
+        type=_floor_marker_choice,
+        help="fixed ArUco markers taped on the floor (the [marker] dictionary, not the robot's "
+        "id) to record for `calibrate check` and `run`: auto (default) records every one in "
+        "the image, IDs exactly these (each must be in view), none none",
+    )
+    pf.add_argument("--config", type=Path, help="TOML config ([marker]: dictionary, robot's id)")
     src = pf.add_mutually_exclusive_group(required=True)
     src.add_argument("image", type=Path, nargs="?", help="image of the floor board")
     src.add_argument("--camera", help="grab the frame live from this camera index or device")
@@ -106,11 +122,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
     pk = sub.add_parser(
         "check",
-        help="has the camera moved? the floor board, back in its place, against the calibration",
-        description="Exit 0: within calibration.check_tolerance_mm (and its pixel counterpart); "
-        "1: the camera moved beyond it; 2: bad input.",
+        help="has the camera moved? the recorded floor markers, or the floor board back in "
+        "its place, against the calibration",
+        description="The fixed floor markers `calibrate floor` recorded when the file has them "
+        "and they are in IMAGE, else the floor board (--board ...). Exit 0: within "
+        "calibration.check_tolerance_mm (and its pixel counterpart); 1: the camera moved "
+        "beyond it; 2: bad input.",
     )
-    _board_args(pk)
+    pk.add_argument(
+        "--board",
+        choices=("chessboard", "charuco"),
+        help="the floor board (with its sizes): needed unless recorded floor markers are in view",
+    )
+    _board_args(pk, board_required=False)
     pk.add_argument("--calib", type=Path, required=True, help="calibration file (with floor)")
     pk.add_argument("--config", type=Path, help="TOML config ([calibration] section)")
     pk.add_argument(
@@ -118,7 +142,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         type=ranged(RANGES["calibration.check_tolerance_mm"]),
         help="override calibration.check_tolerance_mm",
     )
-    pk.add_argument("image", type=Path, help="image of the floor board in its calibrated place")
+    pk.add_argument(
+        "image",
+        type=Path,
+        help="image of the floor markers, or of the floor board in its calibrated place",
+    )
     pk.set_defaults(step_func=run_check)
 
     pc = sub.add_parser("capture", help="save frames showing the board in new poses")
@@ -145,6 +173,20 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="add views to a folder of earlier ones (numbering continues after the last)",
     )
     pc.set_defaults(step_func=run_capture)
+
+
+def _floor_marker_choice(text: str) -> str | tuple[int, ...]:
+    if text in ("auto", "none"):
+        return text
+    try:
+        ids = tuple(int(t) for t in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected auto, none or marker ids such as 10,11,12, got {text!r}"
+        ) from None
+    if any(i < 0 for i in ids) or len(set(ids)) != len(ids):
+        raise argparse.ArgumentTypeError(f"marker ids must be distinct and ≥ 0, got {text!r}")
+    return ids
 
 
 def _plot_arg(p: argparse.ArgumentParser) -> None:
@@ -179,6 +221,8 @@ def _board_args(p: argparse.ArgumentParser, board_required: bool = True) -> None
 
 
 def board_from_args(args: argparse.Namespace) -> BoardSpec:
+    if args.square is None:
+        raise UserError(f"--board {args.board} needs --square (side [m])")
     try:
         if args.board == "chessboard":
             if args.cols is None or args.rows is None:
@@ -318,7 +362,11 @@ def _grab_live(device: str) -> np.ndarray:
 
 def run_floor(args: argparse.Namespace) -> int:
     board = board_from_args(args)
-    inputs = [(args.intrinsics, "the --intrinsics file"), (args.image, "the input image")]
+    inputs = [
+        (args.intrinsics, "the --intrinsics file"),
+        (args.image, "the input image"),
+        (args.config, "the --config file"),
+    ]
     check_output_file("--out", args.out, inputs)
     check_output_file("--plot", _plot_path(args), [*inputs, (args.out, "the --out file")])
     try:
@@ -351,6 +399,7 @@ def run_floor(args: argparse.Namespace) -> int:
         f"floor board: {len(detection.ids)} corners, reprojection RMS {result.rms_px:.3f} px; "
         f"camera {result.camera_height_m:.3f} m above the floor"
     )
+    floor_markers = _record_floor_markers(args, board, cam, image, name)
     if result.covariance is not None:
         for label, height in (
             ("floor", 0.0),
@@ -399,25 +448,74 @@ def run_floor(args: argparse.Namespace) -> int:
             calibration_covariance=result.covariance,
             calibration_corners_px=intr.calibration_corners_px,
             floor_corners_px=detection.image_points_px,
+            floor_markers=floor_markers,
         ),
     )
     print(f"wrote {args.out}")
     return 0
 
 
+def _record_floor_markers(args, board: BoardSpec, camera: CameraModel, image, name: str):
+    """The fixed floor markers in the floor image, measured through the new calibration
+    (None: none asked for or seen). Not the robot's marker, nor the board's own markers
+    when the board's dictionary is the markers'."""
+    from wmrtrack.app.config import load_config
+    from wmrtrack.calibration.floor_markers import measure_floor_markers
+    from wmrtrack.vision.floor_markers import find_floor_markers
+
+    if args.floor_markers == "none":
+        return None
+    spec = load_config(args.config).marker
+    exclude = {spec.marker_id}
+    if isinstance(board, CharucoSpec) and board.dictionary == spec.dictionary:
+        exclude |= {i for i, _ in board.markers()}
+    wanted = None if args.floor_markers == "auto" else args.floor_markers
+    if wanted is not None:
+        clash = sorted(exclude & set(wanted))
+        if clash:
+            whose = "the robot's" if clash[0] == spec.marker_id else "one of the board's"
+            raise UserError(f"--floor-markers: id {clash[0]} is {whose} marker id")
+    seen = find_floor_markers(image, camera, spec.dictionary, wanted, exclude)
+    if seen.duplicate_ids:
+        raise UserError(
+            f"{name}: floor marker id {seen.duplicate_ids[0]} is in view twice; "
+            "give each fixed marker its own id"
+        )
+    if wanted is not None:
+        missing = [i for i in wanted if i not in seen.corners_px]
+        if missing:
+            raise UserError(
+                f"{name}: floor marker(s) {', '.join(map(str, missing))} not found "
+                f"({spec.dictionary}, --floor-markers)"
+            )
+    markers = measure_floor_markers(camera, spec.dictionary, seen.corners_px)
+    if markers is None:
+        print(
+            f"no fixed floor markers in view ({spec.dictionary}, ids other than the robot's "
+            f"{spec.marker_id}): `calibrate check` will need the board laid back here"
+        )
+        return None
+    print(
+        f"floor markers recorded: {', '.join(map(str, markers.ids))} ({spec.dictionary}); "
+        "`calibrate check` and `run` check the camera against them"
+    )
+    return markers
+
+
 EXIT_MOVED = 1
 
 
 def run_check(args: argparse.Namespace) -> int:
+    from wmrtrack.app.camera_check import check_against_floor_markers, check_figures, marker_ids
     from wmrtrack.app.config import load_config
-    from wmrtrack.calibration.check import check_floor_board
 
-    board = board_from_args(args)
+    board = board_from_args(args) if args.board is not None else None
     tolerance = args.tolerance_mm
     if tolerance is None:
         tolerance = load_config(args.config).calibration.check_tolerance_mm
     try:
-        camera = load_calibration(args.calib).camera_model()
+        calib = load_calibration(args.calib)
+        camera = calib.camera_model()
     except CalibrationError as exc:
         raise UserError(str(exc)) from exc
     (image,), size = _read_images([args.image])
@@ -426,20 +524,42 @@ def run_check(args: argparse.Namespace) -> int:
             f"{args.image} is {size[0]}x{size[1]} but {args.calib} was calibrated at "
             f"{camera.image_size[0]}x{camera.image_size[1]} (image_width/image_height)"
         )
-    detection = detect_board(image, board)
-    if detection is None:
-        raise UserError(f"{args.image}: board not found ({board.name})")
-    r = check_floor_board(camera, detection, tolerance)
-    print(
-        f"{r.n_corners} corners: reprojection RMS {r.reprojection_rms_px:.3f} px "
-        f"(tolerance {r.tolerance_px:.3f} px), floor error RMS {r.floor_rms_mm:.2f} mm "
-        f"(tolerance {r.tolerance_mm:g} mm), largest distance error "
-        f"{r.distance_error_max_mm:.2f} mm"
-    )
+    r = None
+    if calib.floor_markers is not None:
+        r = check_against_floor_markers(camera, calib.floor_markers, image, tolerance)
+        if r is None and board is not None:
+            print(
+                f"none of the floor markers {marker_ids(calib.floor_markers.ids)} recorded in "
+                f"{args.calib} is in {args.image}; checking the floor board instead"
+            )
+    if r is None:
+        if board is None:
+            raise UserError(
+                f"{args.image}: nothing to check against: "
+                + (
+                    "no recorded floor marker in view"
+                    if calib.floor_markers is not None
+                    else f"{args.calib} records no floor markers"
+                )
+                + " and no --board given"
+            )
+        detection = detect_board(image, board)
+        if detection is None:
+            raise UserError(f"{args.image}: board not found ({board.name})")
+        r = check_floor_board(camera, detection, tolerance)
+        what = f"floor board, {r.n_corners} corners"
+        whose = "the board is not where `calibrate floor` saw it"
+    else:
+        ids = [i for i, _ in r.per_marker_mm]
+        what = f"floor markers {marker_ids(ids)}, {r.n_corners} corners"
+        whose = "a floor marker was moved"
+    print(f"{what}: {check_figures(r)}")
     if r.moved:
+        for i, mm in r.per_marker_mm:
+            print(f"  marker {i}: {mm:.2f} mm from where it was recorded")
         print(
-            "the camera has moved since it was calibrated (or the board is not where "
-            "`calibrate floor` saw it): run `wmrtrack calibrate floor` again"
+            f"the camera has moved since it was calibrated (or {whose}): "
+            "run `wmrtrack calibrate floor` again"
         )
         return EXIT_MOVED
     print("calibration holds")

@@ -1,6 +1,8 @@
 """`wmrtrack run`: the live robot — camera (real, video, or synthetic), STM32 over serial.
 
-Arms the board only once the path and the marker have been found; every way out disarms.
+Arms the board only once the path and the marker have been found, and, when the calibration
+records fixed floor markers and they are in view, once they show that the camera has not
+moved; every way out disarms.
 Against `wmrtrack emulate --pty --scenario paper --pose-socket S` with `--camera synthetic
 --pose-socket S` it runs end to end with no hardware.
 """
@@ -100,6 +102,42 @@ def _camera_model(args: argparse.Namespace, cfg: Config):
         return load_calibration(args.calib).camera_model()
     except CalibrationError as exc:
         raise UserError(str(exc)) from None
+
+
+def _check_floor_markers(args: argparse.Namespace, cfg: Config, camera, image) -> None:
+    """Before arming: the fixed floor markers `calibrate floor` recorded, in the first frame,
+    against the calibration. Beyond calibration.check_tolerance_mm the camera has moved and
+    every pose would be off by as much: refuse (exit 2). None of them in view (the robot or
+    a person over them, the camera turned far away): say so and go on, since the path and
+    the marker were found and a recording still shows what happened."""
+    from wmrtrack.app.camera_check import check_against_floor_markers, check_figures, marker_ids
+    from wmrtrack.calibration.calib_file import load_calibration
+
+    if args.calib is None:
+        return
+    markers = load_calibration(args.calib).floor_markers
+    if markers is None:
+        return
+    r = check_against_floor_markers(camera, markers, image, cfg.calibration.check_tolerance_mm)
+    if r is None:
+        print(
+            f"wmrtrack run: warning: none of the floor markers {marker_ids(markers.ids)} "
+            f"recorded in {args.calib} is in view; the camera is not checked",
+            file=sys.stderr,
+        )
+        return
+    seen = marker_ids(i for i, _ in r.per_marker_mm)
+    if r.moved:
+        raise UserError(
+            f"the camera has moved since it was calibrated (floor markers {seen}: "
+            f"{check_figures(r)}); not arming: run `wmrtrack calibrate floor` again"
+        )
+    if not args.quiet:
+        print(
+            f"floor markers {seen}: camera unmoved ({r.floor_rms_mm:.2f} mm, "
+            f"{r.reprojection_rms_px:.3f} px RMS)",
+            file=sys.stderr,
+        )
 
 
 def _calibration_covariance(args: argparse.Namespace):
@@ -269,6 +307,7 @@ def _run(args: argparse.Namespace, folder: OutputFolder) -> int:
             cfg = with_video_rate(cfg, frames.fps, args.camera)
         perception = Perception(camera, cfg, _calibration_covariance(args))
         first, robot = _find_marker(frames, perception, camera.image_size)
+        _check_floor_markers(args, cfg, camera, first.image)
         if args.survey is not None:
             import cv2
 
