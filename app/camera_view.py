@@ -1,6 +1,7 @@
 """The camera image in the rerun recording, with what the loop made of it drawn over it:
-the detected path, the marker, the reference point R and the tracking point P; and, on the
-floor view, R, P and the robot at every frame, on the ``frame`` timeline as well as on
+the detected path, the marker, the reference point R and the tracking point P; on the
+floor view, R, P and the robot at every frame; and vision's 1-σ of each pose beside the
+errors (e1, e2 and e3 plots), on the ``frame`` timeline as well as on
 ``time``. One piece for every mode, so sim and live recordings look the same."""
 
 from __future__ import annotations
@@ -62,6 +63,11 @@ class CameraView:
         self.stream.add_floor(
             frame.t_s, frame.index, (ref.x_m, ref.y_m), None if det is None else det.pose
         )
+        unc = result.uncertainty
+        if det is not None and unc is not None:
+            viz.log_pose_sigma(
+                self.rec, frame.t_s, frame.index, unc.position_sigma_mm, unc.heading_sigma_deg
+            )
         if frame.index % self.every:
             return
         points = [[ref.x_m, ref.y_m]]

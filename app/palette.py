@@ -22,6 +22,8 @@ name                      colour       drawn as
 ``COMMAND``               black        a command (v_p, ω_p): thin, over the measured value
 ``MEASURED``              blue         a measured value (v, ω): wide, under the command
 ``RIGHT`` / ``LEFT``      orange/cyan  right / left wheel
+``POSE_SIGMA``            grey         vision's 1-σ of the pose (position in the e1, e2
+                                       plot, heading in the e3 plot), dashed-thin
 ========================  ===========  ==============================================
 
 The series colours follow matplotlib's default cycle ("tab10"), so a figure's curve has the
@@ -65,6 +67,8 @@ EXPOSURE_TO_GRAB: RGB = BLUE
 GRAB_TO_POSE: RGB = ORANGE
 POSE_TO_COMMAND: RGB = GREEN
 LATENCY_TOTAL: RGB = RED
+# vision's 1-σ of the pose (calibration and corner residual), beside the errors it bounds
+POSE_SIGMA: RGB = GREY
 
 
 def mpl(colour: RGB) -> tuple[float, float, float]:

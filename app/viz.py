@@ -135,6 +135,12 @@ LATENCY_SERIES: dict[str, tuple[str, palette.RGB]] = {
     "pose_to_command": ("timing/pose_to_command", palette.POSE_TO_COMMAND),
     "total": ("timing/total", palette.LATENCY_TOTAL),
 }
+# vision's 1-σ of each frame's pose (PoseUncertainty), in the plots of the errors it bounds:
+# entity → name; logged per frame by log_pose_sigma
+POSE_SIGMA_SERIES: dict[str, str] = {
+    "errors/position_sigma": "vision 1-σ position (√trace)",
+    "heading_error/heading_sigma": "vision 1-σ heading",
+}
 # the columns of a tick the stream keeps (the series' and the floor's)
 _TICK_COLUMNS = tuple(
     sorted(
@@ -271,6 +277,8 @@ def _log_styles(rec: rr.RecordingStream) -> None:
         rec.log(s.entity, _series_style(s.name, s.colour, s.width, s.step), static=True)
     for key, (entity, colour) in LATENCY_SERIES.items():
         rec.log(entity, _series_style(key.replace("_", " "), colour, 1.5, True), static=True)
+    for entity, name in POSE_SIGMA_SERIES.items():
+        rec.log(entity, _series_style(name, palette.POSE_SIGMA, 1.0, True), static=True)
     for name, radius, colour, order in (
         ("R", FLOOR_R_RADIUS_M, palette.REFERENCE_R, 20.0),
         ("P", FLOOR_P_RADIUS_M, palette.TRACKING_P, 21.0),
@@ -629,6 +637,16 @@ def log_camera_frame(
             )
         else:
             rec.log(f"camera/image/{name}", rr.Clear(recursive=False))
+
+
+def log_pose_sigma(
+    rec: rr.RecordingStream, t_s: float, index: int, position_mm: float, heading_deg: float
+) -> None:
+    """Vision's 1-σ of one frame's pose, on the e1/e2 [mm] and e3 [deg] plots."""
+    rec.set_time("time", duration=t_s)
+    rec.set_time("frame", sequence=index)
+    rec.log("errors/position_sigma", rr.Scalars(position_mm))
+    rec.log("heading_error/heading_sigma", rr.Scalars(heading_deg))
 
 
 def log_image_path(rec: rr.RecordingStream, path_px: np.ndarray, scale: float = 0.5) -> None:

@@ -226,3 +226,19 @@ def test_other_tape_pieces_are_drawn_on_the_floor_and_the_image(tmp_path: Path) 
     image = got["/camera/image/path/others"].static
     strips = next(v for k, v in image.items() if k.endswith("strips"))[0]
     assert np.allclose(strips[0], pieces_px[0] * 0.5)  # at the viewer's image scale
+
+
+def test_vision_sigma_is_beside_the_errors(camera_recording: dict[str, Entity]) -> None:
+    """Every frame with a marker carries vision's 1-σ of its pose, in the plots of e1/e2 and
+    e3, on the frame timeline; the synthetic camera's is sub-millimetre and non-zero."""
+    frames = camera_recording["/camera/image/marker"].times["frame"]
+    for entity, lo, hi in (
+        ("/errors/position_sigma", 1e-3, 1.0),  # [mm]
+        ("/heading_error/heading_sigma", 1e-4, 1.0),  # [deg]
+    ):
+        e = camera_recording[entity]
+        values = np.array([v for row in e.columns["Scalars:scalars"] for v in row])
+        assert len(values) >= len(frames) > 30  # every frame, not only those drawn
+        assert np.all((values > lo) & (values < hi)), (entity, values.min(), values.max())
+        assert set(frames) <= set(e.times["frame"])
+    assert "SeriesLines:names" in str(camera_recording["/errors/position_sigma"].static)
