@@ -136,4 +136,5 @@ def test_run_synthetic_against_the_emulator_follows_the_paper_path(tmp_path: Pat
     check = _cli(
         "replay", str(out / "rec"), "--out", str(out / "re"), "--check", "--no-plots", "--quiet"
     )
-    assert check.returncode == 0, check.stderr
+    # what a failure needs to be understood: the divergence, the run's timing, the drops
+    assert check.returncode == 0, (check.stderr, s["timing"], s.get("recording"), str(out))
