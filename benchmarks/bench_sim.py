@@ -37,16 +37,14 @@ def _synthetic_once(cfg, scenario) -> tuple[float, float, float]:
     import tempfile
     from pathlib import Path
 
-    from wmrtrack.app import viz
-    from wmrtrack.app.commands.sim import _vision_setup
+    from wmrtrack.app.commands.sim import headless_vision
 
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        rec = viz.open_recording(Path(tmp) / "recording.rrd", with_camera=True)
-        start, stats, measure = _vision_setup(cfg, scenario, rec, Path(tmp))
+        start, _, measure, close = headless_vision(cfg, scenario, Path(tmp))
         res = run_sim(cfg, scenario, measure=measure, path=start.path)
+        close()
         wall = time.perf_counter() - t0
-        stats.close()
     return res.sim_time_s, wall, _plant_only(cfg, res.sim_time_s)
 
 

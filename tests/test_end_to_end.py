@@ -86,7 +86,7 @@ def _live_run(out: Path) -> dict:
     assert state and state[1] in ("DISARMED", "FAULT"), emu_err
     s = json.loads((out / "out" / "summary.json").read_text())
     if not starved(s, CAMERA_LATENCY_MS):
-        assert run.returncode == 0, run.stderr
+        assert run.returncode == 0, (run.stderr, s["timing"], s["link"], str(out))
         assert s["stop_reason"] == "duration"
     else:
         assert run.returncode in (0, 5), run.stderr  # done, or a safety stop: never a crash

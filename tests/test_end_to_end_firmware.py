@@ -79,7 +79,7 @@ def _firmware_run(out: Path) -> tuple[dict, subprocess.CompletedProcess]:
     assert emu.returncode == 0 and "QEMU ended by quit" in err, err
     s = json.loads((out / "out" / "summary.json").read_text())
     if not starved(s, CAMERA_LATENCY_MS):
-        assert run.returncode == 0, run.stderr
+        assert run.returncode == 0, (run.stderr, s["timing"], s["link"], str(out))
         assert s["stop_reason"] == "duration"
     else:
         assert run.returncode in (0, 5), run.stderr  # done, or a safety stop: never a crash

@@ -509,8 +509,11 @@ CHARUCO += ["--square", "0.04", "--marker", "0.03", "--dict", "DICT_5X5_100"]
 def three_views(tmp_path_factory) -> list[Path]:
     out = tmp_path_factory.mktemp("views")
     argv = ["calibrate", "capture", "--camera", "synthetic", "--out", str(out), *CHARUCO]
-    assert main([*argv, "--views", "3"]) == 0
-    return sorted(out.glob("view_*.png"))
+    # --max-frames: capture would go on until its coverage grid is complete
+    assert main([*argv, "--views", "3", "--max-frames", "3"]) == 0
+    views = sorted(out.glob("view_*.png"))
+    assert len(views) == 3
+    return views
 
 
 def test_min_views_zero_is_refused(three_views: list[Path], tmp_path: Path, capsys) -> None:

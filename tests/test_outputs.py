@@ -308,7 +308,8 @@ def test_calibrate_capture_refuses_earlier_views_and_appends_after_them(
     argv = ["calibrate", "capture", "--camera", "synthetic", "--out", str(views), *CHARUCO]
     refused(capsys, [*argv, "--views", "2"], 2, "holds 2 earlier view(s); add --append")
     assert snapshot(views) == before
-    assert main([*argv, "--views", "2", "--append"]) == 0
+    # --max-frames 2: two new poses, before capture would go on to complete its grid
+    assert main([*argv, "--views", "2", "--append", "--max-frames", "2"]) == 0
     after = snapshot(views)
     assert {k: after[k] for k in before} == before
     assert sorted(after) == ["view_000.png", "view_007.png", "view_008.png", "view_009.png"]

@@ -214,6 +214,30 @@ def _vision_setup(cfg, scenario, rec, stream, out: Path, recorder=None, marker=N
     return start, stats, vision_measure(scene, perception, stats, on_frame)
 
 
+def headless_vision(cfg, scenario, out: Path):
+    """The synthetic camera in the loop for a sim nobody watches (a sweep's cell, a
+    benchmark): as `sim` sets it up, its recording.rrd, path.csv and vision.csv in ``out``.
+    Returns (start, vision log, measure hook, close): ``close()`` after the run."""
+    from wmrtrack.app import viz
+
+    rec = viz.open_recording(out / "recording.rrd", with_camera=True)
+    stream = viz.SeriesStream(
+        rec,
+        d_m=cfg.robot.point_offset_m,
+        half_axle_m=cfg.robot.half_axle_m,
+        per_frame=True,
+        live=False,
+    )
+    start, stats, measure = _vision_setup(cfg, scenario, rec, stream, out)
+
+    def close() -> None:
+        stats.close()
+        stream.close()
+        viz.close(rec)
+
+    return start, stats, measure, close
+
+
 def _latency(cols) -> dict:
     age = cols["pose_age_s"][np.isfinite(cols["pose_age_s"])] * 1e3
     if not len(age):

@@ -118,17 +118,17 @@ def run_cell(scenario: str, camera: str, seed: int, cell: dict[str, Any]) -> dic
     sc = load_scenario(scenario)
     measure = path = None
     with tempfile.TemporaryDirectory() as tmp:
-        stats = None
+        close = None
         if camera == "synthetic":
-            from wmrtrack.app import viz
-            from wmrtrack.app.commands.sim import _vision_setup
+            from wmrtrack.app.commands.sim import headless_vision
 
-            rec = viz.open_recording(Path(tmp) / "recording.rrd", with_camera=True)
-            start, stats, measure = _vision_setup(cfg, sc, rec, Path(tmp))
+            start, _, measure, close = headless_vision(cfg, sc, Path(tmp))
             path = start.path
-        res = run_sim(cfg, sc, measure=measure, path=path)
-        if stats is not None:
-            stats.close()
+        try:
+            res = run_sim(cfg, sc, measure=measure, path=path)
+        finally:
+            if close is not None:
+                close()
     s = control_summary(
         records_to_columns(res.records), sc.path, cfg.reference, cfg.robot.point_offset_m
     )
