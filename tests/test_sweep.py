@@ -102,11 +102,13 @@ def test_jobs_has_a_range(tmp_path: Path, capsys) -> None:
 
 def test_a_synthetic_camera_sweep_runs_vision_in_each_cell(tmp_path: Path) -> None:
     """camera = "synthetic": each cell is the default `sim` (renderer and vision in the
-    loop). A 3 s scenario keeps it short; the paper's start, a straight line."""
+    loop). A 7 s scenario keeps it short: the paper's start, line and the first 60° of arc
+    (the figures are taken after settle, from the first curvature change)."""
     scenario = tmp_path / "short.toml"
     scenario.write_text(
-        'name = "short"\nduration_s = 3.0\n[path]\nstart_xy_m = [0.28, 0.40]\n'
-        "start_heading_deg = 0.0\nsegments = [{ line_m = 0.5 }]\n"
+        'name = "short"\nduration_s = 7.0\n[path]\nstart_xy_m = [0.28, 0.40]\n'
+        "start_heading_deg = 0.0\n"
+        "segments = [{ line_m = 0.45 }, { arc_radius_m = 0.27, arc_angle_deg = 60.0 }]\n"
         "[robot_start]\npoint_xy_m = [0.27, 0.39]\nheading_deg = 5.0\n"
     )
     spec = _write(
@@ -118,6 +120,7 @@ def test_a_synthetic_camera_sweep_runs_vision_in_each_cell(tmp_path: Path) -> No
     out = tmp_path / "out"
     assert main(["sweep", str(spec), "--out", str(out), "--jobs", "1", "--quiet"]) == 0
     (row,) = json.loads((out / "sweep.json").read_text())["rows"]
-    assert row["stop_reason"] == "duration" and row["cross_track_rms_mm"] is not None
-    # scored from vision in the loop: not the zero of a robot that never moved
-    assert 0.0 < row["cross_track_max_mm"] < 20.0
+    assert row["stop_reason"] == "duration" and row["settle_s"] is not None
+    # scored with vision in the loop: tracking (sub-millimetre), not the zero of a robot that
+    # never moved
+    assert 0.0 < row["cross_track_rms_mm"] < 2.0

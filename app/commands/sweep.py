@@ -160,7 +160,8 @@ def _plot(rows: list[dict], file: Path) -> None:
     ax.set_xlabel("peak torque after settle [N·m]")
     ax.set_ylabel("cross-track RMS [mm]")
     ax.set_title("sweep: tracking against torque")
-    ax.legend()
+    if ax.get_legend_handles_labels()[0]:  # no scored cell: no points, no legend
+        ax.legend()
     fig.tight_layout()
     fig.savefig(file, dpi=100)
     plt.close(fig)
