@@ -61,12 +61,31 @@ class ReplayLink:
 
 @dataclass(frozen=True)
 class ReplayResult:
-    """How a replay ended; its ticks went to the sink (the log)."""
+    """How a replay ended; its ticks went to the sink (the log). ``overruled``: frames of a
+    lossy recording where vision on the recorded image decided otherwise than the run did
+    (see ``follows_the_run``), by index; the replay took the run's decision there."""
 
     stop_reason: str
     frames: int
     path: ReferencePath
     line: PathLine
+    overruled: tuple[int, ...] = ()
+
+
+def follows_the_run(reader: RecordingReader) -> bool:
+    """Whether a replay takes the run's own decision (pose used, or none) on a frame where
+    vision on the recorded image decides otherwise.
+
+    Only for lossy (jpg) recordings that kept each frame's pose (format 2): their images
+    are not the pixels the run saw, and a frame at the edge of a quality limit can go either
+    way (seen: one frame of 300 the run refused, edge refinement failed, whose jpg detects
+    cleanly; replayed on vision's own answer, e1 then differs by 0.8 mm for the next 12
+    ticks). Poses of frames both accept are still vision's on the recorded image, so a
+    change in vision or control still shows. A png recording holds the run's pixels: there,
+    any other decision is a divergence, and the replay reports it.
+    """
+    lossy = reader.marker.get("image_format", "png") != "png"
+    return lossy and reader.marker.get("version", 1) >= 2
 
 
 def _telemetry_events(log: dict[str, np.ndarray]) -> Iterator[tuple[float, int, Telemetry | None]]:
@@ -217,6 +236,9 @@ def replay(
     ]
     events = [iter([first]), frames, iter(dropped)]
     events.append(_telemetry_events(log))
+    # the run's decision per recorded frame (its index → the pose it used, or None)
+    run_used = {r.index: r.pose for r in reader.rows if r.file} if follows_the_run(reader) else {}
+    overruled: list[int] = []
     loop.start(t_start)
     n_frames, total = 0, len(reader)
     # frames before telemetry at equal times: the order the simulator delivers them in
@@ -230,6 +252,10 @@ def replay(
                 meas = seen.measurement
                 if on_vision is not None:
                     on_vision(item, seen)
+                if item.index in run_used and (meas is None) != (run_used[item.index] is None):
+                    overruled.append(item.index)
+                    pose = run_used[item.index]
+                    meas = None if pose is None else PoseMeasurement(pose, item.t_s)
             else:
                 meas = item
             loop.on_frame(meas, t)
@@ -239,7 +265,8 @@ def replay(
             loop.on_telemetry(item, t)
     if loop.running:
         loop.stop("end_of_recording")
-    return ReplayResult(loop.stop_reason or "end_of_recording", n_frames, path, line)
+    reason = loop.stop_reason or "end_of_recording"
+    return ReplayResult(reason, n_frames, path, line, tuple(overruled))
 
 
 def replay_video(

@@ -301,3 +301,46 @@ def test_a_recording_with_dropped_images_still_passes_its_check(
     monkeypatch.undo()
     check = _cli("replay", str(rec), "--out", str(tmp_path / "re"), "--check", "--no-plots")
     assert check.returncode == 0, check.stderr
+
+
+@pytest.mark.parametrize("image_format", ["jpg", "png"])
+def test_a_frame_the_run_refused_is_refused_again_in_a_jpg_replay_only(
+    tmp_path: Path, monkeypatch, image_format: str
+) -> None:
+    """A live run refused one frame that its recorded image would pass (seen under load:
+    edge refinement failed on the run's pixels, the jpg detects cleanly). A jpg replay takes
+    the run's decision there, says so, and passes --check; a png replay holds the run's own
+    pixels, so the same disagreement is a divergence it reports."""
+    from wmrtrack.app.perception import FrameResult, Perception
+
+    refused = 40  # mid-line, the robot moving: a pose missing there moves e1
+    real_locate = Perception.locate
+
+    def locate(self, frame):
+        seen = real_locate(self, frame)
+        if frame.index == refused and seen.measurement is not None:
+            return FrameResult(seen.detection, None, seen.uncertainty)
+        return seen
+
+    monkeypatch.setattr(Perception, "locate", locate)
+    rec = tmp_path / "rec"
+    argv = ["sim", "--seconds", "3", "--record", str(rec), "--out", str(tmp_path / "sim")]
+    argv += ["--set", f"record.image_format={image_format}", "--quiet", "--no-plots"]
+    assert main(argv) == 0
+    monkeypatch.undo()
+    row = next(r for r in RecordingReader(rec).rows if r.index == refused)
+    assert row.pose is None and row.file  # recorded as refused, with its image
+    check = _cli("replay", str(rec), "--out", str(tmp_path / "re"), "--check", "--no-plots")
+    summary = json.loads((tmp_path / "re" / "summary.json").read_text())
+    # the pose each tick used (x_m): the run's went on with frame 39's until frame 41; a
+    # replay on vision's own answer takes frame 40's, 3 mm further at 0.1 m/s
+    old, new = read_run_log(rec / "log.csv"), read_run_log(tmp_path / "re" / "log.csv")
+    gap = np.nanmax(np.abs(old["x_m"] - new["x_m"]))
+    if image_format == "jpg":
+        assert check.returncode == 0, check.stderr
+        assert summary["frames_following_the_run"] == [refused]
+        assert f"(frames {refused}): the run's decision was followed" in check.stdout
+        assert gap < 1e-4  # every tick on the pose the run used, give or take the jpg
+    else:
+        assert summary["frames_following_the_run"] == []
+        assert gap > 1e-3  # vision's own answer on the run's pixels: a real difference

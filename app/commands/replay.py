@@ -198,6 +198,9 @@ def _replay_recording(args: argparse.Namespace, folder: OutputFolder) -> int:
         "frames_per_s": round(result.frames / wall, 2) if wall > 0 else None,
         **control_summary(cols, result.path, cfg.reference, cfg.robot.point_offset_m),
         "stop_reason": result.stop_reason,
+        # frames of a jpg recording where vision decided otherwise than the run: followed
+        # the run there (app/replay.follows_the_run)
+        "frames_following_the_run": list(result.overruled),
     }
     problems: list[str] = []
     if args.check:
@@ -227,6 +230,13 @@ def _replay_recording(args: argparse.Namespace, folder: OutputFolder) -> int:
         print(
             f"wrote {shown / 'summary.json'}, {shown / 'log.csv'}, {shown / VISION_CSV}, "
             f"{shown / PATH_CSV}, {shown / 'recording.rrd'}"
+        )
+    if result.overruled and not args.quiet:
+        shown_ids = ", ".join(str(i) for i in result.overruled[:10])
+        more = ", …" if len(result.overruled) > 10 else ""
+        print(
+            f"replay: {len(result.overruled)} frame(s) where vision on the recorded jpg decided "
+            f"otherwise than the run (frames {shown_ids}{more}): the run's decision was followed"
         )
     if problems:
         for p in problems:
