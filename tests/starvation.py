@@ -6,8 +6,9 @@ wheel-speed sample, the board holding its last torque meanwhile, and frames to r
 loop 270 ms late: the robot is knocked off the path, and no controller tracks through that.
 A real board's 100 ms watchdog would have stopped such a run; the end-to-end tests relax
 the limits so that most runs complete, and the run reports the longest gap (summary
-timing.max_tick_gap_ms) and the latest frame (max_frame_latency_ms). A run starved beyond
-STARVED_MS (ticks, or frames beyond the camera's latency), or ended by a timing stop, is
+timing.max_tick_gap_ms), the latest frame (max_frame_latency_ms) and the link's round trip
+(link.rtt_p99_ms). A run starved beyond STARVED_MS (ticks, frames beyond the camera's
+latency, or commands on their way to the board), or ended by a timing stop, is
 not scored, only checked safe, and is tried again; if every attempt was starved the test is
 skipped with the figures, except in CI, where a skip would hide it.
 """
@@ -32,6 +33,13 @@ def starved(summary: dict, camera_latency_ms: float) -> str:
         return f"torque loop {t['max_tick_gap_ms']:.0f} ms without a sample"
     if t["max_frame_latency_ms"] > camera_latency_ms + STARVED_MS:
         return f"a frame {t['max_frame_latency_ms']:.0f} ms after its exposure"
+    rtt = summary.get("link", {}).get("rtt_p99_ms")
+    if rtt is not None and rtt > STARVED_MS:
+        # the board applied torques that long after they were sent: QEMU's USART model
+        # carries 3-30 KB/s on a busy host, and a stress run saw p99 498 ms (p50 47 ms,
+        # against 13 / 4 ms unloaded); the inner loop turns unstable on such a delay, the
+        # robot spins up and the plausibility check stops it at 49 rad/s, rightly
+        return f"commands reached the board {rtt:.0f} ms after they were sent (p99)"
     return ""
 
 
