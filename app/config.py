@@ -154,6 +154,7 @@ RANGES: dict[str, Range] = {
     "safety.max_wheel_speed_radps": Range(0.0, 1000.0, "rad/s"),  # 0: from the limits
     "safety.path_check_period_s": Range(0.0, 60.0, "s"),  # 0: no re-check
     "safety.path_moved_m": _pos(0.1, "m"),
+    "safety.command_lag_s": _pos(10.0, "s"),
     # sim
     "sim.seed": Range(0, 2**32 - 1),
     "sim.pose_noise_m": Range(0.0, 1.0, "m"),
@@ -275,6 +276,10 @@ class Safety:
     # (path_moved) when the visible tape lies farther than path_moved_m from it
     path_check_period_s: float = 1.0
     path_moved_m: float = 0.005
+    # [s] the board applying a command the host sent longer ago than this is a stop
+    # (link_lagging): as long as the board's own watchdog, since a torque that old is as
+    # wrong as none, and the watchdog cannot see it (late commands keep it fed)
+    command_lag_s: float = 0.1
 
     def __post_init__(self) -> None:
         for name, value in self.__dict__.items():

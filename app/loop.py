@@ -58,6 +58,7 @@ SAFETY_STOPS = frozenset(
         "marker_lost",
         "telemetry_stale",
         "telemetry_implausible",
+        "link_lagging",
         "camera_stalled",
         "board_disarmed",
         "odometry_error",
@@ -302,6 +303,8 @@ class TrackingLoop:
         """
         if tel is not None:
             tel = self._plausible(tel)
+        if tel is not None and self.running:
+            self._check_command_lag(tel)
         if tel is not None and tel.received_t_s != self._last_tel_t:
             self._last_tel_t = tel.received_t_s
             self._seen_armed |= tel.armed
@@ -376,6 +379,19 @@ class TrackingLoop:
             return None
         self._board_t_s = tel.board_t_s
         return tel
+
+    def _check_command_lag(self, tel: Telemetry) -> None:
+        """Stop when the board is applying a command the host sent too long ago: a link (or a
+        board) that delivers late, which the board's watchdog cannot see while late commands
+        keep arriving. Measured by the host alone (the report's echo of the newest command
+        against when it was sent), so the two clocks never meet."""
+        age, limit = tel.command_age_s, self.cfg.safety.command_lag_s
+        if math.isfinite(age) and age > limit:
+            self.stop(
+                "link_lagging",
+                f"the board applied a command sent {age * 1e3:.0f} ms earlier "
+                f"(limit {limit * 1e3:.0f} ms)",
+            )
 
     # --- safety --------------------------------------------------------------------------
     def supervise(self, t_s: float) -> None:

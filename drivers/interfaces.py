@@ -56,6 +56,9 @@ class Telemetry:
     faults: int = 0
     last_command_seq: int = 0
     rx_errors: int = 0
+    # [s] host clock: how long before this report arrived the host sent the newest command
+    # the board had processed (NaN: unknown, e.g. nothing sent yet, or a replay)
+    command_age_s: float = math.nan
 
 
 class MotorLink(Protocol):

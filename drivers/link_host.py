@@ -120,6 +120,8 @@ class LinkHost:
         self.torque_refused = 0
         self._tx_seq = 0
         self._tx_time = [math.nan] * 0x10000  # send time by sequence number, for the RTT
+        # the same, kept after the first echo: a report's command age (Telemetry)
+        self._tx_sent = [math.nan] * 0x10000
         self._rtts: deque[float] = deque(maxlen=self.config.rtt_window)
         self._arrivals: deque[float] = deque(maxlen=4096)
         # the board's clock outlives a session (a replugged cable does not reset it), so its
@@ -351,6 +353,7 @@ class LinkHost:
             step = ((msg.board_time_us - self._board_us_raw + 0x80000000) & 0xFFFFFFFF) - 0x80000000
             self._board_us += step
         self._board_us_raw = msg.board_time_us
+        age_s = now - self._tx_sent[msg.last_seq]  # NaN until that frame was sent
         sent_s = self._tx_time[msg.last_seq]
         if sent_s == sent_s:  # not NaN: first echo of that frame
             self._rtts.append(now - sent_s)
@@ -380,6 +383,7 @@ class LinkHost:
             faults=msg.faults,
             last_command_seq=msg.last_seq,
             rx_errors=msg.rx_errors,
+            command_age_s=age_s,
         )
 
     def _revoke(self, reason: str) -> None:
@@ -410,6 +414,7 @@ class LinkHost:
         self._tx_seq = (seq + 1) & 0xFFFF
         now = self._clock()
         self._tx_time[seq] = now
+        self._tx_sent[seq] = now
         self._last_tx_s = now
         self.frames_tx += 1
         return seq

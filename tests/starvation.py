@@ -20,7 +20,13 @@ import os
 import pytest
 
 STARVED_MS = 100.0
-TIMING_STOPS = {"telemetry_stale", "camera_stalled", "marker_lost", "board_disarmed"}
+TIMING_STOPS = {
+    "telemetry_stale",
+    "camera_stalled",
+    "marker_lost",
+    "board_disarmed",
+    "link_lagging",
+}
 ATTEMPTS = 3
 
 

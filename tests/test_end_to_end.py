@@ -68,6 +68,8 @@ def _live_run(out: Path) -> dict:
                 "--set",
                 "safety.telemetry_stale_s=0.5",
                 "--set",
+                "safety.command_lag_s=0.5",
+                "--set",
                 "safety.camera_stall_periods=10.0",
                 *LATENCY,
                 # recorded as jpg: png encoding would compete for the two cores

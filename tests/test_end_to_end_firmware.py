@@ -60,6 +60,7 @@ def _firmware_run(out: Path) -> tuple[dict, subprocess.CompletedProcess]:
                 *("--seconds", "10", "--out", str(out / "out"), "--quiet"),
                 *("--set", "synthetic.motion_blur=false"),
                 *("--set", "safety.telemetry_stale_s=0.5"),  # as test_end_to_end.py, for busy cores
+                *("--set", "safety.command_lag_s=0.5"),
                 *("--set", "safety.camera_stall_periods=10.0"),
                 *("--set", "sim.camera_latency_s=0.1333333"),
             ],

@@ -342,6 +342,7 @@ RUN_MARKERS = tuple(
 # here once went 250 ms without telemetry
 NOT_ABOUT_TIMING = (
     *("--set", "safety.telemetry_stale_s=1.0"),
+    *("--set", "safety.command_lag_s=1.0"),
     *("--set", "safety.camera_stall_periods=10"),
     *("--set", "safety.marker_timeout_s=1.0"),
 )

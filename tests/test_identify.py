@@ -238,6 +238,7 @@ def test_plant_file_refuses_the_factor_keys(tmp_path: Path, capsys) -> None:
 # busy with other tests; the safety stops themselves are tested in test_safety_pty.py
 RELAXED = (
     "--set", "safety.telemetry_stale_s=0.3",
+    "--set", "safety.command_lag_s=0.6",
     "--set", "safety.camera_stall_periods=15",
     "--set", "safety.marker_timeout_s=0.6",
 )  # fmt: skip

@@ -51,6 +51,7 @@ from wmrtrack.drivers.sim.pose_channel import PosePublisher
 
 TELEMETRY_PERIOD_S = 0.005  # [s] 200 Hz, as the firmware
 LIE_AFTER_ARMED_S = 0.3  # [s] honest this long after ARM (the run drives), then the lie
+LATE_S = 0.3  # [s] "late": how long the board then holds each frame before acting on it
 US_WRAP = 1 << 32
 
 
@@ -74,7 +75,9 @@ class LyingBoard:
     "header_version" (every frame's header says protocol 2); "bad_state" (every TELEMETRY
     carries state 7); "silent" (answers HELLO, never sends telemetry); "wrap" (no lie: quiet
     until armed, its µs clock starting 0.5 s before it wraps, so that the wrap falls in the
-    run however long the run takes to arm).
+    run however long the run takes to arm); "late" (once armed for LIE_AFTER_ARMED_S, acts on
+    every host frame LATE_S after it arrived, as a link that buffers, while its telemetry
+    keeps coming on time).
     """
 
     def __init__(self, lie: str) -> None:
@@ -96,6 +99,7 @@ class LyingBoard:
         os.set_blocking(self._master, False)
         self.path = os.ttyname(self._slave)
         self._t0: float | None = None  # the clock starts with the first telemetry
+        self._held: list[tuple[float, object]] = []  # "late": (arrival, frame) not acted on
         self._thread = threading.Thread(target=self._serve, name="lying-board", daemon=True)
 
     def __enter__(self) -> LyingBoard:
@@ -115,19 +119,22 @@ class LyingBoard:
         next_tel = time.monotonic()
         while not self._stop.is_set():
             now = time.monotonic()
-            ready, _, _ = select.select([self._master], [], [], max(0.0, next_tel - now))
+            wait = max(0.0, next_tel - now)
+            if self._held:  # wake for the next held frame too
+                wait = min(wait, max(0.0, self._held[0][0] + LATE_S - now))
+            ready, _, _ = select.select([self._master], [], [], wait)
             if ready:
                 try:
                     data = os.read(self._master, 4096)
                 except OSError:
                     data = b""
                 for frame in self._decoder.feed(data):
-                    self._last_seq = frame.seq
-                    self._session = True
-                    try:
-                        self._on_message(decode_message(frame), frame.seq)
-                    except ProtocolError:
-                        pass
+                    if self.lie == "late" and self._lying_now(time.monotonic()):
+                        self._held.append((time.monotonic(), frame))
+                    else:
+                        self._act_on(frame)
+            while self._held and time.monotonic() - self._held[0][0] >= LATE_S:
+                self._act_on(self._held.pop(0)[1])
             now = time.monotonic()
             if now >= next_tel:
                 quiet = self.lie == "silent" or (self.lie == "wrap" and not self.armed)
@@ -137,6 +144,14 @@ class LyingBoard:
                 next_tel += TELEMETRY_PERIOD_S * max(
                     1, math.ceil((now - next_tel) / TELEMETRY_PERIOD_S)
                 )
+
+    def _act_on(self, frame) -> None:
+        self._last_seq = frame.seq
+        self._session = True
+        try:
+            self._on_message(decode_message(frame), frame.seq)
+        except ProtocolError:
+            pass
 
     def _on_message(self, msg: Message, seq: int) -> None:
         rx = self.rx
@@ -249,6 +264,8 @@ def _run(tmp_path: Path, board: LyingBoard, seconds: float, *extra: str):
                 "--set",
                 "safety.telemetry_stale_s=0.25",
                 "--set",
+                "safety.command_lag_s=0.25",
+                "--set",
                 "safety.camera_stall_periods=10.0",
                 *extra,
             ],
@@ -343,3 +360,19 @@ def test_another_protocol_version_is_refused_by_link_check(capsys, lie: str) -> 
     assert code == 4
     assert len(err) == 1 and "version 2" in err[0] and "version 1" in err[0], err
     assert board.rx.arms == 0
+
+
+def test_a_board_that_acts_on_commands_late_stops_the_run(tmp_path: Path) -> None:
+    """Late commands keep the board's watchdog fed, so only the host can see them: the
+    echo of its newest command comes back 0.3 s after it was sent, beyond
+    safety.command_lag_s (0.1 s). The run stops (link_lagging, exit 5), and the board,
+    once it has acted on what was held, ends disarmed with zero torque."""
+    with LyingBoard("late") as board:
+        proc, summary = _run(tmp_path, board, 8.0, "--set", "safety.command_lag_s=0.1")
+        time.sleep(LATE_S + 0.2)  # the DISARM is held like every other frame
+    assert proc.returncode == 5, proc.stderr
+    assert summary is not None and summary["stop_reason"] == "link_lagging"
+    assert "the board applied a command sent" in summary["stop_detail"]
+    assert "safety stop: link_lagging" in proc.stderr
+    assert board.rx.arms == 1 and board.rx.nonzero_torques > 0  # it did drive, then stopped
+    _assert_board_safe(board)

@@ -470,6 +470,7 @@ def test_a_live_run_that_fails_while_driving_keeps_its_partial_outputs(
         argv += ["--seconds", "1", "--out", str(out), "--quiet"]
         # relaxed safety times, as in test_end_to_end: this test is about the outputs
         argv += ["--set", "synthetic.motion_blur=false", "--set", "safety.telemetry_stale_s=0.25"]
+        argv += ["--set", "safety.command_lag_s=0.25"]
         argv += ["--set", "safety.camera_stall_periods=10.0"]
         refused(capsys, argv, 4, f"the serial port vanished; the partial outputs are in {out}")
     finally:

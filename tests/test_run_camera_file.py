@@ -103,6 +103,7 @@ def test_live_camera_refuses_a_missing_device() -> None:
 # machine (scripts/stress-suite) must not end these runs by them first
 NOT_ABOUT_TIMING = (
     *("--set", "safety.telemetry_stale_s=0.25"),
+    *("--set", "safety.command_lag_s=0.5"),
     *("--set", "safety.camera_stall_periods=10"),
     *("--set", "safety.marker_timeout_s=1.0"),
 )

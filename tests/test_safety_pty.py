@@ -43,6 +43,7 @@ CFG = load_config()
 RELAXED = {
     "telemetry": "safety.telemetry_stale_s=0.5",
     "camera": "safety.camera_stall_periods=10.0",
+    "command_lag": "safety.command_lag_s=1.0",
 }
 
 

@@ -32,6 +32,7 @@ from wmrtrack.drivers.protocol import (
     HelloAck,
     MsgType,
     TelemetryMsg,
+    Torque,
     encode_frame,
     encode_message,
 )
@@ -236,3 +237,37 @@ def test_sim_through_a_wrap_of_the_board_clock_goes_on() -> None:
     res = run_sim(CFG, SCENARIO, link_factory=board, duration_s=3.0)
     assert res.stop_reason == "duration"
     assert res.records[-1].t_s >= 2.9
+
+
+# --------------------------------------------------------------------------- command lag
+
+
+def test_a_reports_command_age_is_measured_on_the_host_clock_alone() -> None:
+    """The age of the newest command a report echoes: its arrival minus when the host sent
+    that command; NaN before the host sent it."""
+    h = _Host()
+    h.board(TelemetryMsg(10, 0.0, 0.0, 0.0, 0.0, 0, 0, 7, 0))
+    assert math.isnan(h.host.telemetry().command_age_s)  # seq 7 was never sent
+    h.t = 1.0
+    seq = h.host._send(Torque(0.0, 0.0))
+    h.t = 1.25
+    h.board(TelemetryMsg(20, 0.0, 0.0, 0.0, 0.0, 0, 0, seq, 0))
+    assert h.host.telemetry().command_age_s == pytest.approx(0.25)
+    h.t = 1.27  # the same echo again, later: the command it stands for is older still
+    h.board(TelemetryMsg(30, 0.0, 0.0, 0.0, 0.0, 0, 0, seq, 0))
+    assert h.host.telemetry().command_age_s == pytest.approx(0.27)
+
+
+@pytest.mark.parametrize(("age_s", "stops"), [(0.02, False), (0.099, False), (0.15, True)])
+def test_the_loop_stops_on_a_command_older_than_the_limit(age_s: float, stops: bool) -> None:
+    from wmrtrack.app.loop import TrackingLoop
+    from wmrtrack.app.replay import ReplayLink
+
+    loop = TrackingLoop(CFG, SCENARIO.path, ReplayLink())
+    loop.start(0.0)
+    tel = dataclasses.replace(_tel(), received_t_s=0.01, command_age_s=age_s)
+    loop.on_telemetry(tel, 0.01)
+    assert (loop.stop_reason == "link_lagging") is stops
+    assert "link_lagging" in SAFETY_STOPS
+    if stops:
+        assert "150 ms earlier (limit 100 ms)" in loop.stop_detail
