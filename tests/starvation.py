@@ -49,6 +49,16 @@ def starved(summary: dict, camera_latency_ms: float) -> str:
     return ""
 
 
+def assert_ended_well(run, summary: dict, camera_latency_ms: float, out) -> None:
+    """A run on time lasted its duration and exited 0; a starved one may have been stopped
+    by a safety limit (exit 5), never anything else."""
+    if not starved(summary, camera_latency_ms):
+        assert run.returncode == 0, (run.stderr, summary["timing"], summary["link"], str(out))
+        assert summary["stop_reason"] == "duration"
+    else:
+        assert run.returncode in (0, 5), run.stderr  # done, or a safety stop: never a crash
+
+
 def give_up(whys: list[str]) -> None:
     """Every attempt was starved: skip with the figures, or fail in CI."""
     why = (

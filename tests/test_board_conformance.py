@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import pytest
 import serial
 from firmware_build import require_firmware
-from watchdog_timing import STATE_WAIT_S, assert_watchdog_timing
+from watchdog_timing import STATE_WAIT_S, assert_watchdog_timing, run_torque
 
 from wmrtrack.control.types import Pose
 from wmrtrack.drivers.protocol import (
@@ -262,17 +262,6 @@ def test_a_non_finite_torque_latches_bad_torque(raw) -> None:
 
 
 # ---------------------------------------------------------------------- watchdog, faults
-
-
-def run_torque(link: SerialLink, seconds: float, tau: float = 0.2) -> float:
-    """Torque at 200 Hz; returns the host time of the last one that went out."""
-    t_end = time.monotonic() + seconds
-    last = 0.0
-    while time.monotonic() < t_end:
-        if link.send_torque(tau, tau):
-            last = time.monotonic()
-        time.sleep(TELEMETRY_PERIOD_S)
-    return last
 
 
 def armed_link(path: str) -> SerialLink:

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 from emulator_process import start_emulate
-from starvation import ATTEMPTS, give_up, starved
+from starvation import ATTEMPTS, assert_ended_well, give_up, starved
 
 LATENCY = ("--set", "sim.camera_latency_s=0.1333333")  # 4 frames, for run's synthetic camera
 
@@ -87,11 +87,7 @@ def _live_run(out: Path) -> dict:
     state = re.search(r"emulate: stopped; state (\w+)", emu_err)
     assert state and state[1] in ("DISARMED", "FAULT"), emu_err
     s = json.loads((out / "out" / "summary.json").read_text())
-    if not starved(s, CAMERA_LATENCY_MS):
-        assert run.returncode == 0, (run.stderr, s["timing"], s["link"], str(out))
-        assert s["stop_reason"] == "duration"
-    else:
-        assert run.returncode in (0, 5), run.stderr  # done, or a safety stop: never a crash
+    assert_ended_well(run, s, CAMERA_LATENCY_MS, out)
     return s
 
 

@@ -39,7 +39,7 @@ from pathlib import Path
 import pytest
 from emulator_process import start_emulate
 from firmware_build import require_firmware
-from starvation import ATTEMPTS, give_up, starved
+from starvation import ATTEMPTS, assert_ended_well, give_up, starved
 
 CLI = [sys.executable, "-m", "wmrtrack.app.cli"]
 CAMERA_LATENCY_MS = 133.3  # the run's 4-frame synthetic camera latency
@@ -79,11 +79,7 @@ def _firmware_run(out: Path) -> tuple[dict, subprocess.CompletedProcess]:
         _, err = emu.communicate(timeout=15)
     assert emu.returncode == 0 and "QEMU ended by quit" in err, err
     s = json.loads((out / "out" / "summary.json").read_text())
-    if not starved(s, CAMERA_LATENCY_MS):
-        assert run.returncode == 0, (run.stderr, s["timing"], s["link"], str(out))
-        assert s["stop_reason"] == "duration"
-    else:
-        assert run.returncode in (0, 5), run.stderr  # done, or a safety stop: never a crash
+    assert_ended_well(run, s, CAMERA_LATENCY_MS, out)
     return s, check
 
 

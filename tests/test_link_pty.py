@@ -11,7 +11,7 @@ import time
 from collections.abc import Iterator
 
 import pytest
-from watchdog_timing import STATE_WAIT_S, assert_watchdog_timing
+from watchdog_timing import STATE_WAIT_S, assert_watchdog_timing, run_torque
 
 from wmrtrack.control.types import Pose
 from wmrtrack.drivers.protocol import BoardState, FaultBits
@@ -37,17 +37,6 @@ def link(server: BoardServer) -> Iterator[SerialLink]:
     with SerialLink(server.path) as lk:
         lk.hello()
         yield lk
-
-
-def run_torque(link: SerialLink, seconds: float, tau: float = 0.2) -> float:
-    """Send torque at 200 Hz; returns the host time of the last one sent."""
-    t_end = time.monotonic() + seconds
-    last = 0.0
-    while time.monotonic() < t_end:
-        if link.send_torque(tau, tau):
-            last = time.monotonic()
-        time.sleep(TELEMETRY_PERIOD_S)
-    return last
 
 
 def armed(link: SerialLink) -> bool:

@@ -38,7 +38,8 @@ class WatchdogTrial:
     zero_after_send_s: float  # host time: zero report seen − last TORQUE written (for the print)
 
 
-def _run_torque(link: SerialLink, seconds: float, tau: float) -> float:
+def run_torque(link: SerialLink, seconds: float, tau: float = 0.2) -> float:
+    """Torque at 200 Hz for ``seconds``; the host time of the last one that went out."""
     t_end = time.monotonic() + seconds
     last = 0.0
     while time.monotonic() < t_end:
@@ -63,7 +64,7 @@ def watchdog_trial(link: SerialLink, tau: float = 0.2) -> WatchdogTrial:
     assert link.wait_for(lambda: link.health().armed, STATE_WAIT_S)
     link.host._on_telemetry = tap
     try:
-        t_last = _run_torque(link, 0.3, tau)
+        t_last = run_torque(link, 0.3, tau)
         last_seq = (link.host._tx_seq - 1) & 0xFFFF
 
         def zero_seen() -> bool:

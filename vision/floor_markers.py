@@ -17,6 +17,7 @@ import numpy as np
 
 from wmrtrack.calibration.boards import aruco_dictionary
 from wmrtrack.calibration.camera import CameraModel
+from wmrtrack.vision.marker import small_marker_parameters
 from wmrtrack.vision.quad_edges import refine_corners_normalised
 
 _MARGIN_PX = 16  # grey margin round a marker for the edge refinement [px]
@@ -32,15 +33,9 @@ class FloorMarkerSighting:
 
 
 def _detector(dictionary: str) -> cv2.aruco.ArucoDetector:
-    params = cv2.aruco.DetectorParameters()
-    params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
-    params.cornerRefinementWinSize = 3
-    # as the robot's marker detector (vision/marker.py): small markers, a quiet zone close
-    # to the border, bits sampled away from blurred cell boundaries
-    params.minMarkerPerimeterRate = 0.02
-    params.minMarkerDistanceRate = 0.03
-    params.perspectiveRemoveIgnoredMarginPerCell = 0.25
-    return cv2.aruco.ArucoDetector(aruco_dictionary(dictionary), params)
+    # as the robot's marker: small markers, a quiet zone close to the border, bits sampled
+    # away from blurred cell boundaries
+    return cv2.aruco.ArucoDetector(aruco_dictionary(dictionary), small_marker_parameters())
 
 
 def find_floor_markers(

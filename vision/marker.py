@@ -202,6 +202,23 @@ class QualityLimits:
     min_size_px: float = 12.0
 
 
+def small_marker_parameters() -> cv2.aruco.DetectorParameters:
+    """ArUco's detector set for small printed markers seen from a fixed camera (the robot's,
+    and the fixed floor markers of vision/floor_markers.py)."""
+    params = cv2.aruco.DetectorParameters()
+    params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
+    params.cornerRefinementWinSize = 3
+    # small markers: accept ones whose perimeter is ~40 px in a 1280-wide frame
+    params.minMarkerPerimeterRate = 0.02
+    # the white quiet zone round the marker is a candidate square too, and on a marker 25 px
+    # wide its corners lie within the default 0.125·perimeter of the marker's: the filter of
+    # too-close candidates then kept the quiet zone and dropped the marker
+    params.minMarkerDistanceRate = 0.03
+    # ~4 px per cell: sample bits away from the cell boundaries a blur smears across
+    params.perspectiveRemoveIgnoredMarginPerCell = 0.25
+    return params
+
+
 class MarkerDetector:
     """Finds one configured ArUco marker and turns it into a robot pose.
 
@@ -223,17 +240,7 @@ class MarkerDetector:
         self.jump_limits = jump_limits
         dictionary = aruco_dictionary(spec.dictionary)
         self._cells_per_side = int(dictionary.markerSize) + 2
-        params = cv2.aruco.DetectorParameters()
-        params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
-        params.cornerRefinementWinSize = 3
-        # small markers: accept ones whose perimeter is ~40 px in a 1280-wide frame
-        params.minMarkerPerimeterRate = 0.02
-        # the white quiet zone round the marker is a candidate square too, and on a marker
-        # 25 px wide its corners lie within the default 0.125·perimeter of the marker's: the
-        # filter of too-close candidates then kept the quiet zone and dropped the marker
-        params.minMarkerDistanceRate = 0.03
-        # ~4 px per cell: sample bits away from the cell boundaries a blur smears across
-        params.perspectiveRemoveIgnoredMarginPerCell = 0.25
+        params = small_marker_parameters()
         self._thorough = cv2.aruco.ArucoDetector(dictionary, params)
         # first one adaptive-threshold pass of 7 px instead of three (3, 13, 23): a window
         # near a cell's size (4–10 px here) finds the border's edges in nearly every frame
