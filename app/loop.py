@@ -384,9 +384,13 @@ class TrackingLoop:
         """Stop when the board is applying a command the host sent too long ago: a link (or a
         board) that delivers late, which the board's watchdog cannot see while late commands
         keep arriving. Measured by the host alone (the report's echo of the newest command
-        against when it was sent), so the two clocks never meet."""
+        against when it was sent), so the two clocks never meet.
+
+        Only once the board echoes a command of this run (its ARM or later): before, the
+        host sends a heartbeat every 0.1 s, and the newest command is naturally that old."""
         age, limit = tel.command_age_s, self.cfg.safety.command_lag_s
-        if math.isfinite(age) and age > limit:
+        ours = tel.command_sent_t_s >= self._t_start  # False for NaN
+        if ours and math.isfinite(age) and age > limit:
             self.stop(
                 "link_lagging",
                 f"the board applied a command sent {age * 1e3:.0f} ms earlier "

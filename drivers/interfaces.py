@@ -57,8 +57,10 @@ class Telemetry:
     last_command_seq: int = 0
     rx_errors: int = 0
     # [s] host clock: how long before this report arrived the host sent the newest command
-    # the board had processed (NaN: unknown, e.g. nothing sent yet, or a replay)
+    # the board had processed, and when it sent it (NaN: unknown, e.g. nothing sent yet, or
+    # a replay)
     command_age_s: float = math.nan
+    command_sent_t_s: float = math.nan
 
 
 class MotorLink(Protocol):

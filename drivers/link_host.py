@@ -353,7 +353,7 @@ class LinkHost:
             step = ((msg.board_time_us - self._board_us_raw + 0x80000000) & 0xFFFFFFFF) - 0x80000000
             self._board_us += step
         self._board_us_raw = msg.board_time_us
-        age_s = now - self._tx_sent[msg.last_seq]  # NaN until that frame was sent
+        sent_at = self._tx_sent[msg.last_seq]  # NaN until that frame was sent
         sent_s = self._tx_time[msg.last_seq]
         if sent_s == sent_s:  # not NaN: first echo of that frame
             self._rtts.append(now - sent_s)
@@ -383,7 +383,8 @@ class LinkHost:
             faults=msg.faults,
             last_command_seq=msg.last_seq,
             rx_errors=msg.rx_errors,
-            command_age_s=age_s,
+            command_age_s=now - sent_at,
+            command_sent_t_s=sent_at,
         )
 
     def _revoke(self, reason: str) -> None:

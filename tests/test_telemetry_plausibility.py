@@ -253,19 +253,34 @@ def test_a_reports_command_age_is_measured_on_the_host_clock_alone() -> None:
     h.t = 1.25
     h.board(TelemetryMsg(20, 0.0, 0.0, 0.0, 0.0, 0, 0, seq, 0))
     assert h.host.telemetry().command_age_s == pytest.approx(0.25)
+    assert h.host.telemetry().command_sent_t_s == 1.0
     h.t = 1.27  # the same echo again, later: the command it stands for is older still
     h.board(TelemetryMsg(30, 0.0, 0.0, 0.0, 0.0, 0, 0, seq, 0))
     assert h.host.telemetry().command_age_s == pytest.approx(0.27)
 
 
-@pytest.mark.parametrize(("age_s", "stops"), [(0.02, False), (0.099, False), (0.15, True)])
-def test_the_loop_stops_on_a_command_older_than_the_limit(age_s: float, stops: bool) -> None:
+@pytest.mark.parametrize(
+    ("age_s", "sent_t_s", "stops"),
+    [
+        (0.02, 0.5, False),
+        (0.099, 0.5, False),
+        (0.15, 0.5, True),
+        # a heartbeat from before the run (the host sends one every 0.1 s while idle): the
+        # board has not echoed the run's ARM yet, and nothing of the run is late
+        (0.15, -0.14, False),
+    ],
+)
+def test_the_loop_stops_on_a_command_older_than_the_limit(
+    age_s: float, sent_t_s: float, stops: bool
+) -> None:
     from wmrtrack.app.loop import TrackingLoop
     from wmrtrack.app.replay import ReplayLink
 
     loop = TrackingLoop(CFG, SCENARIO.path, ReplayLink())
     loop.start(0.0)
-    tel = dataclasses.replace(_tel(), received_t_s=0.01, command_age_s=age_s)
+    tel = dataclasses.replace(
+        _tel(), received_t_s=0.01, command_age_s=age_s, command_sent_t_s=sent_t_s
+    )
     loop.on_telemetry(tel, 0.01)
     assert (loop.stop_reason == "link_lagging") is stops
     assert "link_lagging" in SAFETY_STOPS
