@@ -297,8 +297,14 @@ def test_rearming_after_a_fault_needs_clear_fault_then_arm(peer) -> None:
         assert link.send_torque(0.2, 0.2) is False  # cleared is not armed
         link.arm()
         assert link.wait_for(lambda: link.health().armed, STATE_WAIT_S)
-        run_torque(link, 0.05, tau=0.3)
-        assert link.host.board_telemetry().tau_right_nm == pytest.approx(0.3, rel=1e-6)
+
+        def applied() -> bool:
+            # torque on until a report shows it applied: QEMU's USART can hold a TORQUE
+            # tens of ms, and the newest report after 50 ms of torque once still read 0
+            link.send_torque(0.3, 0.3)
+            return link.host.board_telemetry().tau_right_nm == pytest.approx(0.3, rel=1e-6)
+
+        assert link.wait_for(applied, STATE_WAIT_S)
     finally:
         link.close()
 
