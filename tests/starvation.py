@@ -59,6 +59,21 @@ def assert_ended_well(run, summary: dict, camera_latency_ms: float, out) -> None
         assert run.returncode in (0, 5), run.stderr  # done, or a safety stop: never a crash
 
 
+def first_on_time(run_once, camera_latency_ms: float):
+    """``run_once(k)`` for k = 0, 1, … until a run was not starved (its summary is the
+    first of what ``run_once`` returns, or the whole of it); then (k, what it returned).
+    Every attempt starved: give_up."""
+    whys = []
+    for k in range(ATTEMPTS):
+        got = run_once(k)
+        why = starved(got[0] if isinstance(got, tuple) else got, camera_latency_ms)
+        if not why:
+            return k, got
+        whys.append(why)
+    give_up(whys)
+    raise AssertionError("unreachable: give_up skips or fails")
+
+
 def give_up(whys: list[str]) -> None:
     """Every attempt was starved: skip with the figures, or fail in CI."""
     why = (

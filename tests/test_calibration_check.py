@@ -7,6 +7,7 @@ import math
 import cv2
 import numpy as np
 import pytest
+from camera_moves import moved
 
 from wmrtrack.app.cli import main
 from wmrtrack.calibration.boards import CharucoSpec, detect_board
@@ -36,13 +37,6 @@ def _board_pose(cam: CameraModel) -> BoardPose:
     x0, y0, x1, y1 = FLOOR.extent_m()
     hit = cam.intersect_plane(np.array([[cam.cx, cam.cy]]))[0]
     return BoardPose.on_floor(hit[0] - 0.5 * (x0 + x1), hit[1] + 0.5 * (y0 + y1))
-
-
-def _moved(cam: CameraModel, shift_m=(0.0, 0.0, 0.0), turn_rad=(0.0, 0.0, 0.0)) -> CameraModel:
-    """The camera shifted in the floor frame and turned about its own axes."""
-    rot = cv2.Rodrigues(np.asarray(turn_rad, float))[0] @ cam.rotation
-    centre = cam.camera_centre_m + np.asarray(shift_m)
-    return cam.with_extrinsics(cv2.Rodrigues(rot)[0].reshape(3), -rot @ centre)
 
 
 _RENDERS: dict[bytes, np.ndarray] = {}
@@ -91,8 +85,8 @@ BUMPS = {
 
 @pytest.mark.parametrize("bump", list(BUMPS))
 def test_moved_camera_is_flagged(calibrated, bump):
-    moved = _moved(_camera(), **BUMPS[bump])
-    r = check_floor_board(calibrated, detect_board(_image(moved, 1), FLOOR), TOLERANCE_MM)
+    bumped = moved(_camera(), **BUMPS[bump])
+    r = check_floor_board(calibrated, detect_board(_image(bumped, 1), FLOOR), TOLERANCE_MM)
     print(f"\n[check {bump}] floor RMS {r.floor_rms_mm:.2f} mm, {r.reprojection_rms_px:.3f} px")
     assert r.moved
 
@@ -112,7 +106,7 @@ def test_check_command_exit_codes(calibrated, tmp_path, capsys):
     )
     still, bumped = tmp_path / "still.png", tmp_path / "bumped.png"
     cv2.imwrite(str(still), _image(cam, 3))
-    cv2.imwrite(str(bumped), _image(_moved(cam, turn_rad=(math.radians(0.2), 0, 0)), 3))
+    cv2.imwrite(str(bumped), _image(moved(cam, turn_rad=(math.radians(0.2), 0, 0)), 3))
     argv = ["calibrate", "check", "--calib", str(calib), *FLOOR_ARGS]
     assert main([*argv, str(still)]) == 0
     assert "calibration holds" in capsys.readouterr().out

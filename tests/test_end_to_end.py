@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 from emulator_process import start_emulate
-from starvation import ATTEMPTS, assert_ended_well, give_up, starved
+from starvation import assert_ended_well, first_on_time
 
 LATENCY = ("--set", "sim.camera_latency_s=0.1333333")  # 4 frames, for run's synthetic camera
 
@@ -92,15 +92,7 @@ def _live_run(out: Path) -> dict:
 
 
 def test_run_synthetic_against_the_emulator_follows_the_paper_path(tmp_path: Path) -> None:
-    whys = []
-    for k in range(ATTEMPTS):
-        s = _live_run(tmp_path / f"attempt{k}")
-        why = starved(s, CAMERA_LATENCY_MS)
-        if not why:
-            break
-        whys.append(why)
-    else:
-        give_up(whys)
+    k, s = first_on_time(lambda k: _live_run(tmp_path / f"attempt{k}"), CAMERA_LATENCY_MS)
     out = tmp_path / f"attempt{k}"
     assert s["scored_on"] == "true pose"
     assert s["settle_s"] is not None and s["settle_s"] <= 6.0

@@ -39,7 +39,7 @@ from pathlib import Path
 import pytest
 from emulator_process import start_emulate
 from firmware_build import require_firmware
-from starvation import ATTEMPTS, assert_ended_well, give_up, starved
+from starvation import assert_ended_well, first_on_time
 
 CLI = [sys.executable, "-m", "wmrtrack.app.cli"]
 CAMERA_LATENCY_MS = 133.3  # the run's 4-frame synthetic camera latency
@@ -85,15 +85,9 @@ def _firmware_run(out: Path) -> tuple[dict, subprocess.CompletedProcess]:
 
 def test_run_synthetic_against_the_firmware_tracks_the_paper_path(tmp_path: Path) -> None:
     require_firmware()
-    whys = []
-    for k in range(ATTEMPTS):
-        s, check = _firmware_run(tmp_path / f"attempt{k}")
-        why = starved(s, CAMERA_LATENCY_MS)
-        if not why:
-            break
-        whys.append(why)
-    else:
-        give_up(whys)
+    k, (s, check) = first_on_time(
+        lambda k: _firmware_run(tmp_path / f"attempt{k}"), CAMERA_LATENCY_MS
+    )
     out = tmp_path / f"attempt{k}" / "out"
     assert s["timing"]["frames_no_marker"] == 0
     rows = list(csv.DictReader((out / "log.csv").open()))

@@ -17,6 +17,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from camera_moves import moved
 
 from wmrtrack.app.cli import main
 from wmrtrack.app.config import load_config
@@ -72,11 +73,19 @@ def _board_pose() -> BoardPose:
     return BoardPose.on_floor(hit[0] - 0.5 * (x0 + x1), hit[1] + 0.5 * (y0 + y1))
 
 
-def _moved(cam: CameraModel, shift_m=(0.0, 0.0, 0.0), turn_rad=(0.0, 0.0, 0.0)) -> CameraModel:
-    """The camera shifted in the floor frame and turned about its own axes."""
-    rot = cv2.Rodrigues(np.asarray(turn_rad, float))[0] @ cam.rotation
-    centre = cam.camera_centre_m + np.asarray(shift_m)
-    return cam.with_extrinsics(cv2.Rodrigues(rot)[0].reshape(3), -rot @ centre)
+def _save_with_markers(path: Path, camera: CameraModel, markers) -> None:
+    """A calibration file of ``camera`` that records the fixed floor ``markers``."""
+    save_calibration(
+        path,
+        Calibration(
+            camera.camera_matrix,
+            camera.dist_coeffs,
+            camera.image_size,
+            camera.rvec,
+            camera.tvec,
+            floor_markers=markers,
+        ),
+    )
 
 
 _RENDERS: dict[tuple, np.ndarray] = {}
@@ -198,7 +207,7 @@ BUMPS = {
 
 @pytest.mark.parametrize("bump", list(BUMPS))
 def test_moved_camera_is_flagged(calibrated, bump) -> None:
-    r = _check(calibrated, _moved(_camera(), **BUMPS[bump]), seed=1)
+    r = _check(calibrated, moved(_camera(), **BUMPS[bump]), seed=1)
     print(
         f"\n[floor markers {bump}] floor RMS {r.floor_rms_mm:.2f} mm, "
         f"{r.reprojection_rms_px:.3f} px"
@@ -230,17 +239,7 @@ def test_a_marker_knocked_out_of_place_shows_as_one(calibrated) -> None:
 def calib_file(calibrated, tmp_path) -> Path:
     model, markers = calibrated
     path = tmp_path / "camera.yaml"
-    save_calibration(
-        path,
-        Calibration(
-            model.camera_matrix,
-            model.dist_coeffs,
-            model.image_size,
-            model.rvec,
-            model.tvec,
-            floor_markers=markers,
-        ),
-    )
+    _save_with_markers(path, model, markers)
     return path
 
 
@@ -249,7 +248,7 @@ def test_check_command_uses_the_markers(calib_file, tmp_path, capsys) -> None:
     still, bumped = tmp_path / "still.png", tmp_path / "bumped.png"
     bare, board = tmp_path / "bare.png", tmp_path / "board.png"
     cv2.imwrite(str(still), _image(cam, 3))
-    cv2.imwrite(str(bumped), _image(_moved(cam, shift_m=(0.005, 0, 0)), 3))
+    cv2.imwrite(str(bumped), _image(moved(cam, shift_m=(0.005, 0, 0)), 3))
     cv2.imwrite(str(bare), _image(cam, 3, markers=False))
     cv2.imwrite(str(board), _image(cam, 3, board=True, markers=False))
     argv = ["calibrate", "check", "--calib", str(calib_file)]
@@ -305,17 +304,7 @@ def test_file_round_trip_and_old_files(calibrated, tmp_path) -> None:
 def test_malformed_floor_markers_are_refused(calibrated, tmp_path, edit, words) -> None:
     model, markers = calibrated
     path = tmp_path / "c.yaml"
-    save_calibration(
-        path,
-        Calibration(
-            model.camera_matrix,
-            model.dist_coeffs,
-            model.image_size,
-            model.rvec,
-            model.tvec,
-            floor_markers=markers,
-        ),
-    )
+    _save_with_markers(path, model, markers)
     text = path.read_text()
     edited = edit(text)
     assert edited != text
@@ -386,18 +375,8 @@ def clips(tmp_path_factory) -> dict[str, Path]:
     markers = measure_floor_markers(camera, DICT, seen.corners_px)
     assert markers is not None and markers.ids == tuple(m.marker_id for m in RUN_MARKERS)
     calib = folder / "calibration.yaml"
-    save_calibration(
-        calib,
-        Calibration(
-            camera.camera_matrix,
-            camera.dist_coeffs,
-            camera.image_size,
-            camera.rvec,
-            camera.tvec,
-            floor_markers=markers,
-        ),
-    )
-    turned = _moved(camera, turn_rad=(math.radians(0.2), 0.0, 0.0))
+    _save_with_markers(calib, camera, markers)
+    turned = moved(camera, turn_rad=(math.radians(0.2), 0.0, 0.0))
     return {
         "calib": calib,
         "still": _clip(folder / "still.avi", scene),
@@ -427,7 +406,7 @@ def _run(clip: Path, calib: Path, port: str, out: Path) -> subprocess.CompletedP
     )
 
 
-def test_run_refuses_to_arm_when_the_camera_moved(clips, board, tmp_path) -> None:
+def test_run_refuses_to_arm_when_the_cameramoved(clips, board, tmp_path) -> None:
     res = _run(clips["turned"], clips["calib"], board.path, tmp_path / "out")
     assert res.returncode == 2, res.stderr
     assert res.stderr.count("\n") == 1, res.stderr
