@@ -16,6 +16,7 @@ import contextlib
 import json
 import math
 import os
+import re
 import select
 import subprocess
 import sys
@@ -294,7 +295,9 @@ def _assert_board_safe(board: LyingBoard) -> None:
         ("nan", "wheel speed is nan"),
         ("inf", "wheel speed is inf"),
         ("huge", "wheel speed 1e+30 rad/s exceeds 48.9 rad/s"),
-        ("time_back", "board time went back 0.99"),
+        # 1 s back, less the time between the last believed report and the lie (~10 ms,
+        # more on a busy machine): the amount is checked by _went_back_about_1_s
+        ("time_back", "board time went back "),
     ],
     ids=["nan", "inf", "huge", "time_back"],
 )
@@ -307,11 +310,20 @@ def test_implausible_telemetry_while_armed_stops_the_run(
     assert proc.returncode == 5, proc.stderr
     assert summary is not None and summary["stop_reason"] == "telemetry_implausible"
     assert detail in summary["stop_detail"]
+    if lie == "time_back":
+        _went_back_about_1_s(summary["stop_detail"])
     assert f"safety stop: telemetry_implausible ({summary['stop_detail']})" in proc.stderr
     assert board.rx.arms == 1 and board.rx.nonzero_torques > 0  # it did drive, then stopped
     # no torque computed from the lie: at most the ones already on their way when it was sent
     assert board.rx.nonzero_torques_while_lying <= 2
     _assert_board_safe(board)
+
+
+def _went_back_about_1_s(detail: str) -> None:
+    """The board jumped 1 s back; between two reports (0.01 s apart unloaded) it went on."""
+    m = re.search(r"board time went back ([0-9.]+) s", detail)
+    assert m is not None, detail
+    assert 0.8 < float(m.group(1)) < 1.0, detail
 
 
 def test_a_wrapping_board_clock_is_no_lie(tmp_path: Path) -> None:
