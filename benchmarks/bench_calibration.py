@@ -1,26 +1,39 @@
 """Does the calibration know its own accuracy? Many calibrations of one known camera from
-independent noise draws; for each, the floor position error at random image points (on the
-floor and at the marker height) against the covariance the calibration reports.
+independent draws; for each, the floor position error at random image points (on the floor
+and at the marker height) against the covariance the calibration reports.
 
-Columns: the fraction of points whose squared Mahalanobis distance is within the χ²(2)
-quantiles 4.61 (90 %) and 9.21 (99 %); median and RMS of the reported 1-σ (√trace) and of
-the actual error; then the image corners with views that leave them empty vs with corner
-views added.
+Columns: the fraction of points whose squared Mahalanobis distance m² is within the χ²(2)
+quantiles 4.61 (90 %) and 9.21 (99 %), with a 95 % bootstrap interval over the calibrations
+for the first (the points of one calibration share its errors: the calibrations, not the
+points, are the independent samples); the mean m² (2 when the covariance is right); median
+and RMS of the reported 1-σ (√trace) and of the actual error; then the image corners with
+views that leave them empty vs with corner views added.
 
-    python benchmarks/bench_calibration.py [--draws 30]
+    python benchmarks/bench_calibration.py [--draws 30] [--cases 1,2,3,4,5]
 
-Measured (30 draws, 2 shared cores, ~11 min; σ and errors in mm):
+Cases: 1 corner-level noise, own poses; 2 rendered + detected, the same board poses in
+every calibration (only the sensor noise drawn anew: the experiment before); 3 rendered +
+detected, each calibration with board poses of its own (independent_poses); 4, 5 the image
+corners from centre views only, and with four corner views added (own poses).
 
-    case                           ≤4.61  ≤9.21  Σ×2: ≤4.61 ≤9.21  med σ  med err  RMS σ  RMS err
-    12 views 45 %, corner noise    0.874  0.991  0.991      1.000  0.61   0.48     1.54   1.44
-    12 views 45 %, rendered        0.729  0.972  0.972      1.000  0.13   0.13     0.27   0.38
-    9 centre views, image corners  0.979  1.000  1.000      1.000  3.65   3.13     3.77   3.56
-    +4 corner views, image corners 0.625  0.963  0.963      1.000  0.52   0.72     0.56   0.82
+Measured before (30 draws, all rendered rows with the same poses in every draw, 2 shared
+cores, ~11 min; σ and errors in mm):
 
-With corner-level noise the covariance is about right (0.874 at this camera; 0.935 in the
-test's f = 900 px set-up). With rendered views it is too small by about √2: the renderer's
-and the corner detector's bias is the same in every draw (only the sensor noise differs),
-so it does not average out the way the covariance assumes; doubling Σ covers it.
+    case                           ≤4.61  ≤9.21  med σ  med err  RMS σ  RMS err
+    12 views 45 %, corner noise    0.874  0.991  0.61   0.48     1.54   1.44
+    12 views 45 %, rendered        0.729  0.972  0.13   0.13     0.27   0.38
+    9 centre views, image corners  0.979  1.000  3.65   3.13     3.77   3.56
+    +4 corner views, image corners 0.625  0.963  0.52   0.72     0.56   0.82
+
+The rendered rows failed because the draws were not independent: the corner detector's
+error on a rendered view is mostly a bias set by the board's pose (findChessboardCornersSB:
+0.02–0.09 px per coordinate, against 0.006–0.02 px of sensor noise; up to 0.09 px of it a
+shift of the whole view), so thirty calibrations from the same poses made the same error
+thirty times. With poses of their own per calibration (/tmp experiment, the set-up of case
+3, 30 calibrations): 0.888 / 0.990, mean m² close to 2 (median 1.42 against χ²(2)'s 1.39);
+the same 30 calibrations with shared poses: 0.667 / 0.955 (10 draws). Case 1 with 100
+calibrations (own poses): 0.893 / 0.986, with the intrinsics' m² 9.44 (dof 9) and the floor
+pose's 6.11 (dof 6): at this count the fraction's own sampling error is about ±0.03.
 """
 
 from __future__ import annotations
@@ -33,11 +46,14 @@ import numpy as np
 
 from wmrtrack.calibration.boards import CharucoSpec, ChessboardSpec
 from wmrtrack.calibration.camera import CameraModel
+from wmrtrack.calibration.errors import CalibrationError
 from wmrtrack.calibration.uncertainty import point_covariances
 from wmrtrack.drivers.sim.synthetic_boards import BoardPose, calibration_poses, pose_in_view
 from wmrtrack.drivers.sim.synthetic_calibration import (
     NoisyRenders,
     calibrate_draw,
+    floor_board_pose,
+    independent_poses,
     truth_in_board_frame,
 )
 
@@ -55,12 +71,6 @@ def camera() -> CameraModel:
     )
 
 
-def floor_pose(cam: CameraModel) -> BoardPose:
-    x0, y0, x1, y1 = FLOOR.extent_m()
-    hit = cam.intersect_plane(np.array([[cam.cx, cam.cy]]))[0]
-    return BoardPose.on_floor(hit[0] - 0.5 * (x0 + x1), hit[1] + 0.5 * (y0 + y1))
-
-
 def corner_poses(cam: CameraModel, rng: np.random.Generator) -> list[BoardPose]:
     w, h = cam.image_size
     x0, _, x1, _ = CHESS.extent_m()
@@ -72,23 +82,54 @@ def corner_poses(cam: CameraModel, rng: np.random.Generator) -> list[BoardPose]:
     return out
 
 
-def honesty(label: str, poses, draws: int, rendered: bool, px_fn) -> None:
+def shared(views: list[BoardPose]):
+    """The same poses in every calibration (the floor board where the axis meets it)."""
+
+    def poses(cam: CameraModel, rng: np.random.Generator):
+        return views, floor_board_pose(cam, FLOOR)
+
+    return poses
+
+
+def own(n_views: int, fill: float, with_corners: bool = False):
+    """Board poses of its own for every calibration."""
+
+    def poses(cam: CameraModel, rng: np.random.Generator):
+        _, floor = independent_poses(cam, CHESS, 0, FLOOR, rng)
+        views = calibration_poses(cam, CHESS, n_views, seed=int(rng.integers(2**31)), fill=fill)
+        return views + (corner_poses(cam, rng) if with_corners else []), floor
+
+    return poses
+
+
+def bootstrap(per_draw: list[np.ndarray], q: float, n: int = 2000) -> tuple[float, float]:
+    """95 % interval of the fraction m² ≤ q, resampling whole calibrations."""
+    rng = np.random.default_rng(0)
+    fractions = []
+    for _ in range(n):
+        pick = rng.integers(0, len(per_draw), len(per_draw))
+        fractions.append(np.mean(np.concatenate([per_draw[i] for i in pick]) <= q))
+    lo, hi = np.percentile(fractions, [2.5, 97.5])
+    return float(lo), float(hi)
+
+
+def honesty(label: str, poses_of, draws: int, rendered: bool, px_fn, same_poses: bool) -> None:
     cam = camera()
-    fpose = floor_pose(cam)
-    truth = truth_in_board_frame(cam, fpose)
-    renders = NoisyRenders(cam) if rendered else None
+    # the same poses every time: each view rendered once, only its noise drawn anew
+    renders = NoisyRenders(cam, cache=same_poses) if rendered else None
     rng = np.random.default_rng(11)
-    m2, err, sig = [], [], []
+    per_draw, err, sig = [], [], []
     t0 = time.perf_counter()
-    done = 0
     for _ in range(draws):
+        views, fpose = poses_of(cam, rng)
+        truth = truth_in_board_frame(cam, fpose)
         try:
-            draw = calibrate_draw(cam, CHESS, poses, FLOOR, fpose, rng, 0.2, renders)
-        except Exception as exc:  # a draw whose views the detector missed: say so, go on
+            draw = calibrate_draw(cam, CHESS, views, FLOOR, fpose, rng, 0.2, renders)
+        except (CalibrationError, RuntimeError) as exc:  # views the detector missed: say so
             print(f"  ({label}: draw skipped: {exc})")
             continue
-        done += 1
         px = px_fn(cam, rng)
+        m2 = []
         for h in HEIGHTS_M:
             e = (draw.camera.intersect_plane(px, h) - truth.intersect_plane(px, h))[:, :2]
             c = point_covariances(draw.camera, draw.floor.covariance, px, h)
@@ -96,10 +137,13 @@ def honesty(label: str, poses, draws: int, rendered: bool, px_fn) -> None:
             m2 += list(np.einsum("ki,kij,kj->k", e[ok], np.linalg.inv(c[ok]), e[ok]))
             err += list(np.linalg.norm(e[ok], axis=1))
             sig += list(np.sqrt(np.trace(c[ok], axis1=1, axis2=2)))
-    m2, err, sig = np.array(m2), 1e3 * np.array(err), 1e3 * np.array(sig)
+        per_draw.append(np.array(m2))
+    m2 = np.concatenate(per_draw)
+    err, sig = 1e3 * np.array(err), 1e3 * np.array(sig)
+    lo, hi = bootstrap(per_draw, 4.61)
     print(
-        f"{label:34} {done:5d} {len(m2):6d} {np.mean(m2 <= 4.61):7.3f} {np.mean(m2 <= 9.21):7.3f} "
-        f"{np.mean(m2 <= 2 * 4.61):7.3f} {np.mean(m2 <= 2 * 9.21):7.3f} "
+        f"{label:34} {len(per_draw):5d} {len(m2):6d} {np.mean(m2 <= 4.61):7.3f} "
+        f"{f'{lo:.2f}–{hi:.2f}':>10} {np.mean(m2 <= 9.21):7.3f} {np.mean(m2):6.2f} "
         f"{np.median(sig):8.2f} {np.median(err):8.2f} {math.sqrt(np.mean(sig**2)):8.2f} "
         f"{math.sqrt(np.mean(err**2)):8.2f} {time.perf_counter() - t0:6.0f}"
     )
@@ -118,21 +162,35 @@ def corner_px(cam: CameraModel, rng: np.random.Generator) -> np.ndarray:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--draws", type=int, default=30)
+    ap.add_argument("--cases", default="1,2,3,4,5", help="comma-separated case numbers")
     args = ap.parse_args()
     cam = camera()
-    standard = calibration_poses(cam, CHESS, 12, seed=1, fill=0.45)
-    centre = calibration_poses(cam, CHESS, 9, seed=1, fill=0.3)
-    with_corners = centre + corner_poses(cam, np.random.default_rng(5))
+    cases = {
+        1: ("12 views 45 %, corner noise 0.2 px", own(12, 0.45), False, random_px, False),
+        2: (
+            "12 views 45 %, rendered, same poses",
+            shared(calibration_poses(cam, CHESS, 12, seed=1, fill=0.45)),
+            True,
+            random_px,
+            True,
+        ),
+        3: ("12 views 45 %, rendered, own poses", own(12, 0.45), True, random_px, False),
+        4: ("9 centre views, image corners", own(9, 0.3), True, corner_px, False),
+        5: (
+            "+4 corner views, image corners",
+            own(9, 0.3, with_corners=True),
+            True,
+            corner_px,
+            False,
+        ),
+    }
     print("camera 2.2 m up, 15° tilt, f 1000 px, k1 −0.3; 9x6 chessboard, A0 ChArUco on the floor")
     print(
-        f"{'case':34} {'draws':>5} {'points':>6} {'≤4.61':>7} {'≤9.21':>7} {'Σ×2: ≤4.61':>7} "
-        f"{'≤9.21':>7} {'med σ mm':>8} "
-        f"{'med err':>8} {'RMS σ':>8} {'RMS err':>8} {'time s':>6}"
+        f"{'case':34} {'draws':>5} {'points':>6} {'≤4.61':>7} {'95 % CI':>10} {'≤9.21':>7} "
+        f"{'mean m²':>6} {'med σ mm':>8} {'med err':>8} {'RMS σ':>8} {'RMS err':>8} {'time s':>6}"
     )
-    honesty("12 views 45 %, corner noise 0.2 px", standard, args.draws, False, random_px)
-    honesty("12 views 45 %, rendered + detected", standard, args.draws, True, random_px)
-    honesty("9 centre views, image corners", centre, args.draws, True, corner_px)
-    honesty("+4 corner views, image corners", with_corners, args.draws, True, corner_px)
+    for k in (int(c) for c in args.cases.split(",")):
+        honesty(*cases[k][:2], args.draws, *cases[k][2:])
 
 
 if __name__ == "__main__":

@@ -19,8 +19,19 @@ mrcal's "projection uncertainty":
 * a pixel's floor point X(θ, p) on the plane z = h has covariance J_X Σ J_Xᵀ (2×2), with
   J_X by central differences through :class:`CameraModel`.
 
-Pure math: no I/O. mrcal does this too but is not on this project's package index, so the
-propagation is written here with OpenCV's Jacobians and numeric ones through the model.
+σ² and σ_f² are the residual variances with the fits' own degrees of freedom: 2N − P − 6V
+for the intrinsics (N corners, V views, each with its pose) and 2N − 6 for the floor board.
+Corner errors are taken as independent. A detector's error on a view is not (on rendered
+views findChessboardCornersSB's is mostly a bias set by the view's pose, up to 0.09 px of
+it a shift of the whole view), but the part of a view's error that a change of its own pose
+explains moves only that pose, not θ: by the Frisch–Waugh–Lovell theorem
+δθ = (J_θᵀMJ_θ)⁻¹J_θᵀM e with M = I − J_v(J_vᵀJ_v)⁻¹J_vᵀ the projection off the view's pose
+columns J_v, and M e = 0 for such an e. What is left of it shows in the residuals, and so in
+σ² (benchmarks/bench_calibration.py measures the result against the truth).
+
+Pure math: no I/O. mrcal does this too but does not install from this project's package
+index (no distribution for this platform), so the propagation is written here with OpenCV's
+Jacobians and numeric ones through the model.
 """
 
 from __future__ import annotations
