@@ -179,6 +179,45 @@ class BoardDetection:
     ids: np.ndarray  # (N,)
 
 
+# cornerSubPix half-window [px]: at most this, and at most this fraction of the corner spacing
+# so that the window stays inside the four squares that meet at the corner. Measured on the
+# rendered honesty set (tests/test_calibration_uncertainty.py): a half-window of 5 gives
+# errors as their covariance says (intrinsics' χ² mean 8.8, dof 9; RMS floor error 1.15 mm);
+# up to 12 (a third of the spacing) lowers each corner's own error a little but not the
+# calibration's (χ² 11.3, 2.5 mm)
+_SUBPIX_HALF_WINDOW_PX = 5
+_SUBPIX_WINDOW_FRACTION = 0.4
+
+
+def _refine_saddles(grey: np.ndarray, corners: np.ndarray, board: ChessboardSpec) -> np.ndarray:
+    """findChessboardCornersSB's corners moved to the saddle points by cv2.cornerSubPix.
+
+    SB's own sub-pixel estimate (CALIB_CB_ACCURACY) is biased by the board's pose in a way
+    that does not average out over views: on rendered views with exact truth it moved the
+    calibrated cx by −0.52 px (t = −6 over 30 calibrations, each with poses of its own)
+    and fx, fy by +0.4 px, so the intrinsics' error was 2.3× (variance) what their
+    covariance said. cornerSubPix's gradient-orthogonality fit is unbiased at a symmetric
+    saddle; after it the same calibrations' errors match their covariance (χ² mean 9.0,
+    dof 9; benchmarks/bench_calibration.py).
+    """
+    grid = corners.reshape(board.rows, board.cols, 2)
+    spacing = min(
+        float(np.min(np.linalg.norm(np.diff(grid, axis=1), axis=2))),
+        float(np.min(np.linalg.norm(np.diff(grid, axis=0), axis=2))),
+    )
+    half = int(min(_SUBPIX_HALF_WINDOW_PX, _SUBPIX_WINDOW_FRACTION * spacing))
+    if half < 2:  # squares of a few pixels: no window fits, keep SB's estimate
+        return corners.astype(np.float64)
+    refined = cv2.cornerSubPix(
+        grey,
+        np.ascontiguousarray(corners, dtype=np.float32).reshape(-1, 1, 2),
+        (half, half),
+        (-1, -1),
+        (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 100, 1e-5),
+    )
+    return refined.reshape(-1, 2).astype(np.float64)
+
+
 def detect_board(
     image: np.ndarray, board: BoardSpec, min_corners: int = 6
 ) -> BoardDetection | None:
@@ -194,7 +233,7 @@ def detect_board(
         )
         if not found:
             return None
-        pts = corners.reshape(-1, 2).astype(np.float64)
+        pts = _refine_saddles(grey, corners.reshape(-1, 2), board)
         ids = np.arange(len(pts))
         return BoardDetection(pts, board.object_points(), ids)
     detector = cv2.aruco.CharucoDetector(board.cv_board())
