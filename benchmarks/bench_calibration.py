@@ -16,8 +16,8 @@ every calibration (only the sensor noise drawn anew: the experiment before); 3 r
 detected, each calibration with board poses of its own (independent_poses); 4, 5 the image
 corners from centre views only, and with four corner views added (own poses).
 
-Measured before (30 draws, all rendered rows with the same poses in every draw, 2 shared
-cores, ~11 min; σ and errors in mm):
+Measured before (30 draws, all rendered rows with the same poses in every draw, corners from
+findChessboardCornersSB's own sub-pixel estimate, 2 shared cores, ~11 min; σ, errors in mm):
 
     case                           ≤4.61  ≤9.21  med σ  med err  RMS σ  RMS err
     12 views 45 %, corner noise    0.874  0.991  0.61   0.48     1.54   1.44
@@ -25,15 +25,32 @@ cores, ~11 min; σ and errors in mm):
     9 centre views, image corners  0.979  1.000  3.65   3.13     3.77   3.56
     +4 corner views, image corners 0.625  0.963  0.52   0.72     0.56   0.82
 
+Measured after (30 draws each, cornerSubPix corners; one case per process, 2 cores):
+
+    case                           ≤4.61   95 % CI ≤9.21   m² med σ med e RMS σ RMS e
+    12 views, corner noise 0.2 px  0.899 0.85–0.95 0.991 1.91  0.60  0.44  1.87  2.05
+    12 views, rendered, same poses 0.859 0.82–0.90 0.998 2.60  0.13  0.12  0.30  0.26
+    12 views, rendered, own poses  0.937 0.91–0.96 0.998 1.91  0.19  0.15  0.36  0.29
+      the same, SB's own corners   0.939 0.91–0.96 0.999 1.80  0.19  0.13  0.32  0.30
+    9 centre views, image corners  0.933 0.88–0.98 0.992 1.96  3.73  2.44  4.83  4.68
+    +4 corner views, image corners 0.900 0.84–0.95 0.975 1.91  0.61  0.38  0.68  0.64
+(m²: its mean; e: the actual error; the SB row with calibration/boards.py's _refine_saddles
+bypassed, the same 30 draws)
+
 The rendered rows failed because the draws were not independent: the corner detector's
 error on a rendered view is mostly a bias set by the board's pose (findChessboardCornersSB:
 0.02–0.09 px per coordinate, against 0.006–0.02 px of sensor noise; up to 0.09 px of it a
 shift of the whole view), so thirty calibrations from the same poses made the same error
-thirty times. With poses of their own per calibration (/tmp experiment, the set-up of case
-3, 30 calibrations): 0.888 / 0.990, mean m² close to 2 (median 1.42 against χ²(2)'s 1.39);
-the same 30 calibrations with shared poses: 0.667 / 0.955 (10 draws). Case 1 with 100
-calibrations (own poses): 0.893 / 0.986, with the intrinsics' m² 9.44 (dof 9) and the floor
-pose's 6.11 (dof 6): at this count the fraction's own sampling error is about ±0.03.
+thirty times (still so with cornerSubPix: "same poses", mean m² 2.60). With poses of their
+own the covariance holds at this camera with either corner estimate. At 640x360
+(tests/test_calibration_uncertainty.py) SB's own estimate also biased the intrinsics the
+same way in every calibration (cx −0.52 px, t = −6.4; their χ² mean 21.8 for dof 9), which
+cornerSubPix does not (8.4; calibration/boards.py).
+
+The fraction's sampling error at 30 calibrations is a few hundredths (the points of one
+calibration share its errors): another 30 own-pose calibrations of this set-up with SB's
+corners gave 0.888 / 0.990, and corner-level noise over 100 gave 0.893 / 0.986 with the
+parameters' χ² on target (intrinsics 9.44 of 9, floor pose 6.11 of 6).
 """
 
 from __future__ import annotations

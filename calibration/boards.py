@@ -180,13 +180,13 @@ class BoardDetection:
 
 
 # cornerSubPix half-window [px]: at most this, and at most this fraction of the corner spacing
-# so that the window stays inside the four squares that meet at the corner. Measured on the
-# rendered honesty set (tests/test_calibration_uncertainty.py): a half-window of 5 gives
-# errors as their covariance says (intrinsics' χ² mean 8.8, dof 9; RMS floor error 1.15 mm);
-# up to 12 (a third of the spacing) lowers each corner's own error a little but not the
-# calibration's (χ² 11.3, 2.5 mm)
-_SUBPIX_HALF_WINDOW_PX = 5
-_SUBPIX_WINDOW_FRACTION = 0.4
+# so that the window stays well inside the four squares that meet at the corner. Measured
+# on rendered views (tests/test_calibration_uncertainty.py, tests/test_vision_calibrated.py):
+# 5 px / 0.4 was honest too (intrinsics' χ² mean 8.8 of 9) but noisier (marker position
+# error 0.59 / 0.35 / 0.36 mm mean in the three calibrated set-ups, against 0.37 / 0.21 /
+# 0.19 here); 12 px / a third was worse (χ² 11.3, floor error 2.5 mm against 1.4)
+_SUBPIX_HALF_WINDOW_PX = 10
+_SUBPIX_WINDOW_FRACTION = 0.25
 
 
 def _refine_saddles(grey: np.ndarray, corners: np.ndarray, board: ChessboardSpec) -> np.ndarray:
@@ -197,7 +197,7 @@ def _refine_saddles(grey: np.ndarray, corners: np.ndarray, board: ChessboardSpec
     calibrated cx by −0.52 px (t = −6 over 30 calibrations, each with poses of its own)
     and fx, fy by +0.4 px, so the intrinsics' error was 2.3× (variance) what their
     covariance said. cornerSubPix's gradient-orthogonality fit is unbiased at a symmetric
-    saddle; after it the same calibrations' errors match their covariance (χ² mean 9.0,
+    saddle; after it the same calibrations' errors match their covariance (χ² mean 8.4,
     dof 9; benchmarks/bench_calibration.py).
     """
     grid = corners.reshape(board.rows, board.cols, 2)

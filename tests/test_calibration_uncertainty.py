@@ -173,7 +173,7 @@ def test_rendered_calibrations_err_as_their_covariance_says(rendered_calibration
     """The parameters' errors against their covariance: the mean m² of the intrinsics θ
     (χ²(9): mean 9, its standard error over 30 calibrations 0.8) and of the floor pose given
     θ (χ²(6): mean 6, 0.6). With findChessboardCornersSB's own sub-pixel corners θ's was 21.8
-    (its bias moved cx by −0.5 px in every calibration); with cornerSubPix's, 9.1."""
+    (its bias moved cx by −0.5 px in every calibration); with cornerSubPix's, 8.4."""
     cam, draws, truths = rendered_calibrations
     m2_theta, m2_floor = [], []
     for draw, truth in zip(draws, truths, strict=True):
@@ -201,14 +201,11 @@ def test_rendered_calibrations_err_as_their_covariance_says(rendered_calibration
     assert np.mean(m2_floor) <= 6 + 3 * math.sqrt(2 * 6 / 30)
 
 
-@pytest.mark.xfail(
-    reason="issue 14's point-level target sits on its threshold here: measured 0.898 of 600 "
-    "poses within 4.61 (one pose short of 0.90), 0.992 within 9.21, mean m² 2.00 (χ²(2): 2); "
-    "at 30 calibrations the fraction's sampling error is about ±0.03, and ideal corner-level "
-    "noise at this set-up gives 0.900 / 0.983 over 60",
-    strict=False,
-)
 def test_reported_covariance_is_honest_on_rendered_views(rendered_calibrations):
+    """Issue 14's target on rendered sets. Measured 0.903 / 0.993 of 600 poses (mean m² 1.96):
+    it holds, but at 30 calibrations the fraction's own sampling error is about ±0.03 (the
+    poses of one calibration share its errors), so a covariance that is exactly right passes
+    this about as often as not; the parameter-level test above is the sharper check."""
     cam, draws, truths = rendered_calibrations
     rng = np.random.default_rng(22)
     w, h = cam.image_size
