@@ -124,3 +124,20 @@ def test_a_synthetic_camera_sweep_runs_vision_in_each_cell(tmp_path: Path) -> No
     # scored with vision in the loop: tracking (sub-millimetre), not the zero of a robot that
     # never moved
     assert 0.0 < row["cross_track_rms_mm"] < 2.0
+
+
+def test_the_ray_engine_without_ray_names_the_extra(tmp_path: Path, monkeypatch, capsys) -> None:
+    """Ray is an optional extra: without it, --engine ray is one line naming what to install,
+    exit 2, before anything is written; --address alone (no --engine ray) is refused too."""
+    import sys
+
+    spec = _write(tmp_path, SPEC)
+    out = tmp_path / "o"
+    monkeypatch.setitem(sys.modules, "ray", None)  # `import ray` raises ImportError
+    assert main(["sweep", str(spec), "--out", str(out), "--engine", "ray"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "pip install 'wmrtrack[ray]'" in err and "\n" not in err
+    assert main(["sweep", str(spec), "--out", str(out), "--address", "ray://h:10001"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "needs --engine ray" in err and "\n" not in err
+    assert not out.exists()

@@ -1,13 +1,17 @@
-"""`wmrtrack sweep SPEC.toml`: many `sim` runs over a grid of settings, on local processes.
+"""`wmrtrack sweep SPEC.toml`: many `sim` runs over a grid of settings, on local processes
+or on Ray.
 
 A spec names the scenarios, the camera ("none" or "synthetic"), the seeds and a grid of
 config keys (dotted, as `--set` takes them, e.g. ``"gains.k2" = [500.0, 1000.0]``); every
 combination is one cell, one `sim` run. Each cell's result depends only on its settings and
-seed (the sim is deterministic), never on the order or the number of workers. Writes
-``sweep.csv``, ``sweep.json`` (rows and the best cell per scenario by cross-track RMS) and
-``tradeoff.png`` (cross-track RMS against peak torque after settle) into ``--out``, all at
-the end: a failed sweep leaves nothing half-written. The Ray engine of issue 17 is not
-implemented.
+seed (the sim is deterministic), never on the order, the number of workers or the engine:
+``--engine local`` (the default) runs the cells on a process pool of ``--jobs`` processes,
+``--engine ray`` as Ray tasks (app/ray_engine.py) on a local Ray instance of ``--jobs`` CPUs
+or, with ``--address ray://HOST:PORT``, on a cluster; Ray re-runs a cell whose worker died.
+The rows come in the spec's order on either engine. Writes ``sweep.csv``, ``sweep.json``
+(rows and the best cell per scenario by cross-track RMS) and ``tradeoff.png`` (cross-track
+RMS against peak torque after settle) into ``--out``, all at the end: a failed sweep (a bad
+spec, Ray not installed, a cluster that does not answer) leaves nothing half-written.
 """
 
 from __future__ import annotations
@@ -23,9 +27,11 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
+from wmrtrack.app import ray_engine
 from wmrtrack.app.config import Range, load_config, ranged, read_toml, short_repr
 from wmrtrack.app.errors import UserError
 from wmrtrack.app.outputs import OutputFolder
+from wmrtrack.app.sim.scenario import Scenario, load_scenario
 
 SPEC_KEYS = {"scenarios", "camera", "seeds", "grid"}
 # one process per worker: more than this on a laptop is a mistake, not a speed-up
@@ -45,14 +51,28 @@ FIGURES = (
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("sweep", help="many sim runs over a grid of settings (local processes)")
+    p = sub.add_parser(
+        "sweep", help="many sim runs over a grid of settings (local processes or Ray)"
+    )
     p.add_argument("spec", type=Path, help="sweep spec TOML (see data/sweeps/example.toml)")
     p.add_argument("--out", type=Path, default=Path("out/sweep"), help="output folder")
     p.add_argument(
+        "--engine",
+        choices=("local", "ray"),
+        default="local",
+        help=f"local processes (default) or Ray tasks (needs {ray_engine.INSTALL_HINT})",
+    )
+    p.add_argument(
+        "--address",
+        metavar="ray://HOST:PORT",
+        help="with --engine ray: the Ray cluster to run on (default: start a local instance "
+        "of --jobs CPUs); one that does not answer in Ray Client's timeout (~30 s) is exit 4",
+    )
+    p.add_argument(
         "--jobs",
         type=ranged(JOBS_RANGE, int),
-        default=min(os.cpu_count() or 1, int(JOBS_RANGE.hi)),
-        help=f"worker processes, {JOBS_RANGE} (default: the cores)",
+        help=f"worker processes, or the local Ray instance's CPUs, {JOBS_RANGE} "
+        "(default: the cores); not with --address, where the cluster's CPUs decide",
     )
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
     p.set_defaults(func=run)
@@ -107,15 +127,17 @@ def _overrides(cell: dict[str, Any], seed: int) -> list[str]:
     return [*(f"{k}={json.dumps(v)}" for k, v in cell.items()), f"sim.seed={seed}"]
 
 
-def run_cell(scenario: str, camera: str, seed: int, cell: dict[str, Any]) -> dict[str, Any]:
-    """One `sim` run and its figures (as summary.json has them)."""
+def run_cell(
+    name: str, sc: Scenario, camera: str, seed: int, cell: dict[str, Any]
+) -> dict[str, Any]:
+    """One `sim` run and its figures (as summary.json has them); ``name`` is the scenario
+    as the spec names it. The scenario comes loaded, so that a worker on another machine
+    needs no file of the spec."""
     from wmrtrack.app.runlog import records_to_columns
     from wmrtrack.app.sim.loop import run_sim
-    from wmrtrack.app.sim.scenario import load_scenario
     from wmrtrack.app.summary import control_summary
 
     cfg = load_config(overrides=_overrides(cell, seed))
-    sc = load_scenario(scenario)
     measure = path = None
     with tempfile.TemporaryDirectory() as tmp:
         close = None
@@ -133,7 +155,7 @@ def run_cell(scenario: str, camera: str, seed: int, cell: dict[str, Any]) -> dic
         records_to_columns(res.records), sc.path, cfg.reference, cfg.robot.point_offset_m
     )
     return {
-        "scenario": scenario,
+        "scenario": name,
         "seed": seed,
         **cell,
         "stop_reason": res.stop_reason,
@@ -167,22 +189,63 @@ def _plot(rows: list[dict], file: Path) -> None:
     plt.close(fig)
 
 
+def _check_engine(args: argparse.Namespace) -> int:
+    """The engine's options checked, and --jobs resolved, before anything runs."""
+    if args.engine == "ray":
+        ray_engine.check_available()
+        if args.address is not None:
+            ray_engine.check_address(args.address)
+            if args.jobs is not None:
+                raise UserError(
+                    "--jobs sets the local processes or Ray instance; with --address the "
+                    "cluster's CPUs decide how many cells run at once"
+                )
+    elif args.address is not None:
+        raise UserError("--address is the Ray cluster to run on: it needs --engine ray")
+    return args.jobs if args.jobs is not None else min(os.cpu_count() or 1, int(JOBS_RANGE.hi))
+
+
+def _run_local(tasks: list[tuple], jobs: int, progress: Any) -> list[dict[str, Any]]:
+    with ProcessPoolExecutor(min(jobs, len(tasks))) as pool:
+        futures = [pool.submit(run_cell, *t) for t in tasks]
+        rows = []
+        for f in futures:
+            rows.append(f.result())
+            if progress is not None:
+                progress(len(rows))
+    return rows
+
+
 def run(args: argparse.Namespace) -> int:
     scenarios, camera, seeds, cells = load_spec(args.spec)
-    tasks = [(sc, camera, seed, cell) for sc in scenarios for seed in seeds for cell in cells]
+    jobs = _check_engine(args)
+    # loaded here once: a bad scenario is refused before any cell runs, and the cells of
+    # a cluster carry their scenario with them
+    loaded = {sc: load_scenario(sc) for sc in scenarios}
+    tasks = [
+        (sc, loaded[sc], camera, seed, cell) for sc in scenarios for seed in seeds for cell in cells
+    ]
+
+    def progress(done: int) -> None:
+        print(f"\rsweep: {done}/{len(tasks)} cells", end="", flush=True)
+
+    def describe(i: int) -> str:
+        sc, _, _, seed, cell = tasks[i]
+        return f"{i + 1} ({sc}, seed {seed}, {', '.join(f'{k}={v}' for k, v in cell.items())})"
+
     # like sim's --out: refused before any cell runs when it is another program's folder or
     # an input (the spec, a scenario file), written whole at the end
     inputs = [(args.spec, "the sweep spec")] + [
         (sc, "a scenario file of the spec") for sc in scenarios if Path(sc).is_file()
     ]
     with OutputFolder(args.out, "sweep", inputs=inputs) as folder:
-        with ProcessPoolExecutor(min(args.jobs, len(tasks))) as pool:
-            futures = [pool.submit(run_cell, *t) for t in tasks]
-            rows = []
-            for i, f in enumerate(futures):
-                rows.append(f.result())
-                if not args.quiet:
-                    print(f"\rsweep: {i + 1}/{len(tasks)} cells", end="", flush=True)
+        shown = None if args.quiet else progress
+        if args.engine == "ray":
+            rows = ray_engine.run_tasks(
+                run_cell, tasks, jobs=jobs, address=args.address, progress=shown, describe=describe
+            )
+        else:
+            rows = _run_local(tasks, jobs, shown)
         if not args.quiet:
             print()
         best = {}
