@@ -103,13 +103,25 @@ def _connect(ray: Any, address: str | None, jobs: int) -> None:
             # so that --jobs is what it says. Its processes address one another on the
             # loopback, not on the machine's network address (Ray's servers still listen on
             # every interface, behind Ray's token authentication, on by default in 2.61)
-            ray.init(
-                address="local",
-                num_cpus=jobs,
-                include_dashboard=False,
-                _node_ip_address="127.0.0.1",
-                **quiet,
-            )
+            try:
+                ray.init(
+                    address="local",
+                    num_cpus=jobs,
+                    include_dashboard=False,
+                    _node_ip_address="127.0.0.1",
+                    **quiet,
+                )
+            except Exception as exc:
+                # Ray gives its processes fixed deadlines to start (30 s for the raylet,
+                # less for its agents), which a machine starved of CPU misses; Ray raises a
+                # bare Exception then. What it started ends with this process
+                with contextlib.suppress(Exception):
+                    ray.shutdown()
+                raise UserError(
+                    f"the local Ray instance did not start: {_first_line(exc)} "
+                    "(Ray's logs: /tmp/ray/session_latest/logs)",
+                    exit_code=EXIT_UNREACHABLE,
+                ) from None
             return
         try:
             ray.init(address=address, **quiet)

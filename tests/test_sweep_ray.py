@@ -153,14 +153,15 @@ def test_an_unreachable_cluster_is_one_line_exit_4_and_writes_nothing(
     address = f"ray://127.0.0.1:{_free_port()}"
     # a process of its own: Ray reads these variables once, at import
     run_env = {**os.environ, **{k: v.format(tmp=tmp_path) for k, v in env.items()}}
-    run_env.pop("RAY_ADDRESS", None)
+    for name in ("RAY_ADDRESS", "RAY_AUTH_TOKEN", "RAY_AUTH_TOKEN_PATH"):  # not from outside
+        run_env.pop(name, None)
     argv = ["sweep", str(spec), "--out", str(out), "--engine", "ray", "--address", address]
     res = subprocess.run(
         [sys.executable, "-m", "wmrtrack.app.cli", *argv],
         env=run_env,
         capture_output=True,
         text=True,
-        timeout=120,
+        timeout=300,  # ~3 s idle; a guard against a hang, not a timing test
     )
     assert res.returncode == 4, res.stderr
     err = res.stderr.strip()
@@ -183,3 +184,27 @@ def test_bad_addresses_and_jobs_with_an_address_are_exit_2(tmp_path: Path, capsy
     err = capsys.readouterr().err.strip()
     assert "--jobs" in err and "--address" in err and "\n" not in err
     assert not out.exists()
+
+
+def test_a_local_instance_that_does_not_start_is_one_line_exit_4(
+    tmp_path: Path, monkeypatch, capsys
+) -> None:
+    """Ray's start-up deadlines, missed on a starved machine, end in a bare Exception from
+    ray.init (as Ray 2.61 raises it): one line, exit 4, nothing written."""
+    import ray
+
+    def init_that_times_out(*args, **kwargs):
+        raise Exception(
+            "The current node timed out during startup. This could happen because some of "
+            "the raylet failed to startup or the GCS has become overloaded."
+        )
+
+    monkeypatch.setattr(ray, "init", init_that_times_out)
+    spec = _spec(tmp_path, {"gains.k4": [25.0]})
+    out = tmp_path / "out"
+    assert main(["sweep", str(spec), "--out", str(out), "--engine", "ray", "--quiet"]) == 4
+    err = capsys.readouterr().err.strip()
+    assert "the local Ray instance did not start: The current node timed out" in err
+    assert "\n" not in err
+    assert not out.exists()
+    assert not [p for p in tmp_path.iterdir() if "wmrtrack-tmp" in p.name]
