@@ -23,6 +23,7 @@ import json
 import math
 import os
 import tempfile
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
@@ -205,7 +206,9 @@ def _check_engine(args: argparse.Namespace) -> int:
     return args.jobs if args.jobs is not None else min(os.cpu_count() or 1, int(JOBS_RANGE.hi))
 
 
-def _run_local(tasks: list[tuple], jobs: int, progress: Any) -> list[dict[str, Any]]:
+def _run_local(
+    tasks: list[tuple], jobs: int, progress: Callable[[int], None] | None
+) -> list[dict[str, Any]]:
     with ProcessPoolExecutor(min(jobs, len(tasks))) as pool:
         futures = [pool.submit(run_cell, *t) for t in tasks]
         rows = []
