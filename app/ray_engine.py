@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import os
 import signal
 import threading
 import warnings
@@ -33,6 +34,12 @@ INSTALL_HINT = "pip install 'wmrtrack[ray]'"
 # sweep's promise ("a worker lost mid-sweep is retried") rests on it
 MAX_RETRIES = 3
 EXIT_UNREACHABLE = 4  # the exit code of hardware that is not reachable (app/errors.py)
+# Ray starts its workers at niceness 15 (its `worker_niceness` config, read by the raylet
+# from RAY_worker_niceness), so on a busy machine the cells get a few per cent of a core:
+# a 32-cell sweep took 410 s beside two busy loops instead of 21 s, its workers at 4 % CPU.
+# A local instance's workers run at the sweep's own priority, as the local engine's do (a
+# user who wants them lower runs the sweep under `nice`, or sets the variable).
+NICENESS_ENV = "RAY_worker_niceness"
 
 
 def check_available() -> None:
@@ -83,6 +90,20 @@ def _sigterm_kept() -> Iterator[None]:
         signal.signal(signal.SIGTERM, old)
 
 
+@contextlib.contextmanager
+def _worker_niceness_default(value: str) -> Iterator[None]:
+    """RAY_worker_niceness for the raylet that ``ray.init`` starts, unless the user set it;
+    the process's environment is as it was afterwards."""
+    if NICENESS_ENV in os.environ:
+        yield
+        return
+    os.environ[NICENESS_ENV] = value
+    try:
+        yield
+    finally:
+        os.environ.pop(NICENESS_ENV, None)
+
+
 def _first_line(exc: BaseException, limit: int = 300) -> str:
     """Ray's message on one line: its first line, and its last where it runs on (a server's
     traceback after "Initialization failure from server:")."""
@@ -104,13 +125,14 @@ def _connect(ray: Any, address: str | None, jobs: int) -> None:
             # loopback, not on the machine's network address (Ray's servers still listen on
             # every interface, behind Ray's token authentication, on by default in 2.61)
             try:
-                ray.init(
-                    address="local",
-                    num_cpus=jobs,
-                    include_dashboard=False,
-                    _node_ip_address="127.0.0.1",
-                    **quiet,
-                )
+                with _worker_niceness_default("0"):
+                    ray.init(
+                        address="local",
+                        num_cpus=jobs,
+                        include_dashboard=False,
+                        _node_ip_address="127.0.0.1",
+                        **quiet,
+                    )
             except Exception as exc:
                 # Ray gives its processes fixed deadlines to start (30 s for the raylet,
                 # less for its agents), which a machine starved of CPU misses; Ray raises a

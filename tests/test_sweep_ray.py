@@ -208,3 +208,25 @@ def test_a_local_instance_that_does_not_start_is_one_line_exit_4(
     assert "\n" not in err
     assert not out.exists()
     assert not [p for p in tmp_path.iterdir() if "wmrtrack-tmp" in p.name]
+
+
+def test_a_local_instance_runs_its_workers_at_the_sweeps_priority(monkeypatch) -> None:
+    """Ray's default worker niceness (15) starved the cells beside other work: 410 s for the
+    32 cells above beside two busy loops, 21 s idle. The local instance's workers run at the
+    driver's niceness, and the variable that says so does not outlive the start."""
+    import ray
+
+    from wmrtrack.app import ray_engine
+
+    monkeypatch.delenv(ray_engine.NICENESS_ENV, raising=False)
+    ray_engine._connect(ray, None, 1)
+    try:
+
+        @ray.remote
+        def niceness() -> int:
+            return os.nice(0)
+
+        assert ray.get(niceness.remote(), timeout=120) == os.nice(0)
+    finally:
+        ray.shutdown()
+    assert ray_engine.NICENESS_ENV not in os.environ
