@@ -58,14 +58,7 @@ def record_setup(
 ) -> None:
     save_calibration(
         rec.folder / CALIBRATION_FILE,
-        Calibration(
-            camera.camera_matrix,
-            camera.dist_coeffs,
-            camera.image_size,
-            camera.rvec,
-            camera.tvec,
-            board="(the camera model the run used)",
-        ),
+        Calibration.of_camera(camera, board="(the camera model the run used)"),
     )
     # the survey in the recording's own image format: lossless png, or a small jpg
     name = SURVEY_IMAGE if rec.image_format == "png" else SURVEY_IMAGE.replace(".png", ".jpg")

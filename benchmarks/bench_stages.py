@@ -62,6 +62,13 @@ class Timers:
         self.s: dict[str, list[float]] = defaultdict(list)
         self._undo: list[tuple[Any, str, Any]] = []
 
+    def replace(self, owner: Any, name: str, fn: Callable) -> Callable:
+        """Put ``fn`` in ``owner.name`` until :meth:`restore`; returns what was there."""
+        original = getattr(owner, name)
+        setattr(owner, name, fn)
+        self._undo.append((owner, name, original))
+        return original
+
     def wrap(self, owner: Any, name: str, stage: str) -> None:
         original = getattr(owner, name)
         times = self.s[stage]
@@ -73,8 +80,7 @@ class Timers:
             finally:
                 times.append(time.perf_counter() - t0)
 
-        setattr(owner, name, timed)
-        self._undo.append((owner, name, original))
+        self.replace(owner, name, timed)
 
     def restore(self) -> None:
         for owner, name, original in reversed(self._undo):
@@ -95,6 +101,7 @@ def measure_stages(seconds: float | None) -> tuple[dict[str, list[float]], float
     timers = Timers()
     frame_starts: list[float] = []
     in_loop = [False]  # the start-up's frames (first detection, survey) are not the loop's
+    extra: list[tuple[float, float]] = []  # (when, how long) of the timing done here
     render = SyntheticScene.render
 
     def render_and_mark(self: SyntheticScene, *args: Any, **kwargs: Any):
@@ -102,7 +109,7 @@ def measure_stages(seconds: float | None) -> tuple[dict[str, list[float]], float
             frame_starts.append(time.perf_counter())
         return render(self, *args, **kwargs)
 
-    SyntheticScene.render = render_and_mark  # type: ignore[method-assign]
+    timers.replace(SyntheticScene, "render", render_and_mark)
     timers.wrap(SyntheticScene, "render", "render")
     timers.wrap(Perception, "locate", "marker")
     timers.wrap(TrackingLoop, "_outer_step", "control (outer)")
@@ -113,7 +120,6 @@ def measure_stages(seconds: float | None) -> tuple[dict[str, list[float]], float
         with tempfile.TemporaryDirectory() as tmp:
             start, _, measure, close = headless_vision(cfg, scenario, Path(tmp))
             line = start.line
-            locate = Perception.locate  # the timed one
 
             def locate_then_extra(self: Perception, frame):
                 result = locate(self, frame)
@@ -127,8 +133,7 @@ def measure_stages(seconds: float | None) -> tuple[dict[str, list[float]], float
                 extra.append((time.perf_counter(), time.perf_counter() - t0))
                 return result
 
-            extra: list[tuple[float, float]] = []
-            Perception.locate = locate_then_extra  # type: ignore[method-assign]
+            locate = timers.replace(Perception, "locate", locate_then_extra)  # the timed one
             in_loop[0] = True
             t0 = time.perf_counter()
             res = run_sim(cfg, scenario, duration_s=seconds, measure=measure, path=start.path)
@@ -136,9 +141,7 @@ def measure_stages(seconds: float | None) -> tuple[dict[str, list[float]], float
             in_loop[0] = False
             close()
     finally:
-        Perception.locate = locate  # type: ignore[possibly-undefined]
         timers.restore()
-        SyntheticScene.render = render  # type: ignore[method-assign]
     # whole frame: from one frame's render to the next, less the extra timing done here
     starts = np.array(frame_starts)
     gaps = np.diff(starts)

@@ -23,6 +23,7 @@ import os
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -63,6 +64,19 @@ class Calibration:
     @property
     def has_floor(self) -> bool:
         return self.rvec is not None and self.tvec is not None
+
+    @classmethod
+    def of_camera(cls, camera: CameraModel, **fields: Any) -> Calibration:
+        """The calibration that holds ``camera`` (intrinsics and floor pose), with ``fields``
+        (board, floor_markers, …) as given: the inverse of :meth:`camera_model`."""
+        return cls(
+            camera.camera_matrix,
+            camera.dist_coeffs,
+            camera.image_size,
+            camera.rvec,
+            camera.tvec,
+            **fields,
+        )
 
     def camera_model(self) -> CameraModel:
         """The full camera model; needs the floor extrinsics."""

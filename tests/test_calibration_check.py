@@ -94,16 +94,7 @@ def test_moved_camera_is_flagged(calibrated, bump):
 def test_check_command_exit_codes(calibrated, tmp_path, capsys):
     cam = _camera()
     calib = tmp_path / "camera.yaml"
-    save_calibration(
-        calib,
-        Calibration(
-            calibrated.camera_matrix,
-            calibrated.dist_coeffs,
-            calibrated.image_size,
-            calibrated.rvec,
-            calibrated.tvec,
-        ),
-    )
+    save_calibration(calib, Calibration.of_camera(calibrated))
     still, bumped = tmp_path / "still.png", tmp_path / "bumped.png"
     cv2.imwrite(str(still), _image(cam, 3))
     cv2.imwrite(str(bumped), _image(moved(cam, turn_rad=(math.radians(0.2), 0, 0)), 3))

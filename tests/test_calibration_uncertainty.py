@@ -37,12 +37,13 @@ FLOOR = CharucoSpec(8, 6, 0.15, 0.11, "DICT_4X4_50")
 CHI2_2_90, CHI2_2_99 = 4.61, 9.21  # χ² quantiles, 2 degrees of freedom
 
 
-def _camera() -> CameraModel:
+def _camera(scale: float = 1.0) -> CameraModel:
+    """1280x720 at scale 1, the same view and lens at any other scale."""
     return CameraModel.looking_at(
         (0.0, -0.6, 2.2),
         tilt_rad=math.radians(15),
-        focal_px=900,
-        image_size=(1280, 720),
+        focal_px=900 * scale,
+        image_size=(round(1280 * scale), round(720 * scale)),
         dist_coeffs=(-0.3, 0.1, 0.001, -0.001, 0.0),
     )
 
@@ -128,13 +129,7 @@ def test_corner_views_lower_sigma_and_error_in_the_corners():
 
 def _small_camera() -> CameraModel:
     """The test camera at half its resolution: rendering and detection cost a quarter."""
-    return CameraModel.looking_at(
-        (0.0, -0.6, 2.2),
-        tilt_rad=math.radians(15),
-        focal_px=450,
-        image_size=(640, 360),
-        dist_coeffs=(-0.3, 0.1, 0.001, -0.001, 0.0),
-    )
+    return _camera(0.5)
 
 
 def _honesty(draws, truth_of, px_of, heights=(0.0, 0.15)):
@@ -316,14 +311,7 @@ def test_detect_reports_the_pose_sigma(tmp_path, capsys, with_covariance):
     cv2.imwrite(str(tmp_path / "robot.png"), image)
     cov = np.diag([1.0, 1.0, 0.5, 0.5, 1e-6, 1e-6, 1e-8, 1e-8, 1e-7, 1e-8, 1e-8, 1e-8, 0, 0, 0])
     cov = cov + np.diag([0] * 12 + [1e-6] * 3)
-    calib = Calibration(
-        cam.camera_matrix,
-        cam.dist_coeffs,
-        cam.image_size,
-        cam.rvec,
-        cam.tvec,
-        calibration_covariance=cov if with_covariance else None,
-    )
+    calib = Calibration.of_camera(cam, calibration_covariance=cov if with_covariance else None)
     save_calibration(tmp_path / "c.yaml", calib)
     argv = ["detect", "--calib", str(tmp_path / "c.yaml"), "--no-path", str(tmp_path / "robot.png")]
     assert main(argv) == 0

@@ -75,17 +75,7 @@ def _board_pose() -> BoardPose:
 
 def _save_with_markers(path: Path, camera: CameraModel, markers) -> None:
     """A calibration file of ``camera`` that records the fixed floor ``markers``."""
-    save_calibration(
-        path,
-        Calibration(
-            camera.camera_matrix,
-            camera.dist_coeffs,
-            camera.image_size,
-            camera.rvec,
-            camera.tvec,
-            floor_markers=markers,
-        ),
-    )
+    save_calibration(path, Calibration.of_camera(camera, floor_markers=markers))
 
 
 _RENDERS: dict[tuple, np.ndarray] = {}
