@@ -24,7 +24,11 @@ def test_link_check_against_emulate_in_another_process(capsys, tmp_path) -> None
         out = capsys.readouterr().out
         assert "protocol    v1" in out and "firmware    0.1.0" in out
         rate = float(re.search(r"^telemetry +([\d.]+) Hz", out, re.M).group(1))
-        assert rate == pytest.approx(200.0, rel=0.05)
+        # the emulated board (a Python process, not real-time) skips a period it is late for
+        # rather than send a burst (emulated_board: "no burst"), so on a slow machine it sends
+        # fewer than its 200 Hz: 187.1 Hz in a fresh-clone CI whose suite ran 20 % slower
+        # than usual. Fewer, never more: a count that is off by a factor is outside
+        assert 0.85 * 200.0 <= rate <= 1.05 * 200.0
         p50 = float(re.search(r"^rtt +p50 ([\d.]+) ms", out, re.M).group(1))
         assert 0.0 < p50 < 20.0  # [ms]
         assert "DISARMED" in out  # link-check arms nothing
