@@ -45,6 +45,8 @@ NICENESS_ENV = "RAY_worker_niceness"
 def check_available() -> None:
     """UserError (exit 2) naming the extra when Ray is not installed."""
     try:
+        # imported, not only looked up (importlib.util.find_spec): an install that is there
+        # but does not load is as good as none; run_tasks imports it again to use it
         import ray  # noqa: F401
     except ImportError:
         raise UserError(f"--engine ray needs Ray, which is not installed: {INSTALL_HINT}") from None

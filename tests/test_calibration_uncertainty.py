@@ -28,6 +28,7 @@ from wmrtrack.drivers.sim.synthetic_boards import BoardPose, calibration_poses, 
 from wmrtrack.drivers.sim.synthetic_calibration import (
     NoisyRenders,
     calibrate_draw,
+    floor_board_pose,
     independent_poses,
     truth_in_board_frame,
 )
@@ -46,12 +47,6 @@ def _camera(scale: float = 1.0) -> CameraModel:
         image_size=(round(1280 * scale), round(720 * scale)),
         dist_coeffs=(-0.3, 0.1, 0.001, -0.001, 0.0),
     )
-
-
-def _floor_pose(cam: CameraModel) -> BoardPose:
-    x0, y0, x1, y1 = FLOOR.extent_m()
-    hit = cam.intersect_plane(np.array([[cam.cx, cam.cy]]))[0]
-    return BoardPose.on_floor(hit[0] - 0.5 * (x0 + x1), hit[1] + 0.5 * (y0 + y1))
 
 
 def _corner_poses(
@@ -78,7 +73,7 @@ def _errors(draw, truth: CameraModel, px: np.ndarray, height_m: float):
 
 def test_reported_covariance_is_honest():
     cam = _camera()
-    floor_pose = _floor_pose(cam)
+    floor_pose = floor_board_pose(cam, FLOOR)
     truth = truth_in_board_frame(cam, floor_pose)
     poses = calibration_poses(cam, CHESS, 12, seed=1, fill=0.45)
     rng = np.random.default_rng(7)
@@ -106,7 +101,7 @@ def test_reported_covariance_is_honest():
 
 def test_corner_views_lower_sigma_and_error_in_the_corners():
     cam = _camera()
-    floor_pose = _floor_pose(cam)
+    floor_pose = floor_board_pose(cam, FLOOR)
     truth = truth_in_board_frame(cam, floor_pose)
     centre_poses = calibration_poses(cam, CHESS, 9, seed=1, fill=0.3)  # leaves corners empty
     w, h = cam.image_size
@@ -344,7 +339,7 @@ def test_three_floor_placements_pin_the_camera_better_than_one():
     from wmrtrack.drivers.sim.synthetic_calibration import corner_view
 
     cam = _camera()
-    first = _floor_pose(cam)
+    first = floor_board_pose(cam, FLOOR)
     truth = truth_in_board_frame(cam, first)
     x, y = first.translation_m[:2]
     others = [BoardPose.on_floor(x - 1.0, y + 0.3, 0.4), BoardPose.on_floor(x + 1.0, y - 0.2, -0.3)]

@@ -16,7 +16,6 @@ errors, and their scatter says nothing about the reported covariance.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import cv2
@@ -134,12 +133,9 @@ def floor_board_pose(
     ``shift_m``) and turned by ``yaw_rad`` about its centre."""
     x0, y0, x1, y1 = floor_board.extent_m()
     hit = camera.intersect_plane(np.array([[camera.cx, camera.cy]]))[0]
-    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
-    rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-    centred = BoardPose.on_floor()
+    rotation = BoardPose.on_floor(yaw_rad=yaw_rad).rotation
     # the board's centre (board frame) lands on the hit point moved by shift_m
     centre_board = np.array([(x0 + x1) / 2, (y0 + y1) / 2, 0.0])
-    rotation = rz @ centred.rotation
     target = np.array([hit[0] + shift_m[0], hit[1] + shift_m[1], 0.0])
     return BoardPose(rotation, target - rotation @ centre_board)
 
