@@ -617,8 +617,12 @@ def log_camera_frame(
     small = image_bgr
     if scale != 1.0:
         small = cv2.resize(image_bgr, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
-    rgb = cv2.cvtColor(small, cv2.COLOR_BGR2RGB)
-    rec.log("camera/image", rr.Image(rgb).compress(jpeg_quality=jpeg_quality))
+    # OpenCV's libjpeg-turbo straight from BGR: a third of rr.Image.compress's cost (colour
+    # swap, then PIL), which was most of what a logged frame cost the sim
+    ok, jpeg = cv2.imencode(".jpg", small, [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)])
+    if not ok:
+        raise RuntimeError("OpenCV could not encode a camera frame as JPEG")
+    rec.log("camera/image", rr.EncodedImage(contents=jpeg.tobytes(), media_type="image/jpeg"))
     if marker_px is not None:
         quad = np.vstack([marker_px, marker_px[:1]]) * scale
         rec.log("camera/image/marker", rr.LineStrips2D([quad], colors=[palette.MARKER]))

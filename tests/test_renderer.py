@@ -170,14 +170,51 @@ def _poses(n: int) -> list[Pose]:
     return [Pose(-0.8 + 0.07 * i, 0.1 + 0.03 * i, 0.37 * i) for i in range(n)]
 
 
+def _render_as_copies(scene: SyntheticScene, pose: Pose, copies: int, detail: bool = True):
+    """The robot drawn the way motion blur draws it, as ``copies`` sub-poses (here all the
+    same pose): half the supersampling on interleaved grids, and (``detail``) the marker's
+    box again at the full supersampling, as render does."""
+    if copies == 1:
+        return scene.render(pose)
+    image = scene._background.copy()
+    index = scene._marker_first if detail else None
+    scene._draw_objects(image, [scene.robot_polygons(pose)] * copies, detail_index=index)
+    return image, scene.render(pose)[1]
+
+
 @pytest.mark.parametrize("lens", sorted(LENSES))
 @pytest.mark.parametrize("supersample", [4, 8])
-def test_marker_outer_edges_lie_where_the_model_says(lens, supersample):
-    scene = _marker_scene(lens, supersample)
+@pytest.mark.parametrize("copies", [1, 4])
+def test_marker_outer_edges_lie_where_the_model_says(lens, supersample, copies):
+    """Still (one copy, full supersampling) and as motion blur draws it (four copies on
+    interleaved half-resolution grids): the same edges, to the same accuracy."""
+    errors = _marker_edge_errors(_marker_scene(lens, supersample), copies)
+    assert len(errors) > 100
+    assert abs(errors.mean()) < 0.03
+    # coverage comes in steps of 1/supersample, so single rows can be off by up to about one
+    # step on slanted edges (measured); the edge as a whole is not (mean above)
+    assert np.percentile(np.abs(errors), 95) < 0.55 / supersample + 0.03
+    assert np.abs(errors).max() < 1.0 / supersample + 0.03
+
+
+@pytest.mark.parametrize("lens", ["none", "strong"])
+def test_interleaved_half_grids_alone_are_unbiased(lens):
+    """Without the marker's full-resolution pass, four copies on the interleaved half grids
+    still put edges where the model says on average; single rows scatter as on a half grid
+    (cv2.fillPoly is not exact point sampling), which is why the marker is drawn again."""
+    errors = _marker_edge_errors(_marker_scene(lens, 4), 4, detail=False)
+    assert len(errors) > 100
+    assert abs(errors.mean()) < 0.03
+    assert np.percentile(np.abs(errors), 95) < 0.55 / 2 + 0.03
+    assert np.percentile(np.abs(errors), 95) > 0.55 / 4 + 0.03  # not the full grid's
+
+
+def _marker_edge_errors(scene: SyntheticScene, copies: int, detail: bool = True) -> np.ndarray:
+    """Measured minus model position [px] of the marker's outer edges, row by row."""
     cam = scene.camera
     errors = []
     for pose in _poses(12):
-        image, truth = scene.render(pose)
+        image, truth = _render_as_copies(scene, pose, copies, detail)
         if not truth.marker_visible:
             continue
         g = image[..., 1].astype(np.float64)
@@ -203,13 +240,7 @@ def test_marker_outer_edges_lie_where_the_model_says(lens, supersample):
                     run = cov[v, u0 - 3 : u0 + 4]
                     edge = (u0 - 3.5) + run.sum()
                 errors.append(edge - u_model)
-    assert len(errors) > 100
-    errors = np.asarray(errors)
-    assert abs(errors.mean()) < 0.03
-    # coverage comes in steps of 1/supersample, so single rows can be off by up to about one
-    # step on slanted edges (measured); the edge as a whole is not (mean above)
-    assert np.percentile(np.abs(errors), 95) < 0.55 / supersample + 0.03
-    assert np.abs(errors).max() < 1.0 / supersample + 0.03
+    return np.asarray(errors)
 
 
 @pytest.mark.parametrize("lens", sorted(LENSES))
@@ -285,9 +316,9 @@ def test_synthetic_camera_is_a_frame_source():
 
 
 def test_motion_blur_sub_poses_follow_the_image_motion():
-    """Sub-poses spaced ≤ 0.5 px in the image: none for a robot at rest, a few at the
-    paper's 0.1 m/s, the full 7 when it moves far; a 1 px smear drawn with 3 sub-poses
-    looks like the same smear drawn with 7."""
+    """Sub-poses spaced ≤ 0.5 px in the image, in whole groups of four (the interleaved
+    grids): none for a robot at rest, four at the paper's 0.1 m/s, the full 8 when it moves
+    far; a 1 px smear drawn with 4 sub-poses looks like the same smear drawn with 8."""
     from wmrtrack.drivers.sim import synthetic_camera as sc
 
     cam = _camera("none")
@@ -295,14 +326,22 @@ def test_motion_blur_sub_poses_follow_the_image_motion():
     scene = SyntheticScene(cam, None, degradation=blur, floor_texture=False)
     pose = Pose(0, 0.5, 0)
     assert scene._subpose_count(pose, Twist(0.0, 0.0), 1 / 60) == 1
-    slow = scene._subpose_count(pose, Twist(0.1, 0.0), 1 / 60)
-    assert 2 <= slow <= 4
-    assert scene._subpose_count(pose, Twist(1.0, 0.5), 1 / 60) == 7
+    assert scene._subpose_count(pose, Twist(0.1, 0.0), 1 / 60) == 4
+    assert scene._subpose_count(pose, Twist(1.0, 0.5), 1 / 60) == 8
     few, _ = scene.render(pose, twist=Twist(0.1, 0.0))
     step = sc._SUBPOSE_STEP_PX
     try:
         sc._SUBPOSE_STEP_PX = 1e-9
-        seven, _ = scene.render(pose, twist=Twist(0.1, 0.0))
+        many, _ = scene.render(pose, twist=Twist(0.1, 0.0))
     finally:
         sc._SUBPOSE_STEP_PX = step
-    assert np.abs(few.astype(int) - seven).max() <= 16
+    diff = np.abs(few.astype(int) - many).max(axis=2)
+    # the marker's box is drawn at the full supersampling (as a still robot): as close as
+    # 3 and 7 sub-poses were before the half grids; the body's outline comes from the half
+    # grids, whose coverage steps are twice as coarse
+    corners = scene._truth(pose, 0.0).marker_corners_px
+    (u0, v0), (u1, v1) = corners.min(axis=0) - 2, corners.max(axis=0) + 2
+    inside = np.zeros(diff.shape, bool)
+    inside[int(v0) : int(v1) + 1, int(u0) : int(u1) + 1] = True
+    assert diff[inside].max() <= 16
+    assert diff[~inside].max() <= 32

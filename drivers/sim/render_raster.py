@@ -189,26 +189,38 @@ class Rasteriser:
         return start + frac[:, None] * delta
 
     # ---------------------------------------------------------------- filling
-    def fine_outline(self, outline_px: np.ndarray, origin_px: tuple[int, int]) -> np.ndarray:
-        """Fixed-point fine-grid outline for cv2.fillPoly(shift=_SHIFT), inset for its bias."""
-        ss = self.supersample
+    def fine_outline(
+        self,
+        outline_px: np.ndarray,
+        origin_px: tuple[float, float],
+        supersample: int | None = None,
+    ) -> np.ndarray:
+        """Fixed-point fine-grid outline for cv2.fillPoly(shift=_SHIFT), inset for its bias.
+
+        ``origin_px`` is the image point of the fine grid's corner; a fractional origin
+        shifts the grid's samples by that much. ``supersample`` overrides the rasteriser's.
+        """
+        ss = supersample or self.supersample
         fine = (outline_px - np.asarray(origin_px, dtype=np.float64) + 0.5) * ss - 0.5
         fine = _inset(fine, _INSET_FINE_PX)
         return np.round(fine * (1 << _SHIFT)).astype(np.int32)
 
     def fine_outlines(
-        self, outlines_px: Sequence[np.ndarray], origin_px: tuple[int, int]
+        self,
+        outlines_px: Sequence[np.ndarray],
+        origin_px: tuple[float, float],
+        supersample: int | None = None,
     ) -> list[np.ndarray]:
         """:meth:`fine_outline` of many outlines, the same numbers, batched."""
         if not outlines_px:
             return []
         sizes = np.array([len(o) for o in outlines_px])
-        ss = self.supersample
+        ss = supersample or self.supersample
         fine = (np.concatenate(outlines_px) - np.asarray(origin_px, dtype=np.float64) + 0.5) * ss
         fine -= 0.5
         inset = _inset_many(fine, sizes, _INSET_FINE_PX)
         if inset is None:  # a polygon with a repeated vertex: the one-by-one path drops it
-            return [self.fine_outline(o, origin_px) for o in outlines_px]
+            return [self.fine_outline(o, origin_px, ss) for o in outlines_px]
         fixed = np.round(inset * (1 << _SHIFT)).astype(np.int32)
         return np.split(fixed, np.cumsum(sizes)[:-1])
 
@@ -245,8 +257,8 @@ class Rasteriser:
         ss = self.supersample
         h, w = shape
         fine = np.zeros((h * ss, w * ss), np.uint8)
-        for px in outlines:
-            cv2.fillPoly(fine, [self.fine_outline(px, (0, 0))], 255, cv2.LINE_8, _SHIFT)
+        for pts in self.fine_outlines(list(outlines), (0, 0)):
+            cv2.fillPoly(fine, [pts], 255, cv2.LINE_8, _SHIFT)
         small = cv2.resize(fine, (w, h), interpolation=cv2.INTER_AREA)
         return small.astype(np.float32) / 255.0
 

@@ -48,6 +48,7 @@ from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
+import scipy.fft
 
 from wmrtrack.calibration.boards import BoardSpec, marker_bits
 from wmrtrack.calibration.camera import CameraModel
@@ -60,12 +61,17 @@ from wmrtrack.drivers.sim.synthetic_boards import BoardPose, board_polygons, mar
 _TEXEL_M = 0.004  # floor texture resolution [m]
 _TEXTURE_SIZE = 1024  # texels per side of the (wrapping) floor texture tile
 _COARSE_STEP_PX = 16  # floor coordinates are solved exactly on this grid, then interpolated
-_MOTION_SUBFRAMES = 7  # at most this many sub-poses across an exposure
+_MOTION_SUBFRAMES = 8  # at most this many sub-poses across an exposure
+# a moving robot is drawn with a multiple of 4 sub-poses: each at half the supersampling, on
+# four interleaved grids that together make the full one (SyntheticScene._draw_objects)
+_SUBPOSE_GROUP = 4
 # sub-poses are spaced so that no point of the robot moves farther than this between two
 # (in the image): a robot moving 1 px during the exposure needs 3, not 7
 _SUBPOSE_STEP_PX = 0.5
 _NOTHING_DRAWN = (0, 0, 0, 0)  # an empty region (x0, y0, x1, y1)
 _BOARD_SUPERSAMPLE = 8
+_ROBOT_EDGE_STEP_PX = 8.0  # longest piece of a robot polygon's edge before the lens
+_FIXED_ONE = 256  # one fine pixel in cv2.fillPoly's fixed point (shift=8)
 
 
 @dataclass(frozen=True)
@@ -183,12 +189,14 @@ def _periodic_texture(rng: np.random.Generator, n: int) -> np.ndarray:
 
     Filtered in the Fourier domain so that it wraps without seams.
     """
-    f = np.fft.fftfreq(n)
-    f2 = f[:, None] ** 2 + f[None, :] ** 2
+    # a real field's spectrum is Hermitian: the half-spectrum transforms (rfft2) give the
+    # same field as the full complex ones at half the cost
+    f2 = np.fft.fftfreq(n)[:, None] ** 2 + np.fft.rfftfreq(n)[None, :] ** 2
 
     def band(sigma_texels: float) -> np.ndarray:
-        spectrum = np.fft.fft2(rng.standard_normal((n, n)))
-        field = np.fft.ifft2(spectrum * np.exp(-2.0 * (math.pi * sigma_texels) ** 2 * f2)).real
+        spectrum = scipy.fft.rfft2(rng.standard_normal((n, n)))
+        gain = np.exp(-2.0 * (math.pi * sigma_texels) ** 2 * f2)
+        field = scipy.fft.irfft2(spectrum * gain, s=(n, n))
         return field / field.std()
 
     return (1.0 + 0.05 * band(1.0) + 0.06 * band(40.0)).astype(np.float32)
@@ -297,7 +305,10 @@ class SyntheticScene:
                 raise ValueError(f"path_xy_m must be (N>=2, 2), got shape {path.shape}")
             self.path_xy_m = path
             self.path_xy_m.setflags(write=False)
-        self.raster = Rasteriser(camera, supersample=supersample)
+        # the robot's edges bend through the lens by at most ~1e-3 px between vertices 8 px
+        # apart (the default lens; 6e-5 px at the boards' 2 px), ten times below the fill's
+        # own edge bias: a quarter of the vertices to project, inset and fill every frame
+        self.raster = Rasteriser(camera, supersample=supersample, edge_step_px=_ROBOT_EDGE_STEP_PX)
         self._noise_field: tuple[np.ndarray, np.ndarray] | None = None
         self._blurred_background: np.ndarray | None = None
         self._scratch: np.ndarray | None = None  # the floor, drawn over and restored by render
@@ -319,9 +330,7 @@ class SyntheticScene:
             self.marker.dictionary, self.marker.marker_id, marker_corners_robot(self.marker)
         )
         marker_bits(self.marker.dictionary, self.marker.marker_id)  # validates id early
-        # all marker polygons as one array, moved to a pose in one call and split
-        self._marker_pts_robot = np.concatenate([p for p, _ in self._marker_polys_robot])
-        self._marker_splits = np.cumsum([len(p) for p, _ in self._marker_polys_robot])[:-1]
+        self._robot_geometry()
 
     # ------------------------------------------------------------- static parts
     def _floor_coordinates(self) -> tuple[np.ndarray, np.ndarray]:
@@ -394,33 +403,59 @@ class SyntheticScene:
 
     # ------------------------------------------------------------- robot
     def robot_polygons(self, pose: Pose) -> list[tuple[np.ndarray, tuple]]:
-        """The robot at ``pose`` as floor-frame polygons in paint order."""
+        """The robot at ``pose`` as floor-frame polygons in paint order: the body's sides
+        facing away from the camera first, then those facing it, its top, the marker."""
+        moved = robot_to_floor(pose, self._robot_pts)
+        pieces = np.split(moved, self._robot_splits)[:-1]
         polys: list[tuple[np.ndarray, tuple]] = []
+        if self.robot_body:
+            b = self.body
+            # a side faces the camera when its outward normal (horizontal, turned with the
+            # robot) points towards the camera from the side's middle
+            c, s = math.cos(pose.heading_rad), math.sin(pose.heading_rad)
+            nx, ny = self._side_normals[:, 0], self._side_normals[:, 1]
+            normals = np.column_stack([c * nx - s * ny, s * nx + c * ny])
+            to_camera = self.camera.camera_centre_m[:2] - moved[self._side_mid_rows, :2]
+            facing = np.einsum("ij,ij->i", normals, to_camera)
+            for i in np.argsort(facing, kind="stable"):  # back faces first
+                polys.append((pieces[i], b.side_bgr))
+            polys.append((pieces[4], b.top_bgr))
+            pieces = pieces[5:]
+        polys += [(p, c) for p, (_, c) in zip(pieces, self._marker_polys_robot, strict=True)]
+        return polys
+
+    def _robot_geometry(self) -> None:
+        """The robot's polygons in its own frame, once: every frame moves them all in one
+        call (robot_polygons) instead of building them again."""
+        parts: list[np.ndarray] = []
         if self.robot_body:
             b = self.body
             hl, hw = b.length_m / 2.0, b.width_m / 2.0
             cx, cy = b.centre_m
-            top_z = self.marker.height_m
             foot = np.array(
                 [[cx + hl, cy + hw], [cx + hl, cy - hw], [cx - hl, cy - hw], [cx - hl, cy + hw]]
             )
-            bottom = robot_to_floor(pose, np.column_stack([foot, np.zeros(4)]))
-            top = robot_to_floor(pose, np.column_stack([foot, np.full(4, top_z)]))
-            centre = self.camera.camera_centre_m
-            sides = []
+            bottom = np.column_stack([foot, np.zeros(4)])
+            top = np.column_stack([foot, np.full(4, self.marker.height_m)])
+            normals = []
             for i in range(4):
                 j = (i + 1) % 4
-                face = np.array([bottom[i], bottom[j], top[j], top[i]])
-                mid = face.mean(axis=0)
-                outward = mid - np.array([*top[:, :2].mean(axis=0), mid[2]])
-                facing = float(np.dot(outward, centre - mid))
-                sides.append((facing, face))
-            for _, face in sorted(sides, key=lambda s: s[0]):  # back faces first
-                polys.append((face, b.side_bgr))
-            polys.append((top, b.top_bgr))
-        moved = np.split(robot_to_floor(pose, self._marker_pts_robot), self._marker_splits)
-        polys += [(p, c) for p, (_, c) in zip(moved, self._marker_polys_robot, strict=True)]
-        return polys
+                parts.append(np.array([bottom[i], bottom[j], top[j], top[i]]))
+                out = (foot[i] + foot[j]) / 2.0 - np.array([cx, cy])
+                normals.append(out / np.linalg.norm(out))
+            parts.append(top)
+            self._side_normals = np.array(normals)
+            # the row of each side's middle: appended after all polygons (below)
+        self._marker_first = len(parts)  # robot_polygons' index of the marker's quiet zone
+        parts += [p for p, _ in self._marker_polys_robot]
+        pts = np.concatenate(parts)
+        # split after every polygon: the last piece is the sides' middles (or empty)
+        self._robot_splits = np.cumsum([len(p) for p in parts])
+        if self.robot_body:
+            mids = np.array([p.mean(axis=0) for p in parts[:4]])
+            self._side_mid_rows = np.arange(len(pts), len(pts) + 4)
+            pts = np.vstack([pts, mids])
+        self._robot_pts = pts
 
     def _truth(self, pose: Pose | None, t_s: float) -> FrameTruth:
         if pose is None:
@@ -454,7 +489,9 @@ class SyntheticScene:
                 n = self._subpose_count(pose, twist, g.exposure_s)
                 if n > 1:
                     poses = _exposure_poses(pose, twist, g.exposure_s, n)
-            roi = self._draw_objects(img, [self.robot_polygons(p) for p in poses])
+            roi = self._draw_objects(
+                img, [self.robot_polygons(p) for p in poses], detail_index=self._marker_first
+            )
         else:
             roi = _NOTHING_DRAWN
         out = self._degrade(img, t_s, roi)
@@ -465,27 +502,22 @@ class SyntheticScene:
 
     def _subpose_count(self, pose: Pose, twist: Twist, exposure_s: float) -> int:
         """Sub-poses for the motion blur: enough that the robot's image moves at most
-        _SUBPOSE_STEP_PX between two, at most _MOTION_SUBFRAMES (1: it does not move)."""
+        _SUBPOSE_STEP_PX between two, rounded up to a multiple of _SUBPOSE_GROUP (the
+        interleaved grids need whole groups), at most _MOTION_SUBFRAMES (1: it does not
+        move)."""
         ends = _exposure_poses(pose, twist, exposure_s, 2)
-        # the marker's points and the body's top corners (the farthest from the axle)
-        pts = self._marker_pts_robot
-        if self.robot_body:
-            b = self.body
-            hl, hw = b.length_m / 2.0, b.width_m / 2.0
-            cx, cy = b.centre_m
-            top = [
-                [cx + sx * hl, cy + sy * hw, self.marker.height_m]
-                for sx in (1, -1)
-                for sy in (1, -1)
-            ]
-            pts = np.vstack([pts, np.array(top)])
-        a, b = (self.camera.project(robot_to_floor(p, pts)) for p in ends)
-        move = np.linalg.norm(b - a, axis=1)
+        # every vertex of the robot: the fastest in the image is one of them (a rigid motion)
+        pts = self._robot_pts
+        px = self.camera.project(np.vstack([robot_to_floor(p, pts) for p in ends]))
+        move = np.linalg.norm(px[len(pts) :] - px[: len(pts)], axis=1)
         move = move[np.isfinite(move)]
         if not len(move):
             return _MOTION_SUBFRAMES
         steps = math.ceil(float(np.max(move)) / _SUBPOSE_STEP_PX)
-        return int(min(_MOTION_SUBFRAMES, max(1, steps + 1 if steps else 1)))
+        if not steps:
+            return 1
+        group = _SUBPOSE_GROUP
+        return int(min(_MOTION_SUBFRAMES, group * math.ceil((steps + 1) / group)))
 
     def render_board(
         self, board: BoardSpec, pose: BoardPose, t_s: float = 0.0
@@ -516,112 +548,219 @@ class SyntheticScene:
         polygon_sets: list[list],
         raster: Rasteriser | None = None,
         lit: bool = True,
+        detail_index: int | None = None,
     ) -> tuple[int, int, int, int]:
         """Paint one object (or its motion-blur copies, averaged) over the albedo; the
         region (x0, y0, x1, y1) painted over (empty when nothing was). ``lit=False`` leaves
-        out the brightness map: for painting into the albedo itself."""
+        out the brightness map: for painting into the albedo itself.
+
+        Motion-blur copies are drawn at half the supersampling each, on sample grids offset
+        by a quarter of a fine pixel in a 2×2 pattern (:func:`_interleaved_offsets`): four
+        copies together sample each pixel at the full grid's points, at a quarter of the
+        fill and resampling cost. cv2.fillPoly is not exact point sampling, though (its
+        outline rule depends on the edge's slant, by up to ~0.2 fine px), so on the half
+        grid single rows of an edge scatter twice as far; the marker's measured pose error
+        doubled that way (0.04 → 0.07 mm). Inside the box of polygon ``detail_index`` (the
+        marker with its quiet zone) every copy is therefore drawn again at the full
+        supersampling: the edges vision measures are drawn as a still robot's are, and
+        only the body's outline, which nothing measures, comes from the half grids.
+        """
         raster = raster or self.raster
         # every polygon of every sub-pose through the camera in one batch
         flat = raster.outlines_px([p for polys in polygon_sets for p, _ in polys])
-        outlines = []
+        groups = []
+        detail = []
         k = 0
         for polys in polygon_sets:
-            group = [(o, c) for o, (_, c) in zip(flat[k : k + len(polys)], polys, strict=True)]
-            outlines.append([(o, c) for o, c in group if o is not None])
+            part = flat[k : k + len(polys)]
+            groups.append([(o, c) for o, (_, c) in zip(part, polys, strict=True) if o is not None])
+            if detail_index is not None and part[detail_index] is not None:
+                detail.append(part[detail_index])
             k += len(polys)
-        visible = [o for group in outlines for o, _ in group]
-        roi = raster.bounds([np.concatenate(visible)] if visible else [])
-        if roi is None:
-            return _NOTHING_DRAWN
-        h, w = img.shape[:2]
-        x0, y0 = max(0, roi[0] - 1), max(0, roi[1] - 1)
-        x1, y1 = min(w, roi[2] + 1), min(h, roi[3] + 1)
-        if x1 <= x0 or y1 <= y0:
+        visible = [o for group in groups for o, _ in group]
+        box = self._box(raster.bounds([np.concatenate(visible)] if visible else []), img.shape)
+        if box is None:
             return _NOTHING_DRAWN
         ss = raster.supersample
-        albedo = self._albedo[y0:y1, x0:x1]
-        fine0 = upsample(albedo, ss)
+        if len(groups) > 1 and ss % 2 == 0:
+            region = self._fill_average(raster, groups, box, ss // 2, _interleaved_offsets(ss))
+            inner = self._box(raster.bounds([np.concatenate(detail)] if detail else []), img.shape)
+            if inner is not None:
+                ix0, iy0, ix1, iy1 = inner
+                x0, y0 = box[:2]
+                region[iy0 - y0 : iy1 - y0, ix0 - x0 : ix1 - x0] = self._fill_average(
+                    raster, groups, inner, ss, [(0.0, 0.0)]
+                )
+        else:
+            region = self._fill_average(raster, groups, box, ss, [(0.0, 0.0)])
+        x0, y0, x1, y1 = box
+        img[y0:y1, x0:x1] = self._apply_light(region, self._light if lit else None, x0, y0)
+        return box
+
+    @staticmethod
+    def _box(
+        bounds: tuple[int, int, int, int] | None, shape: tuple[int, ...]
+    ) -> tuple[int, int, int, int] | None:
+        """``bounds`` grown by a pixel and clipped to the image; None if nothing is left."""
+        if bounds is None:
+            return None
+        h, w = shape[:2]
+        x0, y0 = max(0, bounds[0] - 1), max(0, bounds[1] - 1)
+        x1, y1 = min(w, bounds[2] + 1), min(h, bounds[3] + 1)
+        if x1 <= x0 or y1 <= y0:
+            return None
+        return x0, y0, x1, y1
+
+    def _fill_average(
+        self,
+        raster: Rasteriser,
+        groups: list[list[tuple[np.ndarray, tuple]]],
+        box: tuple[int, int, int, int],
+        ss: int,
+        offsets: list[tuple[float, float]],
+    ) -> np.ndarray:
+        """The albedo in ``box`` with each group of (outline, colour) painted over it at
+        ``ss``× supersampling, group i on a sample grid shifted by offsets[i % len], and
+        the groups averaged (uint8)."""
+        x0, y0, x1, y1 = box
+        fine0 = upsample(self._albedo[y0:y1, x0:x1], ss)
+        fine_all = raster.fine_outlines([o for g in groups for o, _ in g], (x0, y0), ss)
         acc = None
-        fine_all = raster.fine_outlines(visible, (x0, y0))
         k = 0
-        for group in outlines:
+        for i, group in enumerate(groups):
+            # a grid offset is a whole number of fixed-point units (¼ fine px = 64)
+            dx, dy = offsets[i % len(offsets)]
+            shift = np.array([round(dx * ss * _FIXED_ONE), round(dy * ss * _FIXED_ONE)], np.int32)
             fine = fine0.copy()
             for pts, (_, colour) in zip(fine_all[k : k + len(group)], group, strict=True):
-                cv2.fillPoly(fine, [pts], colour, cv2.LINE_8, 8)
+                cv2.fillPoly(fine, [pts - shift], colour, cv2.LINE_8, 8)
             k += len(group)
             small = cv2.resize(fine, (x1 - x0, y1 - y0), interpolation=cv2.INTER_AREA)
-            if len(outlines) == 1:
-                acc = small
+            if len(groups) == 1:
+                return small
+            if acc is None:
+                acc = small.astype(np.uint16)
             else:
-                acc = small.astype(np.float32) if acc is None else acc + small
-        if len(outlines) > 1:
-            acc = np.clip(acc / len(outlines) + 0.5, 0, 255).astype(np.uint8)
-        img[y0:y1, x0:x1] = self._apply_light(acc, self._light if lit else None, x0, y0)
-        return x0, y0, x1, y1
+                acc += small
+        n = len(groups)
+        return ((acc + n // 2) // n).astype(np.uint8)
 
     # ------------------------------------------------------------- degradations
     def _noise_for(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
-        """Sensor noise for the frame at ``t_s``: a seeded window into a precomputed field,
+        """Sensor noise for the frame at ``t_s``: a seeded window into a precomputed bank,
         as its positive and negative parts (uint8 each, one of them 0 at every pixel).
 
         Drawing 2.7 M Gaussian samples costs ~10 ms a frame; a window at a random offset into
-        a field twice the image's size is as random to a detector, for the cost of a view.
-        The window depends only on (seed, t_s), so a frame is the same however it is reached.
+        a bank a third longer than the image is as random to a detector (each frame's values
+        are i.i.d. N(0, σ²) wherever the window starts), for the cost of a view. The bank is
+        flat, so a window is one contiguous run of memory, and small enough (2 × 3.7 MB at
+        1280×720) to stay in cache; the offsets are as many as the image has pixels. The
+        window depends only on (seed, t_s), so a frame is the same however it is reached.
         Adding the two parts with saturation (uint8 SIMD) gives exactly clip(img + noise)
         at a fraction of the cost of a mixed uint8 + int16 add.
         """
         h, w = self.camera.height, self.camera.width
+        n = h * w * 3
         if self._noise_field is None:
             rng = np.random.default_rng(self.seed + 7919)
-            field = rng.normal(0.0, self.degradation.noise_sigma, (2 * h, 2 * w, 3))
-            field = np.clip(np.round(field), -255, 255).astype(np.int16)
+            bank = rng.standard_normal(n + h * w, dtype=np.float32) * self.degradation.noise_sigma
+            bank = np.clip(np.round(bank), -255, 255)
             self._noise_field = (
-                np.maximum(field, 0).astype(np.uint8),
-                np.maximum(-field, 0).astype(np.uint8),
+                np.maximum(bank, 0).astype(np.uint8),
+                np.maximum(-bank, 0).astype(np.uint8),
             )
-        frame_rng = np.random.default_rng([self.seed, round(t_s * 1e6) & 0xFFFFFFFF])
-        y0 = int(frame_rng.integers(0, h))
-        x0 = int(frame_rng.integers(0, w))
+        start = _mix64(self.seed, round(t_s * 1e6)) % (h * w + 1)
         pos, neg = self._noise_field
-        return pos[y0 : y0 + h, x0 : x0 + w], neg[y0 : y0 + h, x0 : x0 + w]
+        return (
+            pos[start : start + n].reshape(h, w, 3),
+            neg[start : start + n].reshape(h, w, 3),
+        )
 
-    def _blur(self, img: np.ndarray, roi: tuple[int, int, int, int] | None) -> np.ndarray:
+    def _blur(
+        self, img: np.ndarray, roi: tuple[int, int, int, int] | None
+    ) -> tuple[np.ndarray, tuple[int, int, np.ndarray] | None]:
         """The defocus blur of ``img``, which is the background except inside ``roi``
-        (None: anywhere). The blurred background is kept; only the region the drawing can
-        reach through the kernel is blurred again, from pixels a kernel radius around it, so
-        every pixel comes out as a whole-image blur gives it (OpenCV's 8-bit kernel reaches
-        3σ; the margin here is wider)."""
+        (None: anywhere), as (base, patch): the frame is ``base`` with the patch
+        (x0, y0, pixels) pasted over it. With a ``roi`` the base is the kept blurred
+        background, shared between frames and never to be written to; only the region the
+        drawing can reach through the kernel is blurred again, from pixels a kernel radius
+        around it, so every pixel comes out as a whole-image blur gives it (OpenCV's 8-bit
+        kernel reaches 3σ; the margin here is wider)."""
         sigma = self.degradation.blur_px
         if roi is None:
-            return cv2.GaussianBlur(img, (0, 0), sigma)
+            return cv2.GaussianBlur(img, (0, 0), sigma), None
         if self._blurred_background is None:
             self._blurred_background = cv2.GaussianBlur(self._background, (0, 0), sigma)
-        out = self._blurred_background.copy()
         x0, y0, x1, y1 = roi
         if x1 <= x0 or y1 <= y0:
-            return out
+            return self._blurred_background, None
         h, w = img.shape[:2]
         r = math.ceil(4.0 * sigma) + 2
         ax0, ay0, ax1, ay1 = max(0, x0 - r), max(0, y0 - r), min(w, x1 + r), min(h, y1 + r)
         bx0, by0, bx1, by1 = max(0, ax0 - r), max(0, ay0 - r), min(w, ax1 + r), min(h, ay1 + r)
         part = cv2.GaussianBlur(img[by0:by1, bx0:bx1], (0, 0), sigma)
-        out[ay0:ay1, ax0:ax1] = part[ay0 - by0 : ay1 - by0, ax0 - bx0 : ax1 - bx0]
-        return out
+        return self._blurred_background, (
+            ax0,
+            ay0,
+            part[ay0 - by0 : ay1 - by0, ax0 - bx0 : ax1 - bx0],
+        )
 
     def _degrade(
         self, img: np.ndarray, t_s: float, roi: tuple[int, int, int, int] | None = None
     ) -> np.ndarray:
+        """The frame as the camera delivers it: blur, noise, JPEG, each if asked for.
+
+        A full-size array is the costliest thing here (a fresh one costs ~1 ms in page
+        faults and cache misses, several times the arithmetic): with blur and noise the
+        frame is made by the noise's add straight from the shared blurred background,
+        the robot's patch added on top, and nothing else full-size is allocated.
+        """
         g = self.degradation
+        patch = None
         if g.blur_px > 0:
-            img = self._blur(img, roi)
+            img, patch = self._blur(img, roi)
         if g.noise_sigma > 0:
             pos, neg = self._noise_for(t_s)
-            img = cv2.add(img, pos)
-            cv2.subtract(img, neg, dst=img)
+            out = cv2.add(img, pos)
+            if patch is not None:
+                x0, y0, part = patch
+                ph, pw = part.shape[:2]
+                window = (slice(y0, y0 + ph), slice(x0, x0 + pw))
+                out[window] = cv2.add(part, pos[window])
+            cv2.subtract(out, neg, dst=out)
+        elif patch is not None or img is self._blurred_background:
+            out = img.copy()
+            if patch is not None:
+                x0, y0, part = patch
+                out[y0 : y0 + part.shape[0], x0 : x0 + part.shape[1]] = part
+        else:
+            out = img
         if g.jpeg_quality is not None:
-            _ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, int(g.jpeg_quality)])
-            img = cv2.imdecode(buf, cv2.IMREAD_COLOR)
-        return img
+            _ok, buf = cv2.imencode(".jpg", out, [cv2.IMWRITE_JPEG_QUALITY, int(g.jpeg_quality)])
+            out = cv2.imdecode(buf, cv2.IMREAD_COLOR)
+        return out
+
+
+def _mix64(*values: int) -> int:
+    """A well-mixed 64-bit hash of integers (SplitMix64's finaliser, chained): the noise
+    window's offset for a frame. Seeding a numpy Generator for it cost ~0.1 ms a frame."""
+    mask = (1 << 64) - 1
+    z = 0x9E3779B97F4A7C15
+    for v in values:
+        z = (z ^ (v & mask)) * 0xBF58476D1CE4E5B9 & mask
+        z = (z ^ (z >> 27)) * 0x94D049BB133111EB & mask
+        z ^= z >> 31
+    return z
+
+
+def _interleaved_offsets(supersample: int) -> list[tuple[float, float]]:
+    """Shifts [px] of four half-resolution sample grids that together make the grid of
+    ``supersample``: the half grid samples at (j + ½)·2/S − ½ within a pixel, the full one at
+    (i + ½)/S − ½, and ±1/(2S) moves the first onto the even and the odd i. Ordered so that
+    consecutive sub-poses sit diagonally apart (no drift of the sampling along the motion).
+    """
+    d = 0.5 / supersample
+    return [(-d, -d), (d, d), (d, -d), (-d, d)]
 
 
 def _exposure_poses(pose: Pose, twist: Twist, exposure_s: float, n: int) -> list[Pose]:
