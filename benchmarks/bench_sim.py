@@ -2,9 +2,9 @@
 
 Prints, as medians over repeats: wall time for the paper scenario, the real-time factor
 (simulated / wall seconds), and the cost relative to integrating the plant alone for the
-same simulated time, measured in the same run (the baseline). With the synthetic camera
-(the default `wmrtrack sim`: renderer and vision in the loop), also the same run with the
-renderer's former fixed 7 motion-blur sub-poses, measured in the same run (before/after).
+same simulated time, measured in the same run (the baseline). The last row is the default
+`wmrtrack sim`: the synthetic camera's renderer, vision and the recording in the loop, from
+set-up to the closed recording.
 
     python benchmarks/bench_sim.py [--repeats N]
 """
@@ -48,40 +48,18 @@ def _synthetic_once(cfg, scenario) -> tuple[float, float, float]:
     return res.sim_time_s, wall, _plant_only(cfg, res.sim_time_s)
 
 
-def _degrade_before(self, img, t_s, roi=None):
-    """The renderer's degradation as it was before issue 17 (same images, slower): the
-    whole image blurred, the noise added as int16."""
-    import cv2
-
-    g = self.degradation
-    if g.blur_px > 0:
-        img = cv2.GaussianBlur(img, (0, 0), g.blur_px)
-    if g.noise_sigma > 0:
-        pos, neg = self._noise_for(t_s)
-        img = cv2.add(img, pos.astype("int16") - neg.astype("int16"), dtype=cv2.CV_8U)
-    return img
-
-
 def _synthetic_rows(scenario, repeats: int) -> list[tuple]:
-    """The default sim as it is, and as before issue 17 (always 7 motion-blur sub-poses,
-    whole-image blur and int16 noise add), measured in the same run."""
-    from wmrtrack.drivers.sim import synthetic_camera as sc
+    """The default sim (synthetic camera, vision, the recording) as `wmrtrack sim` runs it.
 
+    Its renderer before issue 17's redesign cannot be run from this code; compare with an
+    older checkout running this same script (the issue's note quotes both, back to back).
+    """
     cfg = load_config()
-    rows = []
-    step, degrade = sc._SUBPOSE_STEP_PX, sc.SyntheticScene._degrade
-    for label, before in [("synthetic camera, before", True), ("synthetic camera", False)]:
-        sc._SUBPOSE_STEP_PX = 1e-9 if before else step
-        sc.SyntheticScene._degrade = _degrade_before if before else degrade
-        try:
-            runs = [_synthetic_once(cfg, scenario) for _ in range(repeats)]
-        finally:
-            sc._SUBPOSE_STEP_PX, sc.SyntheticScene._degrade = step, degrade
-        sim_t = runs[0][0]
-        wall = statistics.median(r[1] for r in runs)
-        base = statistics.median(r[2] for r in runs)
-        rows.append((label, sim_t, wall, sim_t / wall, wall / base))
-    return rows
+    runs = [_synthetic_once(cfg, scenario) for _ in range(repeats)]
+    sim_t = runs[0][0]
+    wall = statistics.median(r[1] for r in runs)
+    base = statistics.median(r[2] for r in runs)
+    return [("synthetic camera (default sim)", sim_t, wall, sim_t / wall, wall / base)]
 
 
 def main() -> None:

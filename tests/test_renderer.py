@@ -177,8 +177,8 @@ def _render_as_copies(scene: SyntheticScene, pose: Pose, copies: int, detail: bo
     if copies == 1:
         return scene.render(pose)
     image = scene._background.copy()
-    index = scene._marker_first if detail else None
-    scene._draw_objects(image, [scene.robot_polygons(pose)] * copies, detail_index=index)
+    marker = scene._marker_polys if detail else None
+    scene._draw_objects(image, [scene.robot_polygons(pose)] * copies, detail=marker)
     return image, scene.render(pose)[1]
 
 

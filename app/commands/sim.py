@@ -170,6 +170,8 @@ def _vision_setup(cfg, scenario, rec, stream, out: Path, recorder=None, marker=N
     """Camera model, scene, perception; the path found in the survey frame; the hook.
     ``marker``: where the marker really sits (a plant file's), drawn there by the renderer
     while vision assumes the configured mount."""
+    import cv2
+
     from wmrtrack.app.camera_view import CameraView
     from wmrtrack.app.perception import Perception
     from wmrtrack.app.sim.camera import (
@@ -180,6 +182,10 @@ def _vision_setup(cfg, scenario, rec, stream, out: Path, recorder=None, marker=N
     )
     from wmrtrack.control.reference import reference_at
 
+    # A sim's images are drawn and searched in small windows, where OpenCV's thread pool
+    # costs more than it gives (measured: 8.3 s of CPU for 6.9 s of wall with its default
+    # two threads, 6.3 s for 6.2 s with one), and a sweep runs one sim per core anyway.
+    cv2.setNumThreads(1)
     camera = synthetic_camera_model(cfg)
     drawn = cfg if marker is None else dataclasses.replace(cfg, marker=marker)
     scene = synthetic_scene(drawn, camera, scenario.path.points_m)

@@ -446,7 +446,8 @@ class SyntheticScene:
             parts.append(top)
             self._side_normals = np.array(normals)
             # the row of each side's middle: appended after all polygons (below)
-        self._marker_first = len(parts)  # robot_polygons' index of the marker's quiet zone
+        # where robot_polygons puts the marker's polygons: (first, count), the first its quiet zone
+        self._marker_polys = (len(parts), len(self._marker_polys_robot))
         parts += [p for p, _ in self._marker_polys_robot]
         pts = np.concatenate(parts)
         # split after every polygon: the last piece is the sides' middles (or empty)
@@ -490,7 +491,7 @@ class SyntheticScene:
                 if n > 1:
                     poses = _exposure_poses(pose, twist, g.exposure_s, n)
             roi = self._draw_objects(
-                img, [self.robot_polygons(p) for p in poses], detail_index=self._marker_first
+                img, [self.robot_polygons(p) for p in poses], detail=self._marker_polys
             )
         else:
             roi = _NOTHING_DRAWN
@@ -548,7 +549,7 @@ class SyntheticScene:
         polygon_sets: list[list],
         raster: Rasteriser | None = None,
         lit: bool = True,
-        detail_index: int | None = None,
+        detail: tuple[int, int] | None = None,
     ) -> tuple[int, int, int, int]:
         """Paint one object (or its motion-blur copies, averaged) over the albedo; the
         region (x0, y0, x1, y1) painted over (empty when nothing was). ``lit=False`` leaves
@@ -560,39 +561,50 @@ class SyntheticScene:
         fill and resampling cost. cv2.fillPoly is not exact point sampling, though (its
         outline rule depends on the edge's slant, by up to ~0.2 fine px), so on the half
         grid single rows of an edge scatter twice as far; the marker's measured pose error
-        doubled that way (0.04 → 0.07 mm). Inside the box of polygon ``detail_index`` (the
-        marker with its quiet zone) every copy is therefore drawn again at the full
-        supersampling: the edges vision measures are drawn as a still robot's are, and
-        only the body's outline, which nothing measures, comes from the half grids.
+        doubled that way (0.04 → 0.07 mm). ``detail`` = (first, count) names the marker's
+        polygons in each set, the first its quiet zone, which holds the rest: inside the
+        quiet zone's box every copy is drawn again at the full supersampling, so the edges
+        vision measures are drawn as a still robot's are, and only the body's outline,
+        which nothing measures, comes from the half grids (which leave the marker out).
         """
         raster = raster or self.raster
         # every polygon of every sub-pose through the camera in one batch
         flat = raster.outlines_px([p for polys in polygon_sets for p, _ in polys])
-        groups = []
-        detail = []
+        groups: list[list[tuple[np.ndarray, tuple, int]]] = []
         k = 0
         for polys in polygon_sets:
             part = flat[k : k + len(polys)]
-            groups.append([(o, c) for o, (_, c) in zip(part, polys, strict=True) if o is not None])
-            if detail_index is not None and part[detail_index] is not None:
-                detail.append(part[detail_index])
+            groups.append(
+                [
+                    (o, c, i)
+                    for i, (o, (_, c)) in enumerate(zip(part, polys, strict=True))
+                    if o is not None
+                ]
+            )
             k += len(polys)
-        visible = [o for group in groups for o, _ in group]
+        visible = [o for group in groups for o, _, _ in group]
         box = self._box(raster.bounds([np.concatenate(visible)] if visible else []), img.shape)
         if box is None:
             return _NOTHING_DRAWN
         ss = raster.supersample
-        if len(groups) > 1 and ss % 2 == 0:
-            region = self._fill_average(raster, groups, box, ss // 2, _interleaved_offsets(ss))
-            inner = self._box(raster.bounds([np.concatenate(detail)] if detail else []), img.shape)
+        if len(groups) == 1 or ss % 2:
+            region = self._fill_average(raster, _drop_index(groups), box, ss, [(0.0, 0.0)])
+        else:
+            first, count = detail if detail is not None else (-1, 0)
+            quiet = [o for group in groups for o, _, i in group if i == first]
+            inner = self._box(raster.bounds([np.concatenate(quiet)] if quiet else []), img.shape)
+            body = groups
+            if inner is not None:
+                body = [[e for e in group if not first <= e[2] < first + count] for group in groups]
+            offsets = _interleaved_offsets(ss)
+            region = self._fill_average(raster, _drop_index(body), box, ss // 2, offsets)
             if inner is not None:
                 ix0, iy0, ix1, iy1 = inner
+                near = [[e for e in group if _overlaps(e[0], inner)] for group in groups]
                 x0, y0 = box[:2]
                 region[iy0 - y0 : iy1 - y0, ix0 - x0 : ix1 - x0] = self._fill_average(
-                    raster, groups, inner, ss, [(0.0, 0.0)]
+                    raster, _drop_index(near), inner, ss, [(0.0, 0.0)]
                 )
-        else:
-            region = self._fill_average(raster, groups, box, ss, [(0.0, 0.0)])
         x0, y0, x1, y1 = box
         img[y0:y1, x0:x1] = self._apply_light(region, self._light if lit else None, x0, y0)
         return box
@@ -739,6 +751,16 @@ class SyntheticScene:
             _ok, buf = cv2.imencode(".jpg", out, [cv2.IMWRITE_JPEG_QUALITY, int(g.jpeg_quality)])
             out = cv2.imdecode(buf, cv2.IMREAD_COLOR)
         return out
+
+
+def _drop_index(groups: list[list[tuple]]) -> list[list[tuple[np.ndarray, tuple]]]:
+    return [[(o, c) for o, c, _ in group] for group in groups]
+
+
+def _overlaps(outline_px: np.ndarray, box: tuple[int, int, int, int]) -> bool:
+    """Whether an outline's bounding box meets the pixel box (x0, y0, x1, y1)."""
+    lo, hi = outline_px.min(axis=0), outline_px.max(axis=0)
+    return bool(lo[0] < box[2] and hi[0] + 1 > box[0] and lo[1] < box[3] and hi[1] + 1 > box[1])
 
 
 def _mix64(*values: int) -> int:
