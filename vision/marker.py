@@ -140,6 +140,29 @@ def fit_square(corners_xy_m: np.ndarray, size_m: float) -> tuple[np.ndarray, flo
     return centre, theta, residual
 
 
+def fit_square_jacobian(corners_xy_m: np.ndarray, size_m: float) -> np.ndarray:
+    """Derivative (3, 8) of :func:`fit_square`'s centre (x, y) and heading θ with respect to
+    the corners (x0, y0, x1, y1, …), exact: the fit is closed form, so the Jacobian needs no
+    eight refits with a step as central differences would.
+
+    With C and D the sums inside θ's atan2 (both linear in the corners: the model square's
+    sum is zero, so the centroid drops out), ∂θ = (D ∂C − C ∂D) / (C² + D²); the centre is
+    the corners' mean.
+    """
+    q = np.asarray(corners_xy_m, dtype=np.float64).reshape(4, 2)
+    qc = q - q.mean(axis=0)
+    m = _UNIT_SQUARE * size_m
+    cross = float(np.sum(m[:, 0] * qc[:, 1] - m[:, 1] * qc[:, 0]))
+    dot = float(np.sum(m[:, 0] * qc[:, 0] + m[:, 1] * qc[:, 1]))
+    d_cross = np.column_stack([-m[:, 1], m[:, 0]]).reshape(-1)
+    d_dot = m.reshape(-1)
+    jac = np.zeros((3, 8))
+    jac[0, 0::2] = 0.25
+    jac[1, 1::2] = 0.25
+    jac[2] = (dot * d_cross - cross * d_dot) / (cross * cross + dot * dot)
+    return jac
+
+
 def robot_pose_from_marker(
     centre_xy_m: np.ndarray, marker_heading_rad: float, spec: MarkerSpec
 ) -> Pose:

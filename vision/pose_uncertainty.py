@@ -3,9 +3,10 @@ corners' own noise, propagated to (x, y, φ).
 
 The four corners' floor points on z = h have the calibration's joint covariance Σ_c (8×8,
 :func:`wmrtrack.calibration.uncertainty.floor_covariance`); the square fit and the mount
-offset map them to the pose, with Jacobian G (3×8, central differences). The corner noise is
-estimated from the fit's own residual: with 8 coordinates and 3 fitted values the RMS
-corner residual r gives σ² = 4 r² / 5 per coordinate. Then
+offset map them to the pose, with Jacobian G (3×8, in closed form as the fit is: sixteen
+refits for central differences cost a third of the marker's measurement per frame). The
+corner noise is estimated from the fit's own residual: with 8 coordinates and 3 fitted
+values the RMS corner residual r gives σ² = 4 r² / 5 per coordinate. Then
 
 .. math:: \\Sigma_q = G (\\Sigma_c + \\sigma^2 I) G^T
 """
@@ -20,9 +21,7 @@ import numpy as np
 from wmrtrack.calibration.camera import CameraModel
 from wmrtrack.calibration.marker_spec import MarkerSpec
 from wmrtrack.calibration.uncertainty import floor_covariance
-from wmrtrack.vision.marker import MarkerDetection, fit_square, robot_pose_from_marker
-
-_STEP_M = 1e-6  # central-difference step on the corners' floor coordinates [m]
+from wmrtrack.vision.marker import MarkerDetection, fit_square, fit_square_jacobian
 
 
 @dataclass(frozen=True)
@@ -43,12 +42,18 @@ class PoseUncertainty:
         return math.degrees(math.sqrt(max(float(self.covariance[2, 2]), 0.0)))
 
 
-def _pose_of(corners_xy: np.ndarray, spec: MarkerSpec, heading_ref: float) -> np.ndarray:
-    centre, theta, _ = fit_square(corners_xy.reshape(4, 2), spec.size_m)
-    pose = robot_pose_from_marker(centre, theta, spec)
-    # keep the heading continuous about the reference (no wrap inside a difference)
-    dh = math.remainder(pose.heading_rad - heading_ref, 2.0 * math.pi)
-    return np.array([pose.x_m, pose.y_m, heading_ref + dh])
+def _pose_jacobian(corners_xy: np.ndarray, spec: MarkerSpec) -> np.ndarray:
+    """∂(x, y, φ)/∂(corners' x, y), (3, 8): the square fit's, then the mount offset's.
+
+    The axle centre is the marker centre less R(φ)·offset with φ = θ − yaw, so a turn of
+    the fit moves it by ∂R(φ)/∂φ·offset as well.
+    """
+    _, theta, _ = fit_square(corners_xy, spec.size_m)
+    heading = theta - spec.yaw_rad
+    c, s = math.cos(heading), math.sin(heading)
+    ox, oy = spec.offset_m
+    mount = np.array([[1.0, 0.0, s * ox + c * oy], [0.0, 1.0, s * oy - c * ox], [0.0, 0.0, 1.0]])
+    return mount @ fit_square_jacobian(corners_xy, spec.size_m)
 
 
 def pose_uncertainty(
@@ -58,13 +63,7 @@ def pose_uncertainty(
     calibration_covariance: np.ndarray | None,
 ) -> PoseUncertainty:
     """The covariance of the detection's pose (calibration share zero when its Σ is None)."""
-    xy = np.asarray(det.corners_floor_m, np.float64)[:, :2].reshape(-1)
-    ref = det.pose.heading_rad
-    g = np.zeros((3, 8))
-    for j in range(8):
-        d = np.zeros(8)
-        d[j] = _STEP_M
-        g[:, j] = (_pose_of(xy + d, spec, ref) - _pose_of(xy - d, spec, ref)) / (2 * _STEP_M)
+    g = _pose_jacobian(np.asarray(det.corners_floor_m, np.float64)[:, :2], spec)
     sigma2 = 4.0 * det.quality.residual_m**2 / 5.0
     cov_c = sigma2 * np.eye(8)
     if calibration_covariance is not None:
