@@ -12,6 +12,9 @@ out unbiased under defocus.
 
 from __future__ import annotations
 
+import math
+from functools import lru_cache
+
 import cv2
 import numpy as np
 
@@ -21,6 +24,32 @@ _PROFILE_STEP_PX = 0.25  # [px] sample spacing across an edge
 _EDGE_FRACTIONS = (0.14, 0.86)  # part of each edge used: away from the corners' junctions
 _MIN_POINTS_PER_EDGE = 5
 _UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 40, 1e-14)
+# edge i runs from corner i to corner i + 1; a fancy index is a tenth of np.roll's cost
+_NEXT = np.array([1, 2, 3, 0])
+_PREVIOUS = np.array([3, 0, 1, 2])
+_TURN_RIGHT = np.array([1.0, -1.0])  # (tx, ty)[::-1] * this = (ty, -tx)
+
+
+def _mean_side_px(corners_px: np.ndarray) -> float:
+    """Mean side length of the quadrilateral (4, 2), as np.mean(np.linalg.norm(...)) gives."""
+    edge = corners_px[_NEXT] - corners_px
+    return float(np.sqrt(np.sum(edge * edge, axis=1)).sum()) / 4.0
+
+
+@lru_cache(maxsize=64)
+def _fractions(n_along: int) -> np.ndarray:
+    """Where along an edge its profiles sit. The same few counts come back frame after
+    frame, and a call of np.linspace costs more than the rest of a profile's geometry."""
+    out = np.linspace(_EDGE_FRACTIONS[0], _EDGE_FRACTIONS[1], n_along)
+    out.setflags(write=False)
+    return out
+
+
+def _row_medians_all(values: np.ndarray) -> np.ndarray:
+    """Median of each row (R, N), what np.median(axis=1) gives at a tenth of its cost."""
+    ordered = np.sort(values, axis=1)
+    n = values.shape[1]
+    return 0.5 * (ordered[:, (n - 1) // 2] + ordered[:, n // 2])
 
 
 def _edge_points_px(
@@ -33,36 +62,37 @@ def _edge_points_px(
     All four edges go through each step together: per-edge Python loops cost more than
     the arithmetic at these sizes.
     """
-    centre = corners_px.mean(axis=0)
-    nxt = np.roll(corners_px, -1, axis=0)
-    side_px = float(np.mean(np.linalg.norm(corners_px - nxt, axis=1)))
+    nxt = corners_px[_NEXT]
+    edge = nxt - corners_px
+    length = np.sqrt(np.sum(edge * edge, axis=1))
+    side_px = float(length.sum()) / 4.0
     n_along = max(
         _MIN_POINTS_PER_EDGE + 2, int(side_px * (_EDGE_FRACTIONS[1] - _EDGE_FRACTIONS[0]))
     )
-    fractions = np.linspace(_EDGE_FRACTIONS[0], _EDGE_FRACTIONS[1], n_along)
+    fractions = _fractions(n_along)
     offsets = np.arange(-half_width_px, half_width_px + 1e-9, _PROFILE_STEP_PX)
-    t = nxt - corners_px
-    t /= np.maximum(np.linalg.norm(t, axis=1, keepdims=True), 1e-9)
-    normals = np.column_stack([t[:, 1], -t[:, 0]])
+    normals = (edge / np.maximum(length, 1e-9)[:, None])[:, ::-1] * _TURN_RIGHT
+    centre = corners_px.sum(axis=0) / 4.0
     outward = np.sum(normals * ((corners_px + nxt) / 2.0 - centre), axis=1)
-    normals[outward < 0.0] *= -1.0
-    bases = corners_px[:, None, :] + fractions[None, :, None] * (nxt - corners_px)[:, None, :]
-    grid = bases[:, :, None, :] + offsets[None, None, :, None] * normals[:, None, None, :]
+    normals *= np.where(outward < 0.0, -1.0, 1.0)[:, None]
+    bases = corners_px[:, None, :] + fractions[None, :, None] * edge[:, None, :]
+    # the sample grid (4, M, K) as its x and y apart: remap wants them so, contiguous
+    gx = bases[:, :, 0, None] + offsets * normals[:, 0, None, None]
+    gy = bases[:, :, 1, None] + offsets * normals[:, 1, None, None]
     # sample a float copy of just the marker's neighbourhood: remap on uint8 would round
     # every profile value to an integer grey level
     h, w = gray.shape[:2]
     ox, oy = origin_px
-    x0 = int(np.clip(np.floor(grid[..., 0].min()) - 2 - ox, 0, w - 1))
-    y0 = int(np.clip(np.floor(grid[..., 1].min()) - 2 - oy, 0, h - 1))
-    x1 = int(np.clip(np.ceil(grid[..., 0].max()) + 3 - ox, x0 + 1, w))
-    y1 = int(np.clip(np.ceil(grid[..., 1].max()) + 3 - oy, y0 + 1, h))
+    x0 = min(max(math.floor(gx.min()) - 2 - ox, 0), w - 1)
+    y0 = min(max(math.floor(gy.min()) - 2 - oy, 0), h - 1)
+    x1 = min(max(math.ceil(gx.max()) + 3 - ox, x0 + 1), w)
+    y1 = min(max(math.ceil(gy.max()) + 3 - oy, y0 + 1), h)
     patch = gray[y0:y1, x0:x1].astype(np.float32)
-    local = (grid - np.array([x0 + ox, y0 + oy])).astype(np.float32)
     m, k = n_along, len(offsets)
     prof = cv2.remap(
         patch,
-        local[..., 0].reshape(4 * m, k),
-        local[..., 1].reshape(4 * m, k),
+        (gx - (x0 + ox)).astype(np.float32).reshape(4 * m, k),
+        (gy - (y0 + oy)).astype(np.float32).reshape(4 * m, k),
         interpolation=cv2.INTER_LINEAR,
         borderMode=cv2.BORDER_REPLICATE,
     ).astype(np.float64)
@@ -72,11 +102,14 @@ def _edge_points_px(
     # this has no bias depending on where the edge falls within a pixel (axis-aligned
     # edges put every sample at the same phase, so such a bias would not average out).
     n_end = max(2, round(0.5 / _PROFILE_STEP_PX))
-    dark = np.median(prof[:, :, :n_end].reshape(4, -1), axis=1)[:, None]
-    light = np.median(prof[:, :, -n_end:].reshape(4, -1), axis=1)[:, None]
+    # each edge's dark (inner) and light (outer) level, the eight medians in one sort
+    ends = np.concatenate([prof[:, :, :n_end].reshape(4, -1), prof[:, :, -n_end:].reshape(4, -1)])
+    levels = _row_medians_all(ends)
+    dark, light = levels[:4, None], levels[4:, None]
     contrast = light - dark
     with np.errstate(divide="ignore", invalid="ignore"):
-        frac = np.clip((prof - dark[..., None]) / contrast[..., None], -0.25, 1.25)
+        frac = (prof - dark[..., None]) / contrast[..., None]
+    np.minimum(np.maximum(frac, -0.25, out=frac), 1.25, out=frac)  # np.clip, less overhead
     area = _PROFILE_STEP_PX * (frac.sum(axis=2) - 0.5 * (frac[:, :, 0] + frac[:, :, -1]))
     pos = offsets[-1] - area
     span = offsets[-1] - offsets[0]
@@ -143,13 +176,16 @@ def _fit_lines(points: np.ndarray, usable: np.ndarray) -> np.ndarray | None:
         sxy = np.einsum("em,em->e", d[..., 0], d[..., 1])
         # the major axis of the scatter is the edge's direction; its normal is the line's
         theta = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)
-        normal = np.column_stack([-np.sin(theta), np.cos(theta)])
-        lines = np.column_stack([normal, -np.sum(normal * mean, axis=1)])
+        lines = np.empty((4, 3))
+        normal = lines[:, :2]
+        normal[:, 0] = -np.sin(theta)
+        normal[:, 1] = np.cos(theta)
+        lines[:, 2] = -np.sum(normal * mean, axis=1)
         resid = np.einsum("emk,ek->em", points, normal) + lines[:, 2:3]
         med = _row_medians(resid, ok, count)
         mad = _row_medians(np.abs(resid - med), ok, count)
         keep = ok & (np.abs(resid) <= np.maximum(3.5 * 1.4826 * mad, 1e-12))
-        if np.array_equal(keep, ok):
+        if (keep == ok).all():
             break
         ok = keep
     return lines
@@ -185,18 +221,15 @@ def refine_corners_normalised(
     The corners, or None if an edge could not be measured (the caller falls back).
     """
     corners_px = np.asarray(corners_px, dtype=np.float64).reshape(4, 2)
-    side_px = float(np.mean(np.linalg.norm(corners_px - np.roll(corners_px, -1, axis=0), axis=1)))
-    cell_px = side_px / cells_per_side
-    half_width_px = float(np.clip(0.6 * cell_px, 1.5, 6.0))
-    out = corners_px
-    result = None
+    cell_px = _mean_side_px(corners_px) / cells_per_side
+    half_width_px = min(max(0.6 * cell_px, 1.5), 6.0)
+    first = _lines_to_corners(gray, origin_px, corners_px, camera, half_width_px)
+    if first is None:
+        return None
     # the second pass centres every profile on the first pass's edges
-    for _ in range(2):
-        result = _lines_to_corners(gray, origin_px, out, camera, half_width_px)
-        if result is None:
-            return None
-        out = camera.distort_normalised(result)
-    return result
+    return _lines_to_corners(
+        gray, origin_px, camera.distort_normalised(first), camera, half_width_px
+    )
 
 
 def _lines_to_corners(
@@ -221,7 +254,7 @@ def _lines_to_corners(
         return None
     # corner i is where edge i-1 (ending at it) meets edge i (starting at it): the cross
     # product of the two lines in homogeneous coordinates
-    a, b = np.roll(lines, 1, axis=0), lines
+    a, b = lines[_PREVIOUS], lines
     p = np.column_stack(
         [
             a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1],
