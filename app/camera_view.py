@@ -60,14 +60,13 @@ class CameraView:
         self.stream.set_frame(frame.index)
         ref = self.reference(frame.t_s)
         det = result.detection
-        self.stream.add_floor(
-            frame.t_s, frame.index, (ref.x_m, ref.y_m), None if det is None else det.pose
-        )
         unc = result.uncertainty
+        sigma = None
         if det is not None and unc is not None:
-            viz.log_pose_sigma(
-                self.rec, frame.t_s, frame.index, unc.position_sigma_mm, unc.heading_sigma_deg
-            )
+            sigma = (unc.position_sigma_mm, unc.heading_sigma_deg)
+        self.stream.add_floor(
+            frame.t_s, frame.index, (ref.x_m, ref.y_m), None if det is None else det.pose, sigma
+        )
         if frame.index % self.every:
             return
         points = [[ref.x_m, ref.y_m]]

@@ -136,7 +136,7 @@ LATENCY_SERIES: dict[str, tuple[str, palette.RGB]] = {
     "total": ("timing/total", palette.LATENCY_TOTAL),
 }
 # vision's 1-σ of each frame's pose (PoseUncertainty), in the plots of the errors it bounds:
-# entity → name; logged per frame by log_pose_sigma
+# entity → name; one value per frame, buffered by SeriesStream.add_floor
 POSE_SIGMA_SERIES: dict[str, str] = {
     "errors/position_sigma": "vision 1-σ position (√trace)",
     "heading_error/heading_sigma": "vision 1-σ heading",
@@ -463,19 +463,31 @@ class SeriesStream:
         self._next_floor_s = -math.inf
         # (t, frame or -1, x_r, y_r, x, y, heading) per floor sample
         self._floor: list[tuple[float, int, float, float, float, float, float]] = []
+        # (t, frame, position σ [mm], heading σ [deg]) per frame whose pose has one
+        self._sigma: list[tuple[float, int, float, float]] = []
 
     def set_frame(self, index: int) -> None:
         """The newest camera frame's index (called per frame, before its ticks)."""
         self._frame = index
 
     def add_floor(
-        self, t_s: float, frame: int | None, r_xy_m: tuple[float, float], pose: Pose | None
+        self,
+        t_s: float,
+        frame: int | None,
+        r_xy_m: tuple[float, float],
+        pose: Pose | None,
+        sigma: tuple[float, float] | None = None,
     ) -> None:
-        """R and the measured pose (None: not seen) at ``t_s``, for the floor view; with
-        ``per_frame``, sends the buffer once it spans ``chunk_s``."""
+        """R and the measured pose (None: not seen) at ``t_s``, for the floor view, and the
+        pose's 1-σ (position [mm], heading [deg]) for the error plots (POSE_SIGMA_SERIES);
+        with ``per_frame``, sends the buffer once it spans ``chunk_s``. (The σ went as two
+        messages a frame before: 0.35 ms a frame, a tenth of a sim's logging.)"""
         x, y, h = (math.nan,) * 3 if pose is None else (pose.x_m, pose.y_m, pose.heading_rad)
+        index = -1 if frame is None else frame
         with self._lock:
-            self._floor.append((t_s, -1 if frame is None else frame, *r_xy_m, x, y, h))
+            self._floor.append((t_s, index, *r_xy_m, x, y, h))
+            if sigma is not None:
+                self._sigma.append((t_s, index, *sigma))
         if self.per_frame:
             self._flush_if_due()
 
@@ -503,6 +515,7 @@ class SeriesStream:
             rows, self._rows = self._rows, {c: [] for c in self._rows}
             frames, self._frames = self._frames, []
             floor, self._floor = self._floor, []
+            sigma, self._sigma = self._sigma, []
         if rows["t_s"]:
             cols = {c: np.asarray(v, dtype=float) for c, v in rows.items()}
             _send_series(self.rec, cols, _frames_or_none(frames))
@@ -510,6 +523,13 @@ class SeriesStream:
             f = np.asarray(floor, dtype=float)
             frame = _frames_or_none(f[:, 1].astype(np.int64).tolist())
             _send_floor(self.rec, f[:, 0], frame, f[:, 2:4], f[:, 4:7], self.d_m, self.half_axle_m)
+        if sigma:
+            g = np.asarray(sigma, dtype=float)
+            times = _time_columns(g[:, 0], _frames_or_none(g[:, 1].astype(np.int64).tolist()))
+            for entity, values in zip(POSE_SIGMA_SERIES, (g[:, 2], g[:, 3]), strict=True):
+                self.rec.send_columns(
+                    entity, indexes=times, columns=rr.Scalars.columns(scalars=values)
+                )
 
     def close(self) -> None:
         self.flush()
@@ -641,16 +661,6 @@ def log_camera_frame(
             )
         else:
             rec.log(f"camera/image/{name}", rr.Clear(recursive=False))
-
-
-def log_pose_sigma(
-    rec: rr.RecordingStream, t_s: float, index: int, position_mm: float, heading_deg: float
-) -> None:
-    """Vision's 1-σ of one frame's pose, on the e1/e2 [mm] and e3 [deg] plots."""
-    rec.set_time("time", duration=t_s)
-    rec.set_time("frame", sequence=index)
-    rec.log("errors/position_sigma", rr.Scalars(position_mm))
-    rec.log("heading_error/heading_sigma", rr.Scalars(heading_deg))
 
 
 def log_image_path(rec: rr.RecordingStream, path_px: np.ndarray, scale: float = 0.5) -> None:

@@ -55,6 +55,12 @@ def _distort(
     """
     k1, k2, p1, p2, k3, k4, k5, k6 = d
     r2 = x * x + y * y
+    if not jacobian and p1 == p2 == k3 == k4 == k5 == k6 == 0.0:
+        # the common two-term radial lens: the terms left out are exact zeros here (the
+        # denominator exactly 1), so the result is the full formula's, at half the numpy
+        # calls; a renderer or a detector calls this a dozen times a frame on short arrays
+        radial = 1.0 + r2 * (k1 + r2 * k2)
+        return x * radial, y * radial
     num = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
     den = 1.0 + r2 * (k4 + r2 * (k5 + r2 * k6))
     radial = num / den
@@ -173,7 +179,7 @@ class CameraModel:
         xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
         xd, yd = _distort(xy[:, 0], xy[:, 1], self._dist8)
         k = self.camera_matrix
-        u = k[0, 0] * xd + k[0, 1] * yd + k[0, 2]
+        u = k[0, 0] * xd + k[0, 2] if k[0, 1] == 0.0 else k[0, 0] * xd + k[0, 1] * yd + k[0, 2]
         v = k[1, 1] * yd + k[1, 2]
         return np.stack([u, v], axis=1)
 

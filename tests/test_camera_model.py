@@ -150,3 +150,24 @@ def test_model_is_immutable():
     cam = CameraModel.looking_at((0.0, 0.0, 2.0))
     with pytest.raises(ValueError):
         cam.camera_matrix[0, 0] = 1.0
+
+
+@pytest.mark.parametrize("k1k2", [(-0.12, 0.03), (0.12, 0.03), (0.0, 0.0)])
+def test_two_term_radial_shortcut_is_the_full_formula(k1k2):
+    """A lens with only k1, k2 takes a shorter path through the distortion; it must give
+    the full rational-tangential formula's numbers to the bit, not merely close ones."""
+    from wmrtrack.calibration.camera import _distort
+
+    rng = np.random.default_rng(3)
+    x, y = rng.normal(0.0, 0.6, (2, 5000))
+    d = np.array([*k1k2, 0, 0, 0, 0, 0, 0], float)
+    k1, k2 = k1k2
+    r2 = x * x + y * y
+    num = 1.0 + r2 * (k1 + r2 * (k2 + r2 * 0.0))
+    radial = num / (1.0 + r2 * (0.0 + r2 * (0.0 + r2 * 0.0)))
+    xd, yd = _distort(x, y, d)
+    assert np.array_equal(xd, x * radial + 2.0 * 0.0 * x * y + 0.0 * (r2 + 2.0 * x * x))
+    assert np.array_equal(yd, y * radial + 0.0 * (r2 + 2.0 * y * y) + 2.0 * 0.0 * x * y)
+    # and a lens with any other term still takes the full formula (Jacobian too)
+    full = _distort(x, y, np.array([*k1k2, 1e-4, 0, 0, 0, 0, 0], float), jacobian=True)
+    assert len(full) == 6 and not np.array_equal(full[0], xd)
