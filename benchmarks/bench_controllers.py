@@ -14,8 +14,10 @@ default latency and its compensation, the same limits and the same inner loop. P
 - peak torque (the whole run) and torque chatter (after settle, app/summary.py's measure).
 
 Ratios are against the best controller of the scenario on the tracked point's RMS.
-`--tune` first runs a short equal grid for each peer (camera none) and writes the best gains
-to data/controllers/NAME.toml. Writes a table to stdout and results.json to --out.
+`--tune` first runs each law's equal budget, `wmrtrack sweep data/sweeps/tune-NAME.toml` (a
+4 × 4 grid of its two main gains on two scenarios at both speeds, camera none), and writes the
+peers' best gains to data/controllers/NAME.toml (the paper's law keeps the paper's gains;
+its best cell is reported). Writes a table to stdout and results.json to --out.
 
     python benchmarks/bench_controllers.py [--camera synthetic|none] [--jobs 2] [--tune]
 """
@@ -36,27 +38,18 @@ import numpy as np
 CONTROLLERS = ("paper", "paper-exact", "kanayama", "rpp", "stanley")
 SCENARIOS = ("paper", "s-curve", "tight-turn", "loop")
 SPEEDS = (0.1, 0.3)
-END_MM = 5.0  # [mm] the tracked point this near the path end has arrived
-TRACKS_AXLE = {"kanayama", "rpp"}
-FOLLOWERS = {"rpp", "stanley"}  # follow the path without the moving R
-# the equal tuning budget: 9 cells per peer, 3 values of its two main gains, on the paper
-# and S-curve scenarios at both speeds, camera none; the score is the mean tracked-point RMS
-GRIDS = {
-    "kanayama": {"ky": (100.0, 400.0, 1600.0), "ktheta": (5.0, 20.0, 60.0)},
-    "rpp": {"lookahead_m": (0.06, 0.12, 0.2), "min_radius_m": (0.15, 0.3, 0.6)},
-    "stanley": {"k": (0.5, 2.0, 6.0), "k_heading": (0.5, 1.0, 1.5)},
-}
-TUNE_ON = (("paper", 0.1), ("s-curve", 0.1), ("paper", 0.3), ("s-curve", 0.3))
+# each law's equal tuning budget: data/sweeps/tune-NAME.toml, 16 cells of its two main gains
+TUNED = ("paper", "kanayama", "rpp", "stanley")
 
 
 def run_one(scenario: str, speed: float, controller: str, camera: str, gains=None) -> dict:
     """One sim; its figures (JSON-ready)."""
     from wmrtrack.app.config import load_config
+    from wmrtrack.app.controller_figures import controller_figures
     from wmrtrack.app.peers import PEER_GAINS, peer_gains
     from wmrtrack.app.runlog import records_to_columns
     from wmrtrack.app.sim.loop import run_sim
     from wmrtrack.app.sim.scenario import load_scenario
-    from wmrtrack.app.summary import settle_time, time_reaching, torque_chatter, true_error_columns
 
     cfg = load_config(
         overrides=[f"control.controller={controller!r}", f"reference.speed_mps={speed!r}"]
@@ -64,117 +57,131 @@ def run_one(scenario: str, speed: float, controller: str, camera: str, gains=Non
     sc = load_scenario(scenario)
     g = peer_gains(controller, gains) if controller in PEER_GAINS else None
     t0 = time.perf_counter()
-    measure, path = None, None
+    measure, path, close = None, None, None
     with tempfile.TemporaryDirectory() as tmp:
         if camera == "synthetic":
-            from wmrtrack.app import viz
-            from wmrtrack.app.commands.sim import _vision_setup
+            from wmrtrack.app.commands.sim import headless_vision
 
-            rec = viz.open_recording(Path(tmp) / "recording.rrd", with_camera=True)
-            start, stats, measure = _vision_setup(cfg, sc, rec, Path(tmp))
+            start, _, measure, close = headless_vision(cfg, sc, Path(tmp))
             path = start.path
-        res = run_sim(cfg, sc, measure=measure, path=path, controller_gains=g)
-        if camera == "synthetic":
-            stats.close()
+        try:
+            res = run_sim(cfg, sc, measure=measure, path=path, controller_gains=g)
+        finally:
+            if close is not None:
+                close()
     wall = time.perf_counter() - t0
-    cols = records_to_columns(res.records)
-    d = cfg.robot.point_offset_m
-    t = cols["t_s"] - cols["t_s"][0]
-    x, y, h = cols["true_x_m"], cols["true_y_m"], cols["true_heading_rad"]
-    px, py = x + d * np.cos(h), y + d * np.sin(h)
-    cross_p = sc.path.distance_to(px, py) * 1e3
-    cross_o = sc.path.distance_to(x, y) * 1e3
-    tracked = cross_o if controller in TRACKS_AXLE else cross_p
-    tx, ty = (x, y) if controller in TRACKS_AXLE else (px, py)
-    end = sc.path.at(sc.path.length_m)
-    near_end = np.nonzero(np.hypot(tx - end.x_m, ty - end.y_m) * 1e3 < END_MM)[0]
-    t_end = float(t[near_end[0]]) if len(near_end) else None
-    # settle as app/summary.py judges it, up to the first curvature change: e1, e2, e3 of the
-    # tracked point against R for the laws that track R; cross-track alone for the followers
-    changes = sc.path.curvature_changes_m()
-    t_change = time_reaching({**cols, "t_s": t}, float(changes[0])) if len(changes) else t[-1]
-    if controller in FOLLOWERS:
-        z = np.zeros(len(t))
-        settle = settle_time(t, z, np.where(np.isfinite(tracked), tracked, 1e9) / 1e3, z, t_change)
-    else:
-        e1, e2, e3 = true_error_columns(cols, 0.0 if controller in TRACKS_AXLE else d)
-        settle = settle_time(t, e1, e2, e3, t_change)
-    active = np.isin(cols["phase"], ("tracking", "ending"))
-    after = active & (t >= (settle if settle is not None else t_change))
-    tau = np.maximum(np.abs(cols["tau_r_nm"]), np.abs(cols["tau_l_nm"]))
-    ch = [torque_chatter(t, cols[c], after) for c in ("tau_r_nm", "tau_l_nm")]
-
-    def rms(a):
-        return round(float(np.sqrt(np.mean(a[after] ** 2))), 4) if np.any(after) else None
-
-    def mx(a):
-        return round(float(np.max(a[after])), 4) if np.any(after) else None
-
+    figures = controller_figures(
+        records_to_columns(res.records), sc.path, controller, cfg.robot.point_offset_m, speed
+    )
     return {
         "scenario": scenario,
         "speed_mps": speed,
         "controller": controller,
         "camera": camera,
         "stop_reason": res.stop_reason,
-        "settle_s": None if settle is None else round(settle, 3),
-        "tracked_point": "axle" if controller in TRACKS_AXLE else "P",
-        "tracked_rms_mm": rms(tracked),
-        "tracked_max_mm": mx(tracked),
-        "p_rms_mm": rms(cross_p),
-        "p_max_mm": mx(cross_p),
-        "axle_rms_mm": rms(cross_o),
-        "axle_max_mm": mx(cross_o),
-        "timing_s": None if t_end is None else round(t_end - sc.path.length_m / speed, 3),
-        "tau_peak_nm": round(float(np.max(tau)), 4),
-        "tau_peak_after_settle_nm": round(float(np.max(tau[after])), 4) if np.any(after) else None,
-        "chatter_nm": round(float(np.sqrt(np.mean(np.square(ch)))), 5)
-        if all(c is not None for c in ch)
-        else None,
+        **figures,
         "sim_s": round(res.sim_time_s, 2),
         "wall_s": round(wall, 2),
     }
 
 
-def _score(rows: list[dict]) -> float:
-    vals = [r["tracked_rms_mm"] for r in rows]
-    return float(np.mean(vals)) if all(v is not None for v in vals) else math.inf
+def _sweep(spec: Path, jobs: int) -> list[dict]:
+    """The rows of `wmrtrack sweep SPEC` (through its command, as a user runs it)."""
+    from wmrtrack.app.cli import main as cli
+
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "sweep"
+        if cli(["sweep", str(spec), "--out", str(out), "--jobs", str(jobs), "--quiet"]):
+            raise SystemExit(f"bench_controllers: the sweep {spec} failed")
+        return json.loads((out / "sweep.json").read_text())["rows"]
 
 
-def tune(pool, camera: str) -> dict[str, dict]:
-    """The grid of GRIDS per peer; the best cell's gains, written to data/controllers/."""
+def _mean_by_cell(rows: list[dict], gains: list[str]) -> dict[tuple, float]:
+    """Each gain cell's mean tracked-point RMS over the scenarios and speeds (inf when one
+    of them never settled or scored)."""
+    scores: dict[tuple, list] = {}
+    for r in rows:
+        scores.setdefault(tuple(r[k] for k in gains), []).append(r["tracked_rms_mm"])
+    return {
+        cell: float(np.mean(v)) if all(x is not None for x in v) else math.inf
+        for cell, v in scores.items()
+    }
+
+
+def _round_two(spec: Path, best: dict[str, float], out: Path) -> Path:
+    """Round 1's spec with each gain's values replaced by best · q^(±1/4, ±3/4), q the ratio
+    of its round-1 ladder: 16 new cells interleaved around the best, written to ``out``."""
+    from wmrtrack.app.config import read_toml
+
+    raw = read_toml(spec)
+    lines = []
+    for key, values in raw["grid"].items():
+        if key in best and len(values) > 1:
+            q = (values[-1] / values[0]) ** (1.0 / (len(values) - 1))
+            values = [round(best[key] * q**e, 6) for e in (-0.75, -0.25, 0.25, 0.75)]
+        lines.append(f"{json.dumps(key)} = {json.dumps(values)}")
+    text = "\n".join(
+        [
+            f"# round 2 of {spec.name}, around round 1's best {best}",
+            f"scenarios = {json.dumps(raw['scenarios'])}",
+            f"camera = {json.dumps(raw['camera'])}",
+            f"seeds = {json.dumps(raw['seeds'])}",
+            "[grid]",
+            *lines,
+        ]
+    )
+    path = out / f"round2-{spec.name}"
+    path.write_text(text + "\n")
+    return path
+
+
+def tune(jobs: int, out: Path) -> dict[str, dict]:
+    """Each law's equal budget, two rounds of 16 cells of its two main gains: round 1 is
+    data/sweeps/tune-NAME.toml, round 2 the same grid interleaved around round 1's best
+    (its spec is kept in ``out``), both through `wmrtrack sweep`; the best of the 32 cells
+    by the mean tracked-point RMS over the spec's scenarios and speeds. The peers' best
+    gains are written to data/controllers/; the paper's law keeps the paper's gains (its
+    defaults), and its best cell is reported."""
+    from wmrtrack.app.config import DATA_DIR
     from wmrtrack.app.peers import CONTROLLER_DIR
 
-    best: dict[str, dict] = {}
-    for name, grid in GRIDS.items():
-        keys = list(grid)
-        cells = [dict(zip(keys, vals, strict=True)) for vals in itertools.product(*grid.values())]
-        jobs = {
-            (i, sc, v): pool.submit(run_one, sc, v, name, camera, cell)
-            for i, cell in enumerate(cells)
-            for sc, v in TUNE_ON
+    result: dict[str, dict] = {}
+    for name in TUNED:
+        spec = DATA_DIR / "sweeps" / f"tune-{name}.toml"
+        rows = _sweep(spec, jobs)
+        gains = [k for k in rows[0] if k.startswith(("gains.", "peer."))]
+        mean = _mean_by_cell(rows, gains)
+        first = min(mean, key=mean.__getitem__)
+        second = _round_two(spec, dict(zip(gains, first, strict=True)), out)
+        mean.update(_mean_by_cell(_sweep(second, jobs), gains))
+        cell = min(mean, key=mean.__getitem__)
+        chosen = dict(zip((k.split(".", 1)[1] for k in gains), cell, strict=True))
+        result[name] = {
+            "gains": chosen,
+            "score_mm": round(mean[cell], 4),
+            "cells": len(mean),
+            "round": 1 if cell == first else 2,
         }
-        scores = [
-            _score([jobs[(i, sc, v)].result() for sc, v in TUNE_ON]) for i in range(len(cells))
-        ]
-        i = int(np.argmin(scores))
-        best[name] = {"gains": cells[i], "score_mm": scores[i], "grid": grid}
-        print(f"tuned {name}: {cells[i]} mean tracked RMS {scores[i]:.3f} mm", flush=True)
+        print(f"tuned {name}: {chosen} mean tracked RMS {mean[cell]:.3f} mm", flush=True)
+        if name == "paper":
+            continue
         lines = [
-            f"# {name} gains: best of benchmarks/bench_controllers.py --tune's grid {grid}",
-            f"# (mean cross-track RMS {scores[i]:.3f} mm of its tracked point on {TUNE_ON},",
-            f"# camera {camera})",
+            f"# {name} gains: the best of {len(mean)} cells, two rounds from",
+            f"# data/sweeps/tune-{name}.toml (mean cross-track RMS {mean[cell]:.3f} mm of its",
+            "# tracked point over that spec's scenarios and speeds, camera none;",
+            "# benchmarks/bench_controllers.py --tune)",
             "[gains]",
-            *(f"{k} = {v!r}" for k, v in cells[i].items()),
+            *(f"{k} = {v!r}" for k, v in chosen.items()),
         ]
         (CONTROLLER_DIR / f"{name}.toml").write_text("\n".join(lines) + "\n")
-    return best
+    return result
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--camera", choices=("synthetic", "none"), default="synthetic")
     ap.add_argument("--jobs", type=int, default=2)
-    ap.add_argument("--tune", action="store_true", help="tune the peers first (camera none)")
+    ap.add_argument("--tune", action="store_true", help="tune every law first (camera none)")
     ap.add_argument("--scenarios", nargs="*", default=list(SCENARIOS))
     ap.add_argument("--speeds", nargs="*", type=float, default=list(SPEEDS))
     ap.add_argument("--controllers", nargs="*", default=list(CONTROLLERS))
@@ -182,8 +189,8 @@ def main() -> None:
     args = ap.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
+    tuned = tune(args.jobs, args.out) if args.tune else {}
     with ProcessPoolExecutor(args.jobs) as pool:
-        tuned = tune(pool, "none") if args.tune else {}
         cells = list(itertools.product(args.scenarios, args.speeds, args.controllers))
         futs = [pool.submit(run_one, sc, v, c, args.camera) for sc, v, c in cells]
         rows = [f.result() for f in futs]

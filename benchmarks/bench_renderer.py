@@ -53,11 +53,14 @@ def main() -> None:
     settings = {
         "clean (robot, textured floor, tape)": Degradation(),
         "gain 0.8 + gradient 0.3": Degradation(gain=0.8, gradient=0.3),
-        "motion blur (7 sub-poses)": Degradation(motion_blur=True),
+        # 0.3 m/s: 8 sub-poses, on interleaved half grids, the marker at full supersampling
+        "motion blur (0.3 m/s)": Degradation(motion_blur=True),
         "noise σ=3": Degradation(noise_sigma=3.0),
         "defocus blur σ=1 px": Degradation(blur_px=1.0),
         "JPEG q=85": Degradation(jpeg_quality=85),
         "all of the above": Degradation(3.0, 1.0, True, 1 / 60, 0.8, 0.3, 85),
+        # what `wmrtrack sim` draws (data/default.toml [synthetic]), at this scene's 0.3 m/s
+        "default sim's (noise 2, blur 0.6, motion)": Degradation(2.0, 0.6, True, 1 / 60),
     }
 
     base_img = SyntheticScene(cam, path, seed=0).render(None)[0]

@@ -282,6 +282,19 @@ def test_robot_body_hides_the_tape_under_it():
     assert np.abs(image[v, u].astype(int) - scene.body.top_bgr).max() <= 2
 
 
+def test_sensor_noise_has_its_sigma_and_is_new_every_frame():
+    """The noise bank's windows: each frame's noise has the configured σ (within 5 %, as
+    drawn fresh), zero mean, and is uncorrelated with the next frame's at the same pixel."""
+    cam = _camera("none")
+    clean = SyntheticScene(cam, None, floor_texture=False).render(None)[0].astype(float)
+    noisy = SyntheticScene(cam, None, degradation=Degradation(noise_sigma=3.0), floor_texture=False)
+    a = noisy.render(None, 0.0)[0] - clean
+    b = noisy.render(None, 1 / 30)[0] - clean
+    assert abs(a.std() / 3.0 - 1.0) < 0.05 and abs(b.std() / 3.0 - 1.0) < 0.05
+    assert abs(a.mean()) < 0.05
+    assert abs(np.corrcoef(a.ravel(), b.ravel())[0, 1]) < 0.01
+
+
 def test_degradations_are_seeded_and_local_motion_blur():
     cam = _camera("mild")
     deg = Degradation(noise_sigma=3.0, blur_px=0.8, gain=0.9, gradient=0.2, jpeg_quality=85)

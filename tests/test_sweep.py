@@ -17,6 +17,11 @@ seeds = [0]
 """
 
 
+KANAYAMA = """"control.controller" = ["kanayama"]
+"peer.ky" = [100.0, 400.0]
+"""
+
+
 def _write(tmp_path: Path, text: str) -> Path:
     spec = tmp_path / "spec.toml"
     spec.write_text(text)
@@ -47,6 +52,10 @@ def test_bad_specs_are_one_line_errors_and_write_nothing(tmp_path: Path, capsys)
         (SPEC.replace('"gains.k4"', '"gains.k9"'), "k9"),
         # a value the config refuses is named with the spec, not as a `--set`
         (SPEC.replace("25.0, 50.0", "-1.0"), "spec.toml: grid: gains.k4 = -1.0 is out of range"),
+        # a peer's gain: only with that peer running, only its own gains, only positive
+        (SPEC.replace('"gains.k4"', '"peer.ky"'), "peer.ky is a peer controller's gain"),
+        (SPEC + KANAYAMA.replace("ky", "kz"), "spec.toml: grid: kanayama: unknown gain 'kz'"),
+        (SPEC + KANAYAMA.replace("100.0, 400.0", "-3.0"), "kanayama: gain ky must be a positive"),
         # 1000 × 1000 values: refused at once with its size, not validated for minutes
         (
             SPEC.replace("25.0, 50.0", ", ".join(["1.0"] * 1000))
@@ -141,3 +150,18 @@ def test_the_ray_engine_without_ray_names_the_extra(tmp_path: Path, monkeypatch,
     err = capsys.readouterr().err.strip()
     assert "needs --engine ray" in err and "\n" not in err
     assert not out.exists()
+
+
+def test_a_peer_is_swept_by_its_own_gains_and_scored_on_its_own_point(tmp_path: Path) -> None:
+    """``peer.*`` keys set the running peer's gains over data/controllers/NAME.toml; its rows
+    carry the cross-track of the point it tracks (Kanayama's law: the axle), and "best" is
+    chosen on that."""
+    text = SPEC.replace('"gains.k4" = [25.0, 50.0]\n', KANAYAMA)
+    spec = _write(tmp_path, text)
+    assert main(["sweep", str(spec), "--out", str(tmp_path / "k"), "--quiet"]) == 0
+    got = json.loads((tmp_path / "k" / "sweep.json").read_text())
+    rows = got["rows"]
+    assert [r["peer.ky"] for r in rows] == [100.0, 400.0]
+    assert {r["tracked_point"] for r in rows} == {"axle"}
+    assert rows[0]["tracked_rms_mm"] != rows[1]["tracked_rms_mm"]  # the gain reached the law
+    assert got["best"]["paper"] == min(rows, key=lambda r: r["tracked_rms_mm"])

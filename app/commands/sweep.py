@@ -2,16 +2,19 @@
 or on Ray.
 
 A spec names the scenarios, the camera ("none" or "synthetic"), the seeds and a grid of
-config keys (dotted, as `--set` takes them, e.g. ``"gains.k2" = [500.0, 1000.0]``); every
-combination is one cell, one `sim` run. Each cell's result depends only on its settings and
-seed (the sim is deterministic), never on the order, the number of workers or the engine:
-``--engine local`` (the default) runs the cells on a process pool of ``--jobs`` processes,
-``--engine ray`` as Ray tasks (app/ray_engine.py) on a local Ray instance of ``--jobs`` CPUs
-or, with ``--address ray://HOST:PORT``, on a cluster; Ray re-runs a cell whose worker died.
-The rows come in the spec's order on either engine. Writes ``sweep.csv``, ``sweep.json``
-(rows and the best cell per scenario by cross-track RMS) and ``tradeoff.png`` (cross-track
-RMS against peak torque after settle) into ``--out``, all at the end: a failed sweep (a bad
-spec, Ray not installed, a cluster that does not answer) leaves nothing half-written.
+config keys (dotted, as `--set` takes them, e.g. ``"gains.k2" = [500.0, 1000.0]``) and of a
+peer controller's gains (``"peer.ky" = [...]`` with ``"control.controller" = ["kanayama"]``,
+over data/controllers/NAME.toml); every combination is one cell, one `sim` run. Each
+cell's result depends only on its settings and seed (the sim is deterministic), never on
+the order, the number of workers or the engine: ``--engine local`` (the default) runs the
+cells on a process pool of ``--jobs`` processes, ``--engine ray`` as Ray tasks
+(app/ray_engine.py) on a local Ray instance of ``--jobs`` CPUs or, with
+``--address ray://HOST:PORT``, on a cluster; Ray re-runs a cell whose worker died. The rows
+come in the spec's order on either engine. Writes ``sweep.csv``, ``sweep.json`` (rows and
+the best cell per scenario by the cross-track RMS of the point each law tracks, see
+app/controller_figures.py) and ``tradeoff.png`` (cross-track RMS against peak torque after
+settle) into ``--out``, all at the end: a failed sweep (a bad spec, Ray not installed, a
+cluster that does not answer) leaves nothing half-written.
 """
 
 from __future__ import annotations
@@ -49,6 +52,11 @@ FIGURES = (
     "tau_max_after_settle_nm",
     "torque_chatter_nm_rms",
 )
+# P for the paper's law and Stanley, the axle for Kanayama and pure pursuit: the figure
+# that compares laws (app/controller_figures.py), and the one "best" is chosen by
+TRACKED_FIGURES = ("tracked_point", "tracked_rms_mm", "tracked_max_mm")
+# grid keys of a peer controller's gains (data/controllers/NAME.toml), e.g. "peer.ky"
+PEER_PREFIX = "peer."
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -117,15 +125,45 @@ def load_spec(path: Path) -> tuple[list[str], str, list[int], list[dict[str, Any
     cells = [dict(zip(keys, combo, strict=True)) for combo in itertools.product(*grid.values())]
     for cell in cells:  # every value through the config's own checks, before anything runs
         try:
-            load_config(overrides=_overrides(cell, 0))
+            cfg = load_config(overrides=_overrides(cell, 0))
         except UserError as exc:
             # the config's message names `--set`; the user wrote the value in the spec
             raise UserError(f"{path}: grid: {str(exc).removeprefix('--set: ')}") from None
+        _cell_gains(cell, cfg.control.controller, path)
     return scenarios, camera, seeds, cells
 
 
+def _split(cell: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
+    """A cell's config keys and its peer gains (``peer.NAME`` → NAME)."""
+    config = {k: v for k, v in cell.items() if not k.startswith(PEER_PREFIX)}
+    gains = {k.removeprefix(PEER_PREFIX): v for k, v in cell.items() if k.startswith(PEER_PREFIX)}
+    return config, gains
+
+
+def _cell_gains(cell: dict[str, Any], controller: str, spec: Path | None = None) -> Any:
+    """The peer controller's gains for a cell: data/controllers/NAME.toml, with the cell's
+    ``peer.*`` values over it (None for the paper's laws, whose gains are config keys)."""
+    from wmrtrack.app.peers import PEER_GAINS, peer_gains
+
+    _, values = _split(cell)
+    if controller not in PEER_GAINS:
+        if values:
+            raise UserError(
+                f"{spec}: grid: peer.{next(iter(values))} is a peer controller's gain, but "
+                f"the cell runs {controller!r} (set control.controller to one of "
+                f"{', '.join(PEER_GAINS)})"
+            )
+        return None
+    try:
+        return peer_gains(controller, values)
+    except UserError as exc:
+        # peer_gains names the gains file; the user wrote the value in the spec
+        raise UserError(f"{spec}: grid: {controller}: {str(exc).split(': ', 1)[1]}") from None
+
+
 def _overrides(cell: dict[str, Any], seed: int) -> list[str]:
-    return [*(f"{k}={json.dumps(v)}" for k, v in cell.items()), f"sim.seed={seed}"]
+    config, _ = _split(cell)
+    return [*(f"{k}={json.dumps(v)}" for k, v in config.items()), f"sim.seed={seed}"]
 
 
 def run_cell(
@@ -134,11 +172,13 @@ def run_cell(
     """One `sim` run and its figures (as summary.json has them); ``name`` is the scenario
     as the spec names it. The scenario comes loaded, so that a worker on another machine
     needs no file of the spec."""
+    from wmrtrack.app.controller_figures import controller_figures
     from wmrtrack.app.runlog import records_to_columns
     from wmrtrack.app.sim.loop import run_sim
     from wmrtrack.app.summary import control_summary
 
     cfg = load_config(overrides=_overrides(cell, seed))
+    gains = _cell_gains(cell, cfg.control.controller)
     measure = path = None
     with tempfile.TemporaryDirectory() as tmp:
         close = None
@@ -148,19 +188,21 @@ def run_cell(
             start, _, measure, close = headless_vision(cfg, sc, Path(tmp))
             path = start.path
         try:
-            res = run_sim(cfg, sc, measure=measure, path=path)
+            res = run_sim(cfg, sc, measure=measure, path=path, controller_gains=gains)
         finally:
             if close is not None:
                 close()
-    s = control_summary(
-        records_to_columns(res.records), sc.path, cfg.reference, cfg.robot.point_offset_m
-    )
+    cols = records_to_columns(res.records)
+    d = cfg.robot.point_offset_m
+    s = control_summary(cols, sc.path, cfg.reference, d)
+    c = controller_figures(cols, sc.path, cfg.control.controller, d, cfg.reference.speed_mps)
     return {
         "scenario": name,
         "seed": seed,
         **cell,
         "stop_reason": res.stop_reason,
         **{k: s[k] for k in FIGURES},
+        **{k: c[k] for k in TRACKED_FIGURES},
     }
 
 
@@ -253,11 +295,9 @@ def run(args: argparse.Namespace) -> int:
             print()
         best = {}
         for sc in scenarios:
-            scored = [
-                r for r in rows if r["scenario"] == sc and r["cross_track_rms_mm"] is not None
-            ]
+            scored = [r for r in rows if r["scenario"] == sc and r["tracked_rms_mm"] is not None]
             if scored:
-                best[sc] = min(scored, key=lambda r: r["cross_track_rms_mm"])
+                best[sc] = min(scored, key=lambda r: r["tracked_rms_mm"])
         with open(folder.path / "sweep.csv", "w", newline="") as fh:
             w = csv.DictWriter(fh, fieldnames=list(rows[0]))
             w.writeheader()
@@ -267,6 +307,6 @@ def run(args: argparse.Namespace) -> int:
     if not args.quiet:
         for sc, r in best.items():
             settings = ", ".join(f"{k}={r[k]}" for k in cells[0])
-            print(f"best on {sc}: {settings}: {r['cross_track_rms_mm']} mm RMS")
+            print(f"best on {sc}: {settings}: {r['tracked_rms_mm']} mm RMS ({r['tracked_point']})")
         print(f"wrote sweep.csv, sweep.json, tradeoff.png in {args.out}")
     return 0

@@ -35,9 +35,14 @@ Conventions
 How it stays fast (1280×720 in a few ms, benchmarks/bench_renderer.py)
 -----------------------------------------------------------------------
 The floor, its texture and lighting, the tape, and the static brightness gain/gradient are
-rendered once. Per frame only the robot's region is redrawn: its polygons are projected
-exactly (drivers/sim/render_raster.py) and filled 4× supersampled inside their bounding box.
-Blur, noise and JPEG, if asked for, are whole-image operations and cost what OpenCV costs.
+rendered once, and so is the floor's defocus blur. Per frame only the robot's region is
+redrawn: its polygons, kept in the robot's frame, are moved in one call, projected exactly
+(drivers/sim/render_raster.py) and filled 4× supersampled inside their bounding box. A
+moving robot's motion-blur copies (4 or 8, from its image motion) are filled at half that on
+interleaved sample grids, which together make the full grid, and the marker's box again at
+the full supersampling (SyntheticScene._draw_objects says why). The blur is redone only
+around the robot; the noise comes from a precomputed bank; the frame is the one full-size
+array made per frame. JPEG, if asked for, costs what OpenCV costs.
 """
 
 from __future__ import annotations
