@@ -10,7 +10,8 @@ default latency and its compensation, the same limits and the same inner loop. P
   stanley) on cross-track alone (< 2 mm);
 - cross-track RMS / max of the tracked point and of P and the axle midpoint after settle
   (from the first curvature change when it never settles), true pose against true path;
-- timing: the time the tracked point comes within END_MM of the path end, less length / v_r;
+- timing: the time the tracked point comes within END_MM (app/controller_figures.py) of the
+  path end, less length / v_r;
 - peak torque (the whole run) and torque chatter (after settle, app/summary.py's measure).
 
 Ratios are against the best controller of the scenario on the tracked point's RMS.
