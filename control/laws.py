@@ -81,49 +81,87 @@ def lyapunov_kinematic(e: TrackingError, gains: Gains) -> float:
     return 0.5 * e.e1_m**2 + 0.5 * e.e2_m**2 + (1.0 - math.cos(e.e3_rad)) / gains.k2
 
 
-def kinematic_law(e: TrackingError, ref: ReferenceState, gains: Gains) -> Twist:
+def _carries_lag(ref: ReferenceState) -> bool:
+    # a reference on a line with no lag yet (or eq. 23 as published) has both at zero; where
+    # the lag is in use they are never both zero on a curve, so the terms below stay continuous
+    return ref.heading_lag_rad != 0.0 or ref.heading_lag_rate_radps != 0.0
+
+
+def _along_track_m(e: TrackingError, lag_rad: float) -> float:
+    """δ, how far P is behind R along the path, with the body e₃* behind the tangent."""
+    return e.e1_m * math.cos(lag_rad) + e.e2_m * math.sin(lag_rad)
+
+
+def kinematic_law(e: TrackingError, ref: ReferenceState, gains: Gains, d_m: float) -> Twist:
     """Backstepping velocity command, eq. 23, with the heading lag e₃* when the reference
-    carries one (control/heading_lag.py; e₃* = 0 is eq. 23 as published).
+    carries one (control/heading_lag.py; e₃* = 0 is eq. 23 as published, bit for bit).
 
-    .. math:: v_p = v_r \\cos e_3 + k_1 e_1,\\quad
-              ω_p = (ω_r - \\dot e_3^*) + k_2 v_r e_2 + k_3 \\sin(e_3 - e_3^*)
+    .. math:: v_p = v_r \\cos ε_3 + k_1 e_1,\\quad
+              ω_p = (ω_r - \\dot e_3^*) + k_2 v_r (e_2 - e_1 t) + \\tfrac{k_1}{d} e_1 t
+                    + k_3 \\sin(ε_3 - e_3^*),
 
-    With the lag, P exactly on R and e₃ = e₃* give v_p = v_r cos e₃* and ω_p = v_r sin e₃*/d:
-    the motion that keeps P on the path (the lag's derivation), so no error has to build up.
+    with t = tan e₃*, ε₃ = e₃ − κ δ and δ = e₁ cos e₃* + e₂ sin e₃* (with no lag, t = 0 and
+    ε₃ = e₃: eq. 23). With the lag, P exactly on R and e₃ = e₃* give v_p = v_r cos e₃* and
+    ω_p = v_r sin e₃*/d: the motion that keeps P on the path (the lag's derivation).
+
+    The other terms (past the paper) keep an along-track error δ (P on the path, behind R)
+    along the path; k₁ = 0.5 s⁻¹ leaves δ ≈ 7-10 mm when an arc begins at 0.3 m/s.
+    - Eq. 19 is in the body frame, which is e₃* off the tangent: P behind R by δ has
+      e₁ = δ cos e₃*, e₂ = δ sin e₃*. Eq. 23 would turn to close that e₂, pushing P off the
+      path sideways by δ sin e₃* (1.8 mm on the paper's arc at 0.3 m/s). Here the lateral
+      pull acts on e₂ − e₁ t, zero for that δ, and the along-track pull moves P along the
+      tangent: P's velocity in the body frame is (v, dω) (eq. 15), and (k₁e₁, k₁e₁t) is
+      k₁δ (cos e₃*, sin e₃*).
+    - On an arc the tangent at P is κδ behind R's, so e₃ overstates the body's lag behind P's
+      own tangent by κδ; ε₃ takes it out. Without it v_r cos e₃ slows P, δ grows through the
+      turn (10 → 17 mm on the tight turn at 0.3 m/s) and P cuts the arc by up to 1.9 mm.
     """
+    lag, e3 = ref.heading_lag_rad, e.e3_rad
+    omega = ref.omega_radps - ref.heading_lag_rate_radps + gains.k2 * ref.speed_mps * e.e2_m
+    if _carries_lag(ref):
+        t = math.tan(lag)
+        e3 -= ref.curvature_1pm * _along_track_m(e, lag)
+        omega += (gains.k1 / d_m - gains.k2 * ref.speed_mps) * e.e1_m * t
     return Twist(
         # feed-forward of the reference speed projected on the heading; e₁ closes the gap along it
-        ref.speed_mps * math.cos(e.e3_rad) + gains.k1 * e.e1_m,
+        ref.speed_mps * math.cos(e3) + gains.k1 * e.e1_m,
         # turn rate that keeps P on the path, plus a lateral pull that scales with speed, plus
-        # alignment with the heading P needs (the tangent, less the lag)
-        (ref.omega_radps - ref.heading_lag_rate_radps)
-        + gains.k2 * ref.speed_mps * e.e2_m
-        + gains.k3 * math.sin(e.e3_rad - ref.heading_lag_rad),
+        # alignment with the heading P needs (its tangent, less the lag)
+        omega + gains.k3 * math.sin(e3 - lag),
     )
 
 
 def kinematic_law_rate(
     e: TrackingError, twist: Twist, ref: ReferenceState, gains: Gains, d_m: float
 ) -> Twist:
-    """Time derivative (v̇_p, ω̇_p) of eq. 23 along the actual motion, for eq. 25.
+    """Time derivative (v̇_p, ω̇_p) of eq. 23 (as :func:`kinematic_law` extends it) along the
+    actual motion, for eq. 25.
 
     Analytic rather than a finite difference of camera-rate samples: the difference of two
     noisy poses 33 ms apart, times k₂ = 1000, would put the camera noise straight into the
     torque. Uses the exact error dynamics (:func:`error_rates` with the offset d) and the
     measured twist; v̇_r and ω̇_r come from the reference generator (zero at constant speed;
-    the curvature step between a line and an arc is an impulse in ω̇_r and is not fed forward),
-    ė₃* and ë₃* from the heading lag when the reference carries one.
+    the curvature step between a line and an arc is an impulse in ω̇_r and is not fed forward,
+    nor is it in κδ), ė₃* and ë₃* from the heading lag when the reference carries one.
     """
     de1, de2, de3 = error_rates(e, twist, ref, d_m)
-    vr, s3, c3 = ref.speed_mps, math.sin(e.e3_rad), math.cos(e.e3_rad)
-    v_dot = ref.accel_mps2 * c3 - vr * s3 * de3 + gains.k1 * de1
-    # the heading term acts on e₃ − e₃* (zero lag: eq. 23 as published, the same figures)
-    c3_lag = math.cos(e.e3_rad - ref.heading_lag_rad)
-    w_dot = (
-        (ref.omega_dot_radps2 - ref.heading_lag_accel_radps2)
-        + gains.k2 * (ref.accel_mps2 * e.e2_m + vr * de2)
-        + gains.k3 * c3_lag * (de3 - ref.heading_lag_rate_radps)
+    vr, ar = ref.speed_mps, ref.accel_mps2
+    lag, lag_rate = ref.heading_lag_rad, ref.heading_lag_rate_radps
+    e3 = e.e3_rad
+    w_dot = (ref.omega_dot_radps2 - ref.heading_lag_accel_radps2) + gains.k2 * (
+        ar * e.e2_m + vr * de2
     )
+    if _carries_lag(ref):
+        t, c, s = math.tan(lag), math.cos(lag), math.sin(lag)
+        kappa = ref.curvature_1pm
+        e3 -= kappa * _along_track_m(e, lag)
+        de3 -= kappa * (de1 * c + de2 * s + (e.e2_m * c - e.e1_m * s) * lag_rate)
+        gain = gains.k1 / d_m - gains.k2 * vr
+        w_dot += gain * (de1 * t + e.e1_m * lag_rate * (1.0 + t * t))
+        w_dot -= gains.k2 * ar * e.e1_m * t
+    # the heading term acts on ε₃ − e₃* (zero lag: eq. 23 as published, the same figures)
+    w_dot += gains.k3 * math.cos(e3 - lag) * (de3 - lag_rate)
+    v_dot = ar * math.cos(e3) - vr * math.sin(e3) * de3 + gains.k1 * de1
     return Twist(v_dot, w_dot)
 
 

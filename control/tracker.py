@@ -57,7 +57,7 @@ def outer_step(
     there, and feeding the unsaturated slope forward would push the robot past the limit.
     """
     e = tracking_errors(pose, ref, params.point_offset_m)
-    raw = kinematic_law(e, ref, gains)
+    raw = kinematic_law(e, ref, gains, params.point_offset_m)
     cmd = limit_twist(raw, limits)
     rate = kinematic_law_rate(e, twist, ref, gains, params.point_offset_m)
     v_rate = rate.v_mps if cmd.v_mps == raw.v_mps else 0.0

@@ -84,7 +84,7 @@ def test_heading_error_is_wrapped() -> None:
 
 def test_kinematic_law_eq23_by_hand() -> None:
     e = tracking_errors(Pose(0.0, 0.0, 0.0), _ref(0.01, 0.002, math.radians(10), 0.1, 0.2), 0.0)
-    cmd = kinematic_law(e, _ref(0.01, 0.002, math.radians(10), 0.1, 0.2), G)
+    cmd = kinematic_law(e, _ref(0.01, 0.002, math.radians(10), 0.1, 0.2), G, 0.08)
     # v_p = 0.1 cos 10° + 0.5·0.01 = 0.098481 + 0.005
     assert cmd.v_mps == pytest.approx(0.1 * math.cos(math.radians(10)) + 0.005)
     # ω_p = 0.2 + 1000·0.1·0.002 + 0.05 sin 10° = 0.2 + 0.2 + 0.0086824
@@ -189,9 +189,9 @@ def test_command_rate_matches_numeric_derivative_of_eq23() -> None:
     pose, tw = Pose(0.1, -0.05, 0.3), Twist(0.09, 0.4)
     ref = _ref(0.2, 0.0, 0.5, 0.1, 0.37)
     d, h = 0.08, 1e-6
-    c0 = kinematic_law(tracking_errors(pose, ref, d), ref, G)
+    c0 = kinematic_law(tracking_errors(pose, ref, d), ref, G, d)
     ref1 = _ref_advance(ref, h)
-    c1 = kinematic_law(tracking_errors(_advance(pose, tw, h), ref1, d), ref1, G)
+    c1 = kinematic_law(tracking_errors(_advance(pose, tw, h), ref1, d), ref1, G, d)
     rate = kinematic_law_rate(tracking_errors(pose, ref, d), tw, ref, G, d)
     assert rate.v_mps == pytest.approx((c1.v_mps - c0.v_mps) / h, rel=1e-3)
     assert rate.omega_radps == pytest.approx((c1.omega_radps - c0.omega_radps) / h, rel=1e-3)
