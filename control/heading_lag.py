@@ -24,7 +24,9 @@ swings off the path while e₂ builds up to cancel the excess (the curvature tra
 The lag is a pure function of the path and d: :func:`heading_lag_profile` integrates it once
 per path, from the steady lag of the starting curvature; :func:`with_heading_lag` puts it
 into the reference state, where the kinematic law (control/laws.py) turns it into its
-feed-forward ω_r − ė₃* and its heading term sin(e₃ − e₃*).
+feed-forward ω_r − ė₃* and its heading term sin(e₃ − e₃*). The law also reads an along-track
+error through the lag (with the body e₃* off the tangent, P behind R on the path shows as
+e₂ = δ sin e₃* in eq. 19's body frame): its docstring derives those terms.
 """
 
 from __future__ import annotations
