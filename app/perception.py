@@ -45,11 +45,15 @@ REJECT_FLAGS = frozenset(
     }
 )
 ROBOT_RADIUS_M = 0.17  # [m] hides the body (and its shadow) from the tape search
-# Heading and curvature of a measured line: with σ = 20 mm the sub-millimetre ripple of the
-# centreline still gives ±1.3° of heading, which eq. 23 turns straight into ω; 40 mm gives
-# ±0.4° (measured on the synthetic paper scenario) at the cost of spreading a curvature step
-# over ±80 mm.
-REFERENCE_SMOOTH_M = 0.04
+# Heading and curvature of a measured line. The sub-millimetre ripple of the centreline
+# gives ±1.3° of heading at σ = 20 mm and ±0.4° at 40 mm (synthetic paper scenario), and a
+# curvature noise against the equally smoothed tape of 0.24 m⁻¹ median over the real-floor
+# scenes (1.27 on worn tape) at 20 mm, 0.05 (0.72) at 40 mm. The default law does not feed
+# κ straight into ω: its turn rate follows the heading lag, which relaxes over d = 80 mm
+# (control/heading_lag.py) and so filters that noise, while 40 mm spreads each curvature step
+# over ±80 mm. 20 mm: through vision at 0.1 m/s, S-curve 0.26 → 0.18 mm RMS, tight turn
+# 0.33 → 0.21 mm, chatter unchanged (benchmarks/bench_controllers.py).
+REFERENCE_SMOOTH_M = 0.02
 
 
 @dataclass(frozen=True)
