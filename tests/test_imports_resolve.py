@@ -57,3 +57,17 @@ def test_every_imported_name_exists(module: str) -> None:
                 still.append(item)
         missing = still
     assert not missing, f"{module} has no " + "; ".join(missing)
+
+
+def test_building_the_command_line_leaves_identifys_fits_unimported() -> None:
+    # every command pays for what the parser's modules import at start-up; identify's fits
+    # import scipy.signal (about 0.6 s of a ~1.9 s `wmrtrack --version`), so they wait for it
+    import subprocess
+    import sys
+
+    code = (
+        "import sys; from wmrtrack.app.cli import build_parser; build_parser(); "
+        "print(sorted(m for m in ('scipy.signal', 'wmrtrack.app.identify') if m in sys.modules))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"

@@ -10,14 +10,17 @@ from __future__ import annotations
 import argparse
 import contextlib
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import tomli_w
 
 from wmrtrack.app.config import load_config
 from wmrtrack.app.errors import UserError
-from wmrtrack.app.identify import Identified, identify, marker_values, overlay
 from wmrtrack.app.outputs import OutputFolder, replaced_file
+
+if TYPE_CHECKING:
+    from wmrtrack.app.identify import Identified
 
 HEADER = "# wmrtrack identify: measured from "
 UNITS = {  # printed unit and factor from SI
@@ -84,6 +87,8 @@ def report(ident: Identified) -> str:
     for key, (v, e) in ident.robot_values().items():
         unit, k = UNITS[key]
         lines.append(f"  {key:28s} {v * k:10.4f} ± {e * k:.4f} {unit}")
+    from wmrtrack.app.identify import marker_values
+
     marker = marker_values(ident)
     (fw, left), (efw, eleft) = marker["offset_m"]
     yaw, eyaw = marker["yaw_rad"]
@@ -101,6 +106,8 @@ def report(ident: Identified) -> str:
 
 def write_overlay(ident: Identified, out: Path, recording: Path) -> None:
     out.parent.mkdir(parents=True, exist_ok=True)
+    from wmrtrack.app.identify import overlay
+
     text = f"{HEADER}{recording}\n# load with: --config {out}\n" + tomli_w.dumps(overlay(ident))
     # a temporary sibling of its own (an OUT.tmp of the user's was overwritten, and left
     # behind when the overlay did not load)
@@ -182,6 +189,10 @@ def run(args: argparse.Namespace) -> int:
         if not args.no_plots:
             inputs = [(args.recording, "the recording"), (args.out, "the --out overlay")]
             folder = stack.enter_context(OutputFolder(plots_dir, "identify", inputs=inputs))
+        # here, not at the top: the fits pull in scipy.signal (0.6 s), which every other
+        # command would pay at start-up to build the parser
+        from wmrtrack.app.identify import identify
+
         ident = identify(args.recording)
         files = [] if folder is None else write_plots(ident, folder.path)
         write_overlay(ident, args.out, args.recording)
