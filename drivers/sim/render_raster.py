@@ -174,7 +174,7 @@ class Rasteriser:
         frac = np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)
         px = cam.distort_normalised(start + frac[:, None] * delta)
         per_poly = np.add.reduceat(n, np.concatenate([[0], np.cumsum(sub_sizes)[:-1]]))
-        for i, piece in zip(idx, np.split(px, np.cumsum(per_poly)[:-1]), strict=True):
+        for i, piece in zip(idx, split_rows(px, per_poly), strict=True):
             out[i] = piece
         return out
 
@@ -222,7 +222,7 @@ class Rasteriser:
         if inset is None:  # a polygon with a repeated vertex: the one-by-one path drops it
             return [self.fine_outline(o, origin_px, ss) for o in outlines_px]
         fixed = np.round(inset * (1 << _SHIFT)).astype(np.int32)
-        return np.split(fixed, np.cumsum(sizes)[:-1])
+        return split_rows(fixed, sizes)
 
     def draw(
         self,
@@ -321,6 +321,13 @@ def upsample(image: np.ndarray, factor: int) -> np.ndarray:
     """
     h, w = image.shape[:2]
     return cv2.resize(image, (w * factor, h * factor), interpolation=cv2.INTER_NEAREST)
+
+
+def split_rows(array: np.ndarray, sizes: np.ndarray) -> list[np.ndarray]:
+    """``array`` cut into consecutive runs of ``sizes`` rows (views): np.split's result at
+    a quarter of its cost, which is mostly per-piece overhead (a frame cuts ~200 pieces)."""
+    ends = np.cumsum(sizes).tolist()
+    return [array[i:j] for i, j in zip([0, *ends[:-1]], ends, strict=True)]
 
 
 def _next_index(sizes: np.ndarray) -> np.ndarray:

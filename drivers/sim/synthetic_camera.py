@@ -60,7 +60,7 @@ from wmrtrack.calibration.camera import CameraModel
 from wmrtrack.calibration.marker_spec import MarkerSpec
 from wmrtrack.control.types import Pose, Twist
 from wmrtrack.drivers.interfaces import Frame
-from wmrtrack.drivers.sim.render_raster import Rasteriser, clip_half_plane, upsample
+from wmrtrack.drivers.sim.render_raster import Rasteriser, clip_half_plane, split_rows, upsample
 from wmrtrack.drivers.sim.synthetic_boards import BoardPose, board_polygons, marker_polygons
 
 _TEXEL_M = 0.004  # floor texture resolution [m]
@@ -411,7 +411,7 @@ class SyntheticScene:
         """The robot at ``pose`` as floor-frame polygons in paint order: the body's sides
         facing away from the camera first, then those facing it, its top, the marker."""
         moved = robot_to_floor(pose, self._robot_pts)
-        pieces = np.split(moved, self._robot_splits)[:-1]
+        pieces = split_rows(moved, self._robot_sizes)
         polys: list[tuple[np.ndarray, tuple]] = []
         if self.robot_body:
             b = self.body
@@ -455,8 +455,8 @@ class SyntheticScene:
         self._marker_polys = (len(parts), len(self._marker_polys_robot))
         parts += [p for p, _ in self._marker_polys_robot]
         pts = np.concatenate(parts)
-        # split after every polygon: the last piece is the sides' middles (or empty)
-        self._robot_splits = np.cumsum([len(p) for p in parts])
+        # the polygons' lengths: the rows after them are the sides' middles (or none)
+        self._robot_sizes = np.array([len(p) for p in parts])
         if self.robot_body:
             mids = np.array([p.mean(axis=0) for p in parts[:4]])
             self._side_mid_rows = np.arange(len(pts), len(pts) + 4)
@@ -642,25 +642,27 @@ class SyntheticScene:
         x0, y0, x1, y1 = box
         fine0 = upsample(self._albedo[y0:y1, x0:x1], ss)
         fine_all = raster.fine_outlines([o for g in groups for o, _ in g], (x0, y0), ss)
-        acc = None
+        size = (x1 - x0, y1 - y0)
+        # the copies are summed on the fine grid and resampled once: the area average is
+        # linear, and one 16-bit resample costs what one 8-bit one does, where an add is a
+        # quarter of that (the marker's four copies at 4x: 1.0 -> 0.4 ms a frame)
+        acc = None if len(groups) == 1 else np.zeros(fine0.shape, np.uint16)
+        fine = np.empty_like(fine0)
         k = 0
         for i, group in enumerate(groups):
             # a grid offset is a whole number of fixed-point units (¼ fine px = 64)
             dx, dy = offsets[i % len(offsets)]
             shift = np.array([round(dx * ss * _FIXED_ONE), round(dy * ss * _FIXED_ONE)], np.int32)
-            fine = fine0.copy()
+            np.copyto(fine, fine0)
             for pts, (_, colour) in zip(fine_all[k : k + len(group)], group, strict=True):
                 cv2.fillPoly(fine, [pts - shift], colour, cv2.LINE_8, 8)
             k += len(group)
-            small = cv2.resize(fine, (x1 - x0, y1 - y0), interpolation=cv2.INTER_AREA)
-            if len(groups) == 1:
-                return small
             if acc is None:
-                acc = small.astype(np.uint16)
-            else:
-                acc += small
+                return cv2.resize(fine, size, interpolation=cv2.INTER_AREA)
+            np.add(acc, fine, out=acc)
         n = len(groups)
-        return ((acc + n // 2) // n).astype(np.uint8)
+        mean_sum = cv2.resize(acc, size, interpolation=cv2.INTER_AREA)
+        return ((mean_sum + n // 2) // n).astype(np.uint8)
 
     # ------------------------------------------------------------- degradations
     def _noise_for(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
