@@ -45,11 +45,11 @@ TUNED = ("paper", "kanayama", "rpp", "stanley")
 
 def run_one(scenario: str, speed: float, controller: str, camera: str, gains=None) -> dict:
     """One sim; its figures (JSON-ready)."""
+    from wmrtrack.app.commands.sim import run_headless
     from wmrtrack.app.config import load_config
     from wmrtrack.app.controller_figures import controller_figures
     from wmrtrack.app.peers import PEER_GAINS, peer_gains
     from wmrtrack.app.runlog import records_to_columns
-    from wmrtrack.app.sim.loop import run_sim
     from wmrtrack.app.sim.scenario import load_scenario
 
     cfg = load_config(
@@ -58,18 +58,7 @@ def run_one(scenario: str, speed: float, controller: str, camera: str, gains=Non
     sc = load_scenario(scenario)
     g = peer_gains(controller, gains) if controller in PEER_GAINS else None
     t0 = time.perf_counter()
-    measure, path, close = None, None, None
-    with tempfile.TemporaryDirectory() as tmp:
-        if camera == "synthetic":
-            from wmrtrack.app.commands.sim import headless_vision
-
-            start, _, measure, close = headless_vision(cfg, sc, Path(tmp))
-            path = start.path
-        try:
-            res = run_sim(cfg, sc, measure=measure, path=path, controller_gains=g)
-        finally:
-            if close is not None:
-                close()
+    res = run_headless(cfg, sc, camera, g)
     wall = time.perf_counter() - t0
     figures = controller_figures(
         records_to_columns(res.records), sc.path, controller, cfg.robot.point_offset_m, speed

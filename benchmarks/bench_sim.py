@@ -34,17 +34,11 @@ def _plant_only(cfg, seconds: float) -> float:
 
 def _synthetic_once(cfg, scenario) -> tuple[float, float, float]:
     """(simulated s, wall s, plant-only s) of one default `sim` (synthetic camera)."""
-    import tempfile
-    from pathlib import Path
+    from wmrtrack.app.commands.sim import run_headless
 
-    from wmrtrack.app.commands.sim import headless_vision
-
-    with tempfile.TemporaryDirectory() as tmp:
-        t0 = time.perf_counter()
-        start, _, measure, close = headless_vision(cfg, scenario, Path(tmp))
-        res = run_sim(cfg, scenario, measure=measure, path=start.path)
-        close()
-        wall = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    res = run_headless(cfg, scenario, "synthetic")
+    wall = time.perf_counter() - t0
     return res.sim_time_s, wall, _plant_only(cfg, res.sim_time_s)
 
 

@@ -215,21 +215,16 @@ def test_lag_keeps_p_on_the_arc_at_0_3_mps(scenario: str) -> None:
 
 
 @pytest.mark.parametrize("scenario", ["paper", "s-curve"])
-def test_lag_meets_its_targets_on_the_path_vision_measures(scenario: str, tmp_path) -> None:
+def test_lag_meets_its_targets_on_the_path_vision_measures(scenario: str) -> None:
     """The issue's target with the path as vision measures it (synthetic camera, its survey
     and its marker poses; 0.1 m/s, seed 0): ≤ 0.25 mm RMS and ≤ 1.0 mm max of the true P
     against the true tape. The measured path's curvature is smoothed over 20 mm
     (app/perception.py); 40 mm left the S-curve at 0.26 / 1.19 mm."""
-    from wmrtrack.app.commands.sim import headless_vision
+    from wmrtrack.app.commands.sim import run_headless
     from wmrtrack.app.controller_figures import controller_figures
 
-    cfg = load_config()
     sc = load_scenario(scenario)
-    start, _, measure, close = headless_vision(cfg, sc, tmp_path)
-    try:
-        res = run_sim(cfg, sc, measure=measure, path=start.path)
-    finally:
-        close()
+    res = run_headless(load_config(), sc, "synthetic")
     assert res.stop_reason == "path_end"
     f = controller_figures(records_to_columns(res.records), sc.path, "paper", D, 0.1)
     assert f["tracked_rms_mm"] <= 0.25

@@ -6,8 +6,10 @@ import argparse
 import dataclasses
 import math
 import sys
+import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -29,7 +31,7 @@ from wmrtrack.app.excite import add_excite_arguments, excitation_from_args
 from wmrtrack.app.loop import SAFETY_STOPS
 from wmrtrack.app.outputs import OutputFolder
 from wmrtrack.app.runlog import RunLogWriter, TeeLog, read_run_log
-from wmrtrack.app.sim.loop import CONTINUOUS, run_sim
+from wmrtrack.app.sim.loop import CONTINUOUS, SimResult, run_sim
 from wmrtrack.app.sim.scenario import load_scenario
 from wmrtrack.app.summary import control_summary, latency_summary
 
@@ -242,6 +244,24 @@ def headless_vision(cfg, scenario, out: Path):
         viz.close(rec)
 
     return start, stats, measure, close
+
+
+def run_headless(cfg, scenario, camera: str, controller_gains: Any = None) -> SimResult:
+    """One sim nobody watches (a sweep's cell, a benchmark, a test): ``camera`` "none" (the
+    loop sees the true pose) or "synthetic" (:func:`headless_vision`, its files in a
+    temporary folder removed after the run)."""
+    if camera == "none":
+        return run_sim(cfg, scenario, controller_gains=controller_gains)
+    if camera != "synthetic":
+        raise ValueError(f"a headless sim's camera is 'none' or 'synthetic', not {camera!r}")
+    with tempfile.TemporaryDirectory() as tmp:
+        start, _, measure, close = headless_vision(cfg, scenario, Path(tmp))
+        try:
+            return run_sim(
+                cfg, scenario, measure=measure, path=start.path, controller_gains=controller_gains
+            )
+        finally:
+            close()
 
 
 def _latency(cols) -> dict:

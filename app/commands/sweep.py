@@ -25,7 +25,6 @@ import itertools
 import json
 import math
 import os
-import tempfile
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -172,26 +171,13 @@ def run_cell(
     """One `sim` run and its figures (as summary.json has them); ``name`` is the scenario
     as the spec names it. The scenario comes loaded, so that a worker on another machine
     needs no file of the spec."""
+    from wmrtrack.app.commands.sim import run_headless
     from wmrtrack.app.controller_figures import controller_figures
     from wmrtrack.app.runlog import records_to_columns
-    from wmrtrack.app.sim.loop import run_sim
     from wmrtrack.app.summary import control_summary
 
     cfg = load_config(overrides=_overrides(cell, seed))
-    gains = _cell_gains(cell, cfg.control.controller)
-    measure = path = None
-    with tempfile.TemporaryDirectory() as tmp:
-        close = None
-        if camera == "synthetic":
-            from wmrtrack.app.commands.sim import headless_vision
-
-            start, _, measure, close = headless_vision(cfg, sc, Path(tmp))
-            path = start.path
-        try:
-            res = run_sim(cfg, sc, measure=measure, path=path, controller_gains=gains)
-        finally:
-            if close is not None:
-                close()
+    res = run_headless(cfg, sc, camera, _cell_gains(cell, cfg.control.controller))
     cols = records_to_columns(res.records)
     d = cfg.robot.point_offset_m
     s = control_summary(cols, sc.path, cfg.reference, d)
