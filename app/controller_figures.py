@@ -13,7 +13,13 @@ from typing import Any
 
 import numpy as np
 
-from wmrtrack.app.summary import settle_time, time_reaching, torque_chatter, true_error_columns
+from wmrtrack.app.summary import (
+    settle_judged_until,
+    settle_time,
+    time_reaching,
+    torque_chatter,
+    true_error_columns,
+)
 from wmrtrack.control.path import ReferencePath
 
 TRACKS_AXLE = frozenset({"kanayama", "rpp"})
@@ -33,8 +39,9 @@ def controller_figures(
     torque and chatter; true pose against the true path (a sim's log).
 
     Settle is app/summary.py's judgement (|e1|, |e2| < 2 mm, |e3| < 1° held up to the first
-    curvature change) at the tracked point, on cross-track alone for the laws without a
-    moving reference point (FOLLOWERS).
+    curvature change, or to where the followed reference starts turning if that is earlier:
+    settle_judged_until, so that a vision run's settle is its summary.json's) at the tracked
+    point, on cross-track alone for the laws without a moving reference point (FOLLOWERS).
     """
     t = cols["t_s"] - cols["t_s"][0]
     x, y, h = cols["true_x_m"], cols["true_y_m"], cols["true_heading_rad"]
@@ -48,13 +55,15 @@ def controller_figures(
     near_end = np.nonzero(np.hypot(tx - end.x_m, ty - end.y_m) * 1e3 < END_MM)[0]
     t_end = float(t[near_end[0]]) if len(near_end) else None
     changes = path.curvature_changes_m()
-    t_change = time_reaching({**cols, "t_s": t}, float(changes[0])) if len(changes) else t[-1]
+    rel = {**cols, "t_s": t}
+    t_change = time_reaching(rel, float(changes[0])) if len(changes) else t[-1]
+    until = settle_judged_until(rel, path, t_change)
     if controller in FOLLOWERS:
         z = np.zeros(len(t))
-        settle = settle_time(t, z, np.where(np.isfinite(tracked), tracked, 1e9) / 1e3, z, t_change)
+        settle = settle_time(t, z, np.where(np.isfinite(tracked), tracked, 1e9) / 1e3, z, until)
     else:
         e1, e2, e3 = true_error_columns(cols, 0.0 if axle else d_m)
-        settle = settle_time(t, e1, e2, e3, t_change)
+        settle = settle_time(t, e1, e2, e3, until)
     active = np.isin(cols["phase"], ("tracking", "ending"))
     after = active & (t >= (settle if settle is not None else t_change))
     tau = np.maximum(np.abs(cols["tau_r_nm"]), np.abs(cols["tau_l_nm"]))

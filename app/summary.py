@@ -17,7 +17,13 @@ SETTLE_E1_M = 2e-3
 SETTLE_E2_M = 2e-3
 SETTLE_E3_RAD = math.radians(1.0)
 ARC_WARMUP_S = 2.0
-TURN_START_RADPS = 0.05  # [rad/s] the reference counts as turning above this ω_r
+# The reference counts as turning where its curvature ω_r/v_r has moved off the start's by
+# this fraction of the first joint's step (a quarter: a measured path's curvature noise, up
+# to 0.48 m⁻¹ on the paper scenario, stays below it), or, on a path without joints (a
+# measured one), by TURN_START_1PM (R = 2 m). An ω_r threshold counted that noise as a turn
+# from the first tick at 0.3 m/s, where no vision run could then settle.
+TURN_START_FRACTION = 0.25
+TURN_START_1PM = 0.5
 CHATTER_WINDOW_S = 0.2  # [s] torque chatter: deviation from the moving mean over this
 
 
@@ -110,6 +116,24 @@ def _scaled(v: float | None, k: float) -> float | None:
     return None if v is None else round(v * k, 6)
 
 
+def settle_judged_until(
+    cols: dict[str, np.ndarray], path: ReferencePath, t_joint_s: float
+) -> float:
+    """Until when settling is judged: ``path``'s first curvature change (reached at
+    ``t_joint_s``), or earlier where the reference the controller followed starts to turn
+    (a measured path's curvature step is smoothed, so it turns before the tape does)."""
+    changes = path.curvature_changes_m()
+    before, threshold = 0.0, TURN_START_1PM
+    if len(changes):
+        before = path.at(float(changes[0]) - 1e-6).curvature_1pm
+        threshold = TURN_START_FRACTION * abs(
+            path.at(float(changes[0]) + 1e-6).curvature_1pm - before
+        )
+    v_r = cols["v_r_mps"]
+    turning = np.nonzero(np.abs(cols["omega_r_radps"] - before * v_r) > threshold * np.abs(v_r))[0]
+    return min(t_joint_s, float(cols["t_s"][turning[0]])) if len(turning) else t_joint_s
+
+
 def time_reaching(cols: dict[str, np.ndarray], s_m: float) -> float:
     """When the logged reference point first reached arc length ``s_m`` (the log's clock:
     simulated, wall or replayed; the end of the log if it never did)."""
@@ -137,13 +161,7 @@ def control_summary(
         e1, e2, e3 = cols["e1_m"], cols["e2_m"], cols["e3_rad"]
     changes = path.curvature_changes_m()
     t_joint = time_reaching(cols, float(changes[0])) if len(changes) else t[-1]
-    t_change = t_joint
-    # The reference the controller followed may turn earlier than the true path (a measured
-    # path's curvature step is smoothed): settling is judged until either starts to turn.
-    turning = np.nonzero(np.abs(cols["omega_r_radps"]) > TURN_START_RADPS)[0]
-    if len(turning):
-        t_change = min(t_change, float(t[turning[0]]))
-    settle = settle_time(t, e1, e2, e3, t_change)
+    settle = settle_time(t, e1, e2, e3, settle_judged_until(cols, path, t_joint))
     after = t >= (settle if settle is not None else np.inf)
     moving = cols["phase"] == "tracking"
     # steady heading error on the first arc: from 2 s after entering it to leaving it (or braking)

@@ -5,9 +5,9 @@ synthetic camera and vision by default, `--camera none` for the true pose), with
 default latency and its compensation, the same limits and the same inner loop. Per run:
 
 - settle: as app/summary.py judges it (|e1|, |e2| < 2 mm, |e3| < 1° held up to the first
-  curvature change) at the point the law tracks (P for paper / paper-exact / stanley, the
-  axle midpoint for kanayama / rpp); for the laws without a moving reference point (rpp,
-  stanley) on cross-track alone (< 2 mm);
+  curvature change, or to where the reference starts turning if earlier) at the point the
+  law tracks (P for paper / paper-exact / stanley, the axle midpoint for kanayama / rpp);
+  for the laws without a moving reference point (rpp, stanley) on cross-track alone;
 - cross-track RMS / max of the tracked point and of P and the axle midpoint after settle
   (from the first curvature change when it never settles), true pose against true path;
 - timing: the time the tracked point comes within END_MM (app/controller_figures.py) of the

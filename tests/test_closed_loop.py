@@ -15,7 +15,7 @@ from wmrtrack.app.config import load_config
 from wmrtrack.app.runlog import records_to_columns
 from wmrtrack.app.sim.loop import CONTINUOUS, run_sim
 from wmrtrack.app.sim.scenario import load_scenario
-from wmrtrack.app.summary import control_summary, true_error_columns
+from wmrtrack.app.summary import control_summary, settle_judged_until, true_error_columns
 
 SCENARIO = load_scenario("paper")
 D = 0.08
@@ -109,3 +109,32 @@ def test_protocol_link_matches_the_direct_link() -> None:
     assert s_proto["cross_track_rms_mm"] == pytest.approx(s_direct["cross_track_rms_mm"], abs=0.1)
     n = min(len(proto["t_s"]), len(direct["t_s"]))
     assert np.nanmax(np.abs(proto["true_x_m"][:n] - direct["true_x_m"][:n])) < 2e-3
+
+
+@pytest.mark.parametrize("speed", [0.1, 0.3])
+def test_settling_is_judged_up_to_the_turn_not_the_curvature_noise(speed: float) -> None:
+    """A measured path's curvature noise (±0.45 m⁻¹, as vision's on the paper scenario) is
+    not a turn at any speed; its smoothed step into the first arc is, where it has risen by a
+    quarter of the step (an ω_r threshold took 0.3 m/s noise for a turn at the first tick)."""
+    from wmrtrack.control.path import Arc, Line, ReferencePath
+
+    path = ReferencePath.from_segments((0.0, 0.0), 0.0, [Line(0.5), Arc(0.27, math.pi / 2)])
+    kappa = 1.0 / 0.27
+    t = np.arange(0.0, 0.8 / speed, 0.005)
+    s = speed * t
+    joint_s = 0.5 / speed
+    ramp = np.clip((s - 0.46) / 0.08, 0.0, 1.0)  # the step smoothed over 0.46-0.54 m
+    noise = 0.45 * np.sin(2 * math.pi * s / 0.03)
+    cols = {
+        "t_s": t,
+        "v_r_mps": np.full(len(t), speed),
+        "omega_r_radps": speed * (kappa * ramp + noise),
+    }
+    until = settle_judged_until(cols, path, joint_s)
+    # a quarter of the step reached at about s = 0.46 + 0.08/4 (the noise moves it a little)
+    assert 0.465 / speed <= until <= 0.495 / speed
+    # on a path with no joints (a measured one): from R = 2 m of curvature
+    flat = ReferencePath.from_polyline(np.column_stack([np.linspace(0, 1, 200), np.zeros(200)]))
+    assert settle_judged_until(cols, flat, t[-1]) == pytest.approx(
+        t[np.nonzero(np.abs(cols["omega_r_radps"]) > 0.5 * speed)[0][0]]
+    )

@@ -223,12 +223,17 @@ def test_lag_meets_its_targets_on_the_path_vision_measures(scenario: str) -> Non
     from wmrtrack.app.commands.sim import run_headless
     from wmrtrack.app.controller_figures import controller_figures
 
-    sc = load_scenario(scenario)
-    res = run_headless(load_config(), sc, "synthetic")
+    cfg, sc = load_config(), load_scenario(scenario)
+    res = run_headless(cfg, sc, "synthetic")
     assert res.stop_reason == "path_end"
-    f = controller_figures(records_to_columns(res.records), sc.path, "paper", D, 0.1)
+    cols = records_to_columns(res.records)
+    f = controller_figures(cols, sc.path, "paper", D, 0.1)
     assert f["tracked_rms_mm"] <= 0.25
     assert f["tracked_max_mm"] <= 1.0
+    # the benchmark's settle is the run's own (summary.json's): judged up to where the
+    # measured path's smoothed curvature starts the reference turning, before the tape does
+    settle = control_summary(cols, sc.path, cfg.reference, D)["settle_s"]
+    assert settle is not None and f["settle_s"] == pytest.approx(settle, abs=1e-3)
 
 
 def test_paper_exact_ignores_the_switch() -> None:
