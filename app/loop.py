@@ -467,6 +467,15 @@ class TrackingLoop:
             return None
         if t_s - self._last_pose_arrival_t > s.marker_timeout_s:
             return "marker_lost", ""
+        # a pose that arrives on time but was taken long ago is as good as none: the arrival
+        # clock alone let a camera delivering 1 s old frames steer the robot for a whole run
+        if self._pose is not None:
+            age = t_s - self._pose.t_capture_s
+            if age > self.latency_s + s.marker_timeout_s:
+                return "marker_lost", (
+                    f"the newest pose was taken {age:.3f} s ago (assumed latency "
+                    f"{self.latency_s:.3f} s + safety.marker_timeout_s {s.marker_timeout_s:g} s)"
+                )
         if t_s - self._last_frame_t > stall_s:
             return "camera_stalled", ""
         return None

@@ -55,8 +55,9 @@ def cfg_except(*tested: str):
 class PoseCamera:
     """Frames at 30 Hz carrying the robot's true pose; can hide the robot or stall."""
 
-    def __init__(self, plant: RobotPlant, fps: float = 30.0) -> None:
+    def __init__(self, plant: RobotPlant, fps: float = 30.0, age_s: float = 0.0) -> None:
         self.plant, self.period = plant, 1.0 / fps
+        self.age_s = age_s  # each frame is stamped this long before it is delivered
         self.hidden = threading.Event()
         self.stalled = threading.Event()
         self._next = time.monotonic()
@@ -72,7 +73,8 @@ class PoseCamera:
         self._next = max(self._next + self.period, time.monotonic() - self.period)
         self._index += 1
         pose = None if self.hidden.is_set() else self.plant.pose
-        return Frame(np.zeros((1, 1), np.uint8), time.monotonic(), self._index, truth=pose)
+        stamp = time.monotonic() - self.age_s
+        return Frame(np.zeros((1, 1), np.uint8), stamp, self._index, truth=pose)
 
     def close(self) -> None:
         pass
@@ -189,6 +191,23 @@ def test_exception_disarms(rig) -> None:
     th.join(timeout=5.0)
     assert isinstance(out.get("error"), RuntimeError)
     assert runner.loop.stop_reason == "exception"
+    _assert_safe(server, plant)
+
+
+def test_camera_delivering_old_frames_on_time_stops(rig) -> None:
+    """A camera whose every frame arrives on time but was taken 0.35 s earlier (a stuck
+    driver queue, a wrong clock): poses keep arriving, so only their age can tell. The
+    loop assumes no latency here (camera.latency_s unset), so the limit is
+    safety.marker_timeout_s (0.2 s) of age; before, such poses steered the robot (with
+    delay compensation up to the odometry horizon, without it for any age)."""
+    server, link, plant = rig
+    runner = LiveRunner(
+        cfg_except(), SCENARIO.path, PoseCamera(plant, age_s=0.35), link, TruthPerception()
+    )
+    th, out = _run_in_thread(runner, max_seconds=10.0)
+    th.join(timeout=5.0)
+    assert out.get("reason") == "marker_lost", out
+    assert "taken 0.3" in runner.loop.stop_detail
     _assert_safe(server, plant)
 
 

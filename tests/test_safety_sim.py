@@ -178,10 +178,13 @@ def test_non_finite_pose_never_reaches_the_motors() -> None:
     assert all(math.isfinite(r.tau_r_nm) and math.isfinite(r.tau_l_nm) for r in res.records)
 
 
-def test_a_pose_older_than_the_wheel_record_is_a_clear_stop() -> None:
-    """A camera whose timestamps are on another clock (a frame dated seconds ago) cannot be
-    carried to the present by odometry: the loop stops with odometry_error and zero torque
-    rather than steer on a pose it cannot place in time."""
+def test_a_pose_dated_seconds_ago_is_a_clear_stop() -> None:
+    """A camera whose timestamps are on another clock (a frame dated seconds ago): the
+    pose arrives on time but is far older than the assumed latency allows, so the loop
+    stops (marker_lost, saying how old) with zero torque at the first such frame rather
+    than steer on a pose it cannot place in time. (It is also older than the wheel record
+    odometry could carry it through; the age is checked first, as it is whether or not
+    delay compensation is on.)"""
     cfg = load_config()
     plant = RobotPlant(plant_config(cfg), SCENARIO.start_pose(0.08))
     link = DirectSimLink(plant)
@@ -197,7 +200,7 @@ def test_a_pose_older_than_the_wheel_record_is_a_clear_stop() -> None:
         loop.on_telemetry(link.telemetry(), t)
         link.advance(0.005)
         t = plant.t_s
-    assert loop.stop_reason == "odometry_error"
-    assert "older than the wheel record" in loop.stop_detail
+    assert loop.stop_reason == "marker_lost"
+    assert "taken 3.000 s ago" in loop.stop_detail
     assert 2.0 <= t <= 2.0 + 1 / 30 + 0.011  # at the first such frame
     assert not link.armed and plant.torque == Torques(0.0, 0.0)
