@@ -2,7 +2,7 @@
 motor link. Frames are processed on the calling thread (outer law), wheel-speed samples on
 an inner thread (torque law); one lock orders them around the shared TrackingLoop.
 
-Every way out — path end, a safety stop, Ctrl-C, SIGTERM, an exception — ends in
+Every way out — path end, a safety stop, Ctrl-C, SIGTERM, an exception on either thread — ends in
 ``TrackingLoop.stop`` (zero torque, disarm) before ``run`` returns or raises.
 
 Ctrl-C and SIGTERM do not raise into whatever the main thread is doing (a KeyboardInterrupt
@@ -102,6 +102,7 @@ class LiveRunner:
         self._done = threading.Event()
         self._signalled: str | None = None  # the stop a signal asked for
         self._pose_waiting_since: float | None = None  # a pose no torque was computed with
+        self._inner_error: BaseException | None = None  # what ended the torque loop
         self.loop = TrackingLoop(cfg, path, link, sink=sink, truth=truth, excitation=excitation)
 
     # ------------------------------------------------------------------ main thread
@@ -138,6 +139,9 @@ class LiveRunner:
                 self._process(frame, period)
             if self._signalled is not None:
                 self._stop(self._signalled)
+            inner.join(timeout=1.0)
+            if self._inner_error is not None:
+                raise self._inner_error
         except KeyboardInterrupt:  # raised by code of ours, or with no handler installed
             self._stop("interrupted")
         except BaseException:
@@ -206,6 +210,17 @@ class LiveRunner:
 
     # ------------------------------------------------------------------ inner thread
     def _inner(self) -> None:
+        """The torque loop; an exception in it (the log's disk full, a link error) stops the
+        robot at once and is raised again by ``run`` on the main thread. Before, the thread
+        died with a traceback, the torque it had just sent stayed on until the telemetry
+        limit stopped the run, and the run ended as if the board had gone quiet."""
+        try:
+            self._torque_loop()
+        except BaseException as exc:
+            self._inner_error = exc
+            self._stop("exception")
+
+    def _torque_loop(self) -> None:
         tel_period = 1.0 / self.cfg.rates.telemetry_hz
         last_rx: float | None = None
         last_tick = self.clock()

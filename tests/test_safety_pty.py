@@ -211,6 +211,28 @@ def test_camera_delivering_old_frames_on_time_stops(rig) -> None:
     _assert_safe(server, plant)
 
 
+def test_exception_in_the_torque_thread_disarms_and_is_raised(rig) -> None:
+    """The log's sink runs on the torque thread right after a command went out: a disk
+    that fills up there must stop the robot at once and end the run with the error, not
+    leave the torque on until the telemetry limit (0.5 s here) calls it a quiet board."""
+    server, link, plant = rig
+    ticks = []
+
+    def sink(record) -> None:
+        ticks.append(record)
+        if len(ticks) == 200:
+            raise OSError(28, "No space left on device")
+
+    runner = LiveRunner(
+        cfg_except(), SCENARIO.path, PoseCamera(plant), link, TruthPerception(), sink=sink
+    )
+    th, out = _run_in_thread(runner, max_seconds=10.0)
+    th.join(timeout=5.0)
+    assert isinstance(out.get("error"), OSError), out
+    assert runner.loop.stop_reason == "exception"
+    _assert_safe(server, plant)
+
+
 def test_path_end_settles_then_disarms(rig) -> None:
     server, link, plant = rig
     start = plant.pose
