@@ -2,15 +2,15 @@
 motor link. Frames are processed on the calling thread (outer law), wheel-speed samples on
 an inner thread (torque law); one lock orders them around the shared TrackingLoop.
 
-Every way out — path end, a safety stop, Ctrl-C, SIGTERM, an exception on either thread — ends in
+Every way out — path end, a safety stop, a signal, an exception on either thread — ends in
 ``TrackingLoop.stop`` (zero torque, disarm) before ``run`` returns or raises.
 
-Ctrl-C and SIGTERM do not raise into whatever the main thread is doing (a KeyboardInterrupt
-in the middle of a frame's processing or a serial write can leave a lock held, and a frame
-can take a while): their handlers only record the request, and the inner thread, which
-looks every ``INNER_POLL_S``, stops the robot at once. The promise: torque zero and the
-board disarmed within ``SIGNAL_STOP_BOUND_S`` of the signal; the main thread then finishes
-the frame in hand and returns.
+Ctrl-C, SIGTERM, SIGHUP and SIGQUIT do not raise into whatever the main thread is doing
+(a KeyboardInterrupt in the middle of a frame's processing or a serial write can leave a
+lock held, and a frame can take a while): their handlers only record the request, and the
+inner thread, which looks every ``INNER_POLL_S``, stops the robot at once. The promise:
+torque zero and the board disarmed within ``SIGNAL_STOP_BOUND_S`` of the signal; the main
+thread then finishes the frame in hand and returns.
 """
 
 from __future__ import annotations
@@ -40,7 +40,15 @@ GIL_SWITCH_INTERVAL_S = 0.0005
 # [s] signal → zero torque and disarm: a few inner polls and one lock hand-off, with room
 # for a loaded machine (measured ≈ 5 ms with both cores busy)
 SIGNAL_STOP_BOUND_S = 0.25
-SIGNAL_REASONS = {signal.SIGINT: "interrupted", signal.SIGTERM: "terminated"}
+# a closed terminal or ssh session (SIGHUP) and Ctrl-\\ (SIGQUIT) end a run as Ctrl-C does:
+# by default either killed the process with the last torque still on the wheels, leaving
+# the stop to the board's watchdog
+SIGNAL_REASONS = {
+    signal.SIGINT: "interrupted",
+    signal.SIGTERM: "terminated",
+    signal.SIGHUP: "hangup",
+    signal.SIGQUIT: "quit",
+}
 
 
 @dataclass

@@ -260,6 +260,10 @@ def _wmrtrack(*args: str, **kw) -> subprocess.Popen:
     [
         (signal.SIGINT, 130, "interrupted"),
         (signal.SIGTERM, 143, "terminated"),
+        # a closed terminal or ssh session, and Ctrl-\\: by default each killed the run with
+        # the torque on
+        (signal.SIGHUP, 129, "hangup"),
+        (signal.SIGQUIT, 131, "quit"),
     ],
 )
 def test_ctrl_c_and_sigterm_disarm_before_exit(

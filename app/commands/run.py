@@ -45,7 +45,8 @@ from wmrtrack.vision.path_line import PathDetectionError
 
 FIND_MARKER_TIMEOUT_S = 5.0
 SECONDS_RANGE = Range(0.0, 86_400.0, "s", open_lo=True)  # a day: a run that ends
-SIGNAL_EXIT = {"interrupted": 130, "terminated": 143}  # 128 + SIGINT / SIGTERM, as shells do
+# 128 + the signal's number, as shells report a process the signal killed
+SIGNAL_EXIT = {"interrupted": 130, "terminated": 143, "hangup": 129, "quit": 131}
 
 
 def register(sub: argparse._SubParsersAction) -> None:
