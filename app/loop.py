@@ -51,6 +51,12 @@ NAN = float("nan")
 FOLLOWERS = frozenset({"rpp", "stanley"})  # laws that follow the path without R
 FOLLOWER_END_M = 0.002  # [m] a follower's closest point this near the end has arrived
 END_TURN_RATE_RADPS = 0.05  # [rad/s] at the path end the robot counts as still below this
+# [s] how far the board's clock may run ahead of the host's between two believed samples.
+# Their arrival is late by the host's scheduling, not early, so board time can only lead by
+# the jitter of one arrival (ms); a lying clock was believed at any lead (+2000 s in 5 ms,
+# or a jump back of 3000 s, which the link's unwrapping of the 32-bit µs counter reads as
+# +1295 s). The board's crystal drifts ~1e-4 s per second, far below this.
+MAX_BOARD_CLOCK_LEAD_S = 0.5
 # the stop reasons that are the supervisor protecting the robot (a command exits 5 on them),
 # as opposed to the run ending (path_end, duration) or being ended (signals, exceptions)
 SAFETY_STOPS = frozenset(
@@ -120,13 +126,20 @@ class TickRecord:
     true_heading_rad: float = NAN
 
 
-def telemetry_problem(tel: Telemetry, prev_board_t_s: float | None, max_wheel_radps: float) -> str:
+def telemetry_problem(
+    tel: Telemetry,
+    prev_board_t_s: float | None,
+    max_wheel_radps: float,
+    prev_received_t_s: float | None = None,
+) -> str:
     """Why a wheel-speed sample cannot be believed, or "" when it can (DESIGN.md: telemetry
     is checked for plausibility before the loop believes it).
 
     Plausible: both wheel speeds finite and within ``max_wheel_radps``; the board's clock
     (unwrapped by the link) finite and, when ``prev_board_t_s`` is given (the last believed
-    sample's), strictly after it. A board that lies about any of these cannot be trusted
+    sample's), strictly after it, and, when that sample's host arrival time
+    ``prev_received_t_s`` is given too, not ahead of the host's clock by more than
+    MAX_BOARD_CLOCK_LEAD_S since it. A board that lies about any of these cannot be trusted
     about the rest either.
     """
     for side, w in (("right", tel.right_radps), ("left", tel.left_radps)):
@@ -141,6 +154,11 @@ def telemetry_problem(tel: Telemetry, prev_board_t_s: float | None, max_wheel_ra
         return (
             f"board time went back {back_s:.6f} s" if back_s > 0 else "board time did not advance"
         )
+    if prev_board_t_s is not None and prev_received_t_s is not None:
+        board_dt = tel.board_t_s - prev_board_t_s
+        host_dt = tel.received_t_s - prev_received_t_s
+        if board_dt - host_dt > MAX_BOARD_CLOCK_LEAD_S:
+            return f"board time stepped {board_dt:.6g} s while the host's moved {host_dt:.6g} s"
     return ""
 
 
@@ -195,6 +213,7 @@ class TrackingLoop:
         self._max_wheel_radps = wheel_speed_limit_radps(cfg)
         self._last_rx_t: float | None = None  # host time of the last sample looked at
         self._board_t_s: float | None = None  # board time of the last sample believed
+        self._board_rx_t: float | None = None  # and when the host received it
         est = cfg.estimator
         self.latency_s = cfg.camera.latency_s or 0.0  # what the loop assumes (for timeouts)
         self._compensate = est.delay_compensation
@@ -372,12 +391,13 @@ class TrackingLoop:
         # the same sample may be handed in again (no newer one yet): its time is no step
         new = tel.received_t_s != self._last_rx_t
         self._last_rx_t = tel.received_t_s
-        problem = telemetry_problem(tel, self._board_t_s if new else None, self._max_wheel_radps)
+        prev = self._board_t_s if new else None
+        problem = telemetry_problem(tel, prev, self._max_wheel_radps, self._board_rx_t)
         if problem:
             if self.running:
                 self.stop("telemetry_implausible", problem)
             return None
-        self._board_t_s = tel.board_t_s
+        self._board_t_s, self._board_rx_t = tel.board_t_s, tel.received_t_s
         return tel
 
     def _check_command_lag(self, tel: Telemetry) -> None:

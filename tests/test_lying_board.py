@@ -1,13 +1,14 @@
 """A board that lies, on a real pty, against the real `wmrtrack run` (and `link-check`).
 
-``LyingBoard`` speaks the real codec (drivers/protocol.py) and behaves like the firmware in
-everything but the one lie it is told to tell: NaN, infinite or absurd wheel speeds while
-armed, a clock that steps backwards, another protocol version in HELLO_ACK, a state byte
-no firmware defines, or no telemetry at all. `wmrtrack run --camera synthetic` runs in its
-own process (its timing is then independent of this one's); the robot it sees stands still
-at the start of the paper path (a fixed pose published on the pose socket). Each test
-asserts the exit code, the summary's stop reason and what the board received last: it must
-end disarmed with zero torque, or never have been armed.
+``LyingBoard`` speaks the real codec (drivers/protocol.py) and behaves like the firmware
+in everything but the one lie it is told to tell: NaN, infinite or absurd wheel speeds
+while armed, a clock that steps backwards or leaps ahead, another protocol version in
+HELLO_ACK, a state byte no firmware defines, or no telemetry at all. `wmrtrack run
+--camera synthetic` runs in its own process (its timing is then independent of this
+one's); the robot it sees stands still at the start of the paper path (a fixed pose
+published on the pose socket). Each test asserts the exit code, the summary's stop reason
+and what the board received last: it must end disarmed with zero torque, or never have
+been armed.
 """
 
 from __future__ import annotations
@@ -71,15 +72,14 @@ class Received:
 class LyingBoard:
     """The board side of the link on a pty; ``lie`` picks how it lies (see module doc).
 
-    Lies: "nan", "inf", "huge" (1e30 rad/s) wheel speeds and "time_back" (its clock jumps
-    1 s back) once armed for LIE_AFTER_ARMED_S; "version" (HELLO_ACK says protocol 2);
-    "header_version" (every frame's header says protocol 2); "bad_state" (every TELEMETRY
-    carries state 7); "silent" (answers HELLO, never sends telemetry); "wrap" (no lie: quiet
-    until armed, its µs clock starting 0.5 s before it wraps, so that the wrap falls in the
-    run however long the run takes to arm); "late" (once armed for LIE_AFTER_ARMED_S, acts on
-    every host frame LATE_S after it arrived, as a link that buffers, while its telemetry
-    keeps coming on time).
-    """
+    Lies: "nan", "inf", "huge" (1e30 rad/s) wheel speeds, "time_back" (its clock jumps 1 s
+    back) and "time_jump" (2000 s ahead) once armed for LIE_AFTER_ARMED_S; "version"
+    (HELLO_ACK says protocol 2); "header_version" (every frame's header says protocol 2);
+    "bad_state" (every TELEMETRY carries state 7); "silent" (answers HELLO, never sends
+    telemetry); "wrap" (no lie: quiet until armed, its µs clock starting 0.5 s before it
+    wraps, so that the wrap falls in the run however long the run takes to arm); "late"
+    (once armed for LIE_AFTER_ARMED_S, acts on every host frame LATE_S after it arrived, as
+    a link that buffers, while its telemetry keeps coming on time)."""
 
     def __init__(self, lie: str) -> None:
         self.lie = lie
@@ -191,6 +191,8 @@ class LyingBoard:
             speed = {"nan": math.nan, "inf": math.inf, "huge": 1e30}[self.lie]
         if lying and self.lie == "time_back" and self._time_offset_us == 0:
             self._time_offset_us = -1_000_000  # once: 1 s back, then on from there
+        if lying and self.lie == "time_jump" and self._time_offset_us == 0:
+            self._time_offset_us = 2_000_000_000  # once: 2000 s ahead, then on from there
         if self._t0 is None:
             self._t0 = now
         t_us = (self._start_us + round((now - self._t0) * 1e6) + self._time_offset_us) % US_WRAP
@@ -298,8 +300,9 @@ def _assert_board_safe(board: LyingBoard) -> None:
         # 1 s back, less the time between the last believed report and the lie (~10 ms,
         # more on a busy machine): the amount is checked by _went_back_about_1_s
         ("time_back", "board time went back "),
+        ("time_jump", "board time stepped 2000"),
     ],
-    ids=["nan", "inf", "huge", "time_back"],
+    ids=["nan", "inf", "huge", "time_back", "time_jump"],
 )
 def test_implausible_telemetry_while_armed_stops_the_run(
     tmp_path: Path, lie: str, detail: str

@@ -43,8 +43,10 @@ CFG = load_config()
 LIMIT = wheel_speed_limit_radps(CFG)
 
 
-def _tel(right: float = 1.0, left: float = 1.0, board_t_s: float = 1.0) -> Telemetry:
-    return Telemetry(board_t_s, 0.0, right, left, True)
+def _tel(
+    right: float = 1.0, left: float = 1.0, board_t_s: float = 1.0, received_t_s: float = 0.0
+) -> Telemetry:
+    return Telemetry(board_t_s, received_t_s, right, left, True)
 
 
 # --------------------------------------------------------------------------- the check
@@ -87,6 +89,24 @@ def test_implausible_samples_say_why(tel: Telemetry, prev: float | None, says: s
 )
 def test_plausible_samples_pass(tel: Telemetry, prev: float | None) -> None:
     assert telemetry_problem(tel, prev, LIMIT) == ""
+
+
+def test_a_board_clock_that_runs_ahead_of_the_host_is_implausible() -> None:
+    """The board's clock may lag the host's arrival times (a late read), never lead them by
+    more than MAX_BOARD_CLOCK_LEAD_S: +2000 s in 5 ms of host time is a lie (it passed),
+    and so is a jump back of 3000 s, which the link unwraps to +1295 s."""
+    prev = _tel(board_t_s=10.0, received_t_s=100.0)
+    jump = _tel(board_t_s=2010.0, received_t_s=100.005)
+    assert "stepped 2000 s while the host's moved 0.005 s" in telemetry_problem(
+        jump, prev.board_t_s, LIMIT, prev.received_t_s
+    )
+    wrapped = _tel(board_t_s=10.0 + 1295.0, received_t_s=100.005)
+    assert "stepped" in telemetry_problem(wrapped, prev.board_t_s, LIMIT, prev.received_t_s)
+    # a host that read late (host time moved more than board time) or in a burst
+    late = _tel(board_t_s=10.005, received_t_s=100.4)
+    assert telemetry_problem(late, prev.board_t_s, LIMIT, prev.received_t_s) == ""
+    burst = _tel(board_t_s=10.3, received_t_s=100.0)
+    assert telemetry_problem(burst, prev.board_t_s, LIMIT, prev.received_t_s) == ""
 
 
 def test_an_implausible_sample_is_a_safety_stop() -> None:
