@@ -20,6 +20,7 @@ import signal
 import sys
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from types import FrameType
@@ -111,7 +112,19 @@ class LiveRunner:
         self._signalled: str | None = None  # the stop a signal asked for
         self._pose_waiting_since: float | None = None  # a pose no torque was computed with
         self._inner_error: BaseException | None = None  # what ended the torque loop
-        self.loop = TrackingLoop(cfg, path, link, sink=sink, truth=truth, excitation=excitation)
+        # the loop's tick records wait here and go to ``sink`` after the lock is released: a
+        # sink that stalls (a log flush to a slow disk) held the lock, and with it every stop
+        # the main thread could make, Ctrl-C's included, for as long as it stalled
+        self._sink = sink
+        self._records: deque[TickRecord] = deque()
+        self.loop = TrackingLoop(
+            cfg,
+            path,
+            link,
+            sink=None if sink is None else self._records.append,
+            truth=truth,
+            excitation=excitation,
+        )
 
     # ------------------------------------------------------------------ main thread
     def run(self, max_seconds: float | None = None) -> str:
@@ -262,4 +275,7 @@ class LiveRunner:
                     last_tick = now
                 else:
                     self.loop.supervise(now)
+            while self._records:
+                assert self._sink is not None
+                self._sink(self._records.popleft())
             time.sleep(INNER_POLL_S)

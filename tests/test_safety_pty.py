@@ -233,6 +233,34 @@ def test_exception_in_the_torque_thread_disarms_and_is_raised(rig) -> None:
     _assert_safe(server, plant)
 
 
+def test_a_stalled_log_write_does_not_hold_up_a_stop(rig) -> None:
+    """The tick's record goes to the sink after the torque thread lets go of the loop: a
+    log write stalled for 1 s (a slow disk) held the lock before, and a stop asked for
+    during it (as a signal asks) reached the board 1 s late."""
+    server, link, plant = rig
+    stalled = threading.Event()
+
+    def sink(record) -> None:
+        if record.phase == "tracking" and not stalled.is_set():
+            stalled.set()
+            time.sleep(1.0)
+
+    runner = LiveRunner(
+        cfg_except(), SCENARIO.path, PoseCamera(plant), link, TruthPerception(), sink=sink
+    )
+    th, out = _run_in_thread(runner, max_seconds=10.0)
+    assert stalled.wait(timeout=5.0)
+    runner.request_stop("interrupted")
+    t_asked = time.monotonic()
+    while server.board.state is BoardState.ARMED and time.monotonic() < t_asked + 3.0:
+        time.sleep(0.001)
+    stopped_after_s = time.monotonic() - t_asked
+    th.join(timeout=5.0)
+    assert stopped_after_s <= SIGNAL_STOP_BOUND_S, f"disarmed {stopped_after_s:.3f} s late"
+    assert out.get("reason") == "interrupted", out
+    _assert_safe(server, plant)
+
+
 def test_path_end_settles_then_disarms(rig) -> None:
     server, link, plant = rig
     start = plant.pose
