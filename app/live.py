@@ -16,6 +16,7 @@ thread then finishes the frame in hand and returns.
 from __future__ import annotations
 
 import math
+import os
 import signal
 import sys
 import threading
@@ -112,6 +113,7 @@ class LiveRunner:
         self._signalled: str | None = None  # the stop a signal asked for
         self._pose_waiting_since: float | None = None  # a pose no torque was computed with
         self._inner_error: BaseException | None = None  # what ended the torque loop
+        self._wakeup: tuple[int, int, int] | None = None  # (read, write, previous) fds
         # the loop's tick records wait here and go to ``sink`` after the lock is released: a
         # sink that stalls (a log flush to a slow disk) held the lock, and with it every stop
         # the main thread could make, Ctrl-C's included, for as long as it stalled
@@ -173,6 +175,7 @@ class LiveRunner:
             if inner.is_alive():
                 inner.join(timeout=1.0)
             self._stop("ended")  # no-op if already stopped; always zero torque and disarm
+            self._restore_wakeup()
             for signum, handler in old_handlers.items():
                 signal.signal(signum, handler)
             sys.setswitchinterval(old_switch)
@@ -190,7 +193,38 @@ class LiveRunner:
         def on_signal(signum: int, frame: FrameType | None) -> None:
             self.request_stop(SIGNAL_REASONS[signum])
 
-        return {signum: signal.signal(signum, on_signal) for signum in SIGNAL_REASONS}
+        handlers = {signum: signal.signal(signum, on_signal) for signum in SIGNAL_REASONS}
+        # Python runs a handler on the main thread between two bytecodes: not while that
+        # thread is inside one long C call (an OpenCV function on a large frame), which let
+        # a Ctrl-C wait for the call to end (0.9 s in a reproduction) with the torque loop
+        # still driving. The C-level handler writes the signal's number to a wakeup fd at
+        # once, and the torque thread reads it (_signal_from_wakeup).
+        r, w = os.pipe2(os.O_NONBLOCK | os.O_CLOEXEC)
+        self._wakeup = (r, w, signal.set_wakeup_fd(w, warn_on_full_buffer=False))
+        return handlers
+
+    def _restore_wakeup(self) -> None:
+        if self._wakeup is None:
+            return
+        r, w, old = self._wakeup
+        self._wakeup = None
+        signal.set_wakeup_fd(old)
+        os.close(r)
+        os.close(w)
+
+    def _signal_from_wakeup(self) -> None:
+        """A signal's stop, read from the wakeup fd (see _install_signal_handlers)."""
+        wakeup = self._wakeup
+        if wakeup is None:
+            return
+        try:
+            data = os.read(wakeup[0], 64)
+        except (BlockingIOError, OSError):
+            return
+        for signum in data:
+            reason = SIGNAL_REASONS.get(signum)  # Signals is an IntEnum: a byte finds it
+            if reason is not None:
+                self.request_stop(reason)
 
     def _process(self, frame: Frame, period: float) -> None:
         result = self.perception.locate(frame)
@@ -247,6 +281,7 @@ class LiveRunner:
         last_tick = self.clock()
         while not self._done.is_set():
             tel = self.link.telemetry()
+            self._signal_from_wakeup()
             with self._lock:
                 # the time is read inside the lock, so the log's order of frames and ticks by
                 # time is the order they ran in, which a replay follows

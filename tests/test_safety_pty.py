@@ -261,6 +261,56 @@ def test_a_stalled_log_write_does_not_hold_up_a_stop(rig) -> None:
     _assert_safe(server, plant)
 
 
+def test_a_signal_during_a_long_call_in_c_stops_at_once(rig) -> None:
+    """Python runs a signal's handler on the main thread between bytecodes, so not while
+    the main thread is inside one long C call that releases the GIL (OpenCV's functions
+    do; hashlib's PBKDF2 stands in here for ~1 s): the stop must not wait for the call to
+    end. Runs on the test's main thread, where the runner installs its handlers. The
+    camera-stall and marker limits are relaxed beyond the call, so that only the signal
+    can stop the run in time (before: camera_stalled, after the call, 0.9 s late)."""
+    import hashlib
+
+    server, link, plant = rig
+    t0 = time.perf_counter()
+    hashlib.pbkdf2_hmac("sha256", b"pw", b"salt", 100_000)
+    iterations = max(100_000, round(100_000 * 1.0 / (time.perf_counter() - t0)))
+    sent: dict[str, float] = {}
+
+    class SlowPerception(TruthPerception):
+        def locate(self, frame: Frame) -> FrameResult:
+            if self.calls == 30:
+
+                def interrupt() -> None:
+                    time.sleep(0.1)
+                    sent["t"] = time.monotonic()
+                    os.kill(os.getpid(), signal.SIGINT)
+
+                threading.Thread(target=interrupt, daemon=True).start()
+                hashlib.pbkdf2_hmac("sha256", b"pw", b"salt", iterations)
+            return super().locate(frame)
+
+    disarmed: dict[str, float] = {}
+
+    def watch() -> None:
+        while "t" not in sent or server.board.state is BoardState.ARMED:
+            time.sleep(0.001)
+        disarmed["t"] = time.monotonic()
+
+    cfg = load_config(
+        None,
+        [*RELAXED.values(), "safety.camera_stall_periods=60", "safety.marker_timeout_s=3.0"],
+    )
+    watcher = threading.Thread(target=watch, daemon=True)
+    watcher.start()
+    runner = LiveRunner(cfg, SCENARIO.path, PoseCamera(plant), link, SlowPerception())
+    assert threading.current_thread() is threading.main_thread()
+    reason = runner.run(max_seconds=10.0)
+    watcher.join(timeout=5.0)
+    assert reason == "interrupted"
+    assert disarmed["t"] - sent["t"] <= SIGNAL_STOP_BOUND_S, disarmed["t"] - sent["t"]
+    _assert_safe(server, plant)
+
+
 def test_path_end_settles_then_disarms(rig) -> None:
     server, link, plant = rig
     start = plant.pose
