@@ -70,6 +70,9 @@ def main(argv: list[str] | None = None) -> int:
             sys.stdout = original
 
 
+_NO_ROOM = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EROFS})
+
+
 class OutputError(OSError):
     """Standard output cannot be written: a full disk or /dev/full, a closed descriptor, a
     reader that went away (a broken pipe)."""
@@ -160,6 +163,13 @@ def _main(argv: list[str] | None) -> int:
         # is_dir() raise these instead of answering False, in dozens of input and output
         # checks. It is the user's to fix, like a missing file: one line, exit 2. An OSError
         # without a path (a socket, a device) is not this and still shows where it came from.
+        if exc.errno in _NO_ROOM and not isinstance(exc, OutputError):
+            # a full disk, a quota, a file size limit, a read-only file system: the user's to
+            # fix, whichever file it hit (a write or flush names none); the command has
+            # removed what it had half-written (or kept it and said where) on the way out
+            where = "" if exc.filename is None else f"{_short_path(exc.filename)}: "
+            print(f"wmrtrack {args.command}: error: {where}{exc.strerror or exc}", file=sys.stderr)
+            return 2
         if exc.filename is None or isinstance(exc, OutputError):
             raise
         print(
@@ -205,5 +215,22 @@ def _terminate_like_ctrl_c() -> Any:
     return signal.signal(signal.SIGTERM, _raise_terminated)
 
 
+def entry() -> None:
+    """The console script: ``main``, then the process's exit. A recording whose writer died
+    (a full disk) leaves rerun's native threads running, and the interpreter's teardown then
+    raced them and aborted now and then (exit 134 after the one-line error, about one run
+    in three): once the command has closed what it could, such a process leaves at once."""
+    code = main()
+    viz = sys.modules.get("wmrtrack.app.viz")
+    if viz is not None:
+        viz.close_unclosed()
+        if viz.abandoned():
+            for stream in (sys.stdout, sys.stderr):
+                with contextlib.suppress(Exception):
+                    stream.flush()
+            os._exit(code)
+    sys.exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()

@@ -43,10 +43,13 @@ after the run). Both send the same values through ``_send_series``.
 
 from __future__ import annotations
 
+import atexit
+import contextlib
 import math
 import os
 import sys
 import threading
+import weakref
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -55,6 +58,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from wmrtrack.app import palette
+from wmrtrack.app.errors import UserError
 from wmrtrack.app.loop import TickRecord
 from wmrtrack.app.runlog import robot_track
 from wmrtrack.control.path import ReferencePath
@@ -71,6 +75,17 @@ FILE_CHUNK_S = 2.0
 # [s] wall time the SDK gathers logged rows (images, overlays) into one chunk with no live
 # viewer: its default 0.2 s makes a chunk per image or two on a loaded machine
 FILE_BATCH_S = 1.0
+# a file-only recording's close: this many 2 s flushes, as long as the file still grows
+# (a slow disk), before a writer that stopped is given up (viz.close)
+FILE_FLUSH_TRIES = 30
+# recordings written to a file and nothing else, and their file (see close)
+_FILE_ONLY: weakref.WeakKeyDictionary[rr.RecordingStream, Path] = weakref.WeakKeyDictionary()
+_ABANDONED: list[rr.RecordingStream] = []  # streams whose writer died (see _abandon)
+# streams opened and not closed yet, held so that none is dropped by the garbage collector
+# (a stream's __del__ disconnects it, which waits for ever on a dead writer: a command
+# that failed on a full disk went from its one-line error to a hang or an abort); the ones
+# left at exit are closed by close_unclosed, before rerun's own exit handler
+_UNCLOSED: set[rr.RecordingStream] = set()
 FLOOR_MARGIN_M = 0.05  # [m] around the run's area in the floor view, so no end is clipped
 GRID_STEP_M = 0.1  # [m] floor grid spacing
 # [N·m] the torque plot's default range: steady tracking needs ±0.15 N·m, the start's
@@ -261,8 +276,11 @@ def open_recording(
         sinks.append(rr.GrpcSink(connect_url))
     if rrd_path is not None:
         sinks.append(rr.FileSink(str(rrd_path)))
+        if not sinks[:-1]:
+            _FILE_ONLY[rec] = Path(rrd_path)
     if sinks:
         rec.set_sinks(*sinks, default_blueprint=bp)
+    _UNCLOSED.add(rec)
     _log_styles(rec)
     if floor_xy_m is not None and len(floor_xy_m):
         _log_grid(rec, floor_xy_m)
@@ -707,10 +725,69 @@ def log_other_pieces(
 
 def close(rec: rr.RecordingStream) -> None:
     """Flush everything to the sinks. A live viewer that went away (or never came up: no
-    display) must not cost the run its ending; the file sink is flushed regardless."""
-    try:
-        rec.flush(timeout_sec=2.0)
-    except RuntimeError as exc:
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        print(f"wmrtrack: live viewer unreachable ({first})", file=sys.stderr)
+    display) must not cost the run its ending; the file sink is flushed regardless.
+
+    A recording file its writer cannot finish (a full disk, a file size limit) is a
+    UserError: rerun's writer thread stops on the OS error (it logs it), and disconnecting,
+    or rerun's own exit handler, then waits for that thread for ever (`sim --out` on a full
+    disk hung and ignored Ctrl-C). Written to a file only, a flush that times out while the
+    file has stopped growing is that case; a slow disk's file still grows, and is waited for.
+    """
+    _UNCLOSED.discard(rec)
+    path = _FILE_ONLY.get(rec)
+    size = -1
+    for _ in range(FILE_FLUSH_TRIES):
+        try:
+            rec.flush(timeout_sec=2.0)
+            break
+        except RuntimeError as exc:
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            if path is None:
+                print(f"wmrtrack: live viewer unreachable ({first})", file=sys.stderr)
+                break
+            grown = _file_size(path)
+            if grown == size:
+                _abandon(rec)
+                raise UserError(
+                    f"{path.name} could not be written in full (rerun's writer stopped, see "
+                    "above; is the disk full?)"
+                ) from None
+            size = grown
     rec.disconnect()
+
+
+@atexit.register
+def close_unclosed() -> None:
+    """Close the streams a failed command left open (see _UNCLOSED), quietly: the command
+    has already said what went wrong."""
+    for rec in list(_UNCLOSED):
+        with contextlib.suppress(Exception):
+            close(rec)
+
+
+def abandoned() -> bool:
+    """Whether a stream's writer died in this process (see _abandon)."""
+    return bool(_ABANDONED)
+
+
+class _AbandonedRecording(rr.RecordingStream):
+    """A stream whose writer died: its native side is never dropped (see _abandon)."""
+
+    def __del__(self) -> None:
+        pass
+
+
+def _abandon(rec: rr.RecordingStream) -> None:
+    """Never wait for a dead file writer: disconnecting, the stream's __del__ (it sweeps
+    orphaned recordings, which disconnects them) and rerun's exit handler all would, for
+    ever. The native recording is left to the process's exit."""
+    rr.unregister_shutdown()
+    rec.__class__ = _AbandonedRecording
+    _ABANDONED.append(rec)
+
+
+def _file_size(path: Path) -> int:
+    try:
+        return path.stat().st_size
+    except OSError:
+        return -2

@@ -736,3 +736,42 @@ def test_single_file_outputs_work_in_a_folder_whose_name_is_not_utf8(tmp_path: P
         assert res.returncode == 0, res.stderr
     assert sorted(os.listdir(cwd)) == [b"m.png", b"o", b"o.png", b"r"]
     assert (Path(os.fsdecode(cwd)) / "r" / "calibration.yaml").is_file()
+
+
+def _without_room(limit_bytes: int) -> Callable[[], None]:
+    """A child's set-up: no file may grow past ``limit_bytes`` (EFBIG, as a full disk's
+    ENOSPC: the same failed write, where no mount is needed)."""
+
+    def setup() -> None:
+        import resource
+
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit_bytes, limit_bytes))
+
+    return setup
+
+
+@pytest.mark.parametrize("record", [False, True], ids=["out", "out-and-record"])
+def test_a_full_disk_is_one_line_exit_2_and_nothing_half_written(
+    record: bool, tmp_path: Path
+) -> None:
+    """`sim` whose recording.rrd (or, recording too, log.csv and the frames) cannot grow:
+    it hung for ever in rerun's disconnect (ignoring Ctrl-C), or printed a traceback and
+    aborted. Now: the command's one line, exit 2, the output folder not left behind."""
+    args = ["sim", "--seconds", "2", "--no-plots", "--quiet", "--out", str(tmp_path / "o")]
+    if record:
+        args += ["--record", str(tmp_path / "r")]
+    proc = subprocess.run(
+        [sys.executable, "-m", "wmrtrack.app.cli", *args],
+        preexec_fn=_without_room(300_000),
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    ours = [line for line in proc.stderr.splitlines() if line.startswith("wmrtrack")]
+    assert proc.returncode == 2, proc.stderr
+    assert "Traceback" not in proc.stderr and "terminate called" not in proc.stderr
+    assert len(ours) == 1, proc.stderr
+    assert "File too large" in ours[0] or "could not be written in full" in ours[0]
+    assert not (tmp_path / "o").exists()
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".o.")]
