@@ -35,6 +35,7 @@ from __future__ import annotations
 import contextlib
 import csv
 import dataclasses
+import itertools
 import json
 import math
 import os
@@ -657,4 +658,12 @@ def _read_frame_rows(path: Path) -> list[FrameRow]:
                 break  # a bad last row: the writer was killed writing it; drop it
             # a bad row with good rows after it is damage, not a kill: say where
             raise RecordingError(f"{path}: line {n}: {exc}") from None
+    # frames are written in the order they were taken: rows out of order (an edit, a
+    # merge of two recordings) replayed two frames and stopped as a camera stall, exit 0
+    for n, (a, b) in enumerate(itertools.pairwise(rows), start=3):
+        if b.index <= a.index or b.t_capture_s < a.t_capture_s:
+            raise RecordingError(
+                f"{path}: line {n}: frame {b.index} at t_capture_s {b.t_capture_s:.6g} "
+                f"comes after frame {a.index} at {a.t_capture_s:.6g}: the rows are out of order"
+            )
     return rows

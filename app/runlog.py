@@ -127,6 +127,16 @@ def read_run_log(path: Path) -> dict[str, np.ndarray]:
     if not np.all(np.isfinite(cols["t_s"])):
         n = int(np.argmin(np.isfinite(cols["t_s"]))) + 2
         raise RunLogError(f"{path}: line {n}: t_s: not a finite time")
+    back = np.nonzero(np.diff(cols["t_s"]) < 0)[0]
+    if len(back):
+        n = int(back[0]) + 3
+        raise RunLogError(f"{path}: line {n}: t_s goes back: the rows are out of order")
+    # NaN is the log's "not measured" (a tick without a wheel-speed sample); an infinite
+    # value is nothing the loop writes (it refuses such telemetry, limits its torques)
+    for name, values in cols.items():
+        if name != "phase" and np.isinf(values).any():
+            n = int(np.argmax(np.isinf(values))) + 2
+            raise RunLogError(f"{path}: line {n}: {name}: infinite")
     for name in FIELDS:  # absent columns read as "not measured"
         if name not in cols:
             cols[name] = np.full(

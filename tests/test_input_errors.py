@@ -252,6 +252,23 @@ RECORDING_CASES = {
         "frames.csv: line 3: index, t_capture_s or t_processed_s is not a number",
     ),
     "frames-fifo": (_fifo("frames.csv"), "frames.csv: not a regular file"),
+    # found by the review of bad inputs: each of these replayed a few frames, then exit 0
+    "frames-out-of-order": (
+        _edit_field("frames.csv", 3, 1, "100.0"),
+        "frames.csv: line 4: frame 3 at t_capture_s 0.130685 comes after frame 2 at 100",
+    ),
+    "frames-index-back": (
+        _edit_field("frames.csv", 4, 0, "1"),
+        "frames.csv: line 4: frame 1 at t_capture_s",
+    ),
+    "log-time-back": (
+        _edit_field("log.csv", 10, 0, "0.0"),
+        "log.csv: line 10: t_s goes back",
+    ),
+    "log-infinite-wheel-speed": (
+        _edit_field("log.csv", 100, 20, "inf"),
+        "log.csv: line 100: wheel_r_radps: infinite",
+    ),
     "run-not-json": (_write("run.json", "{nope"), "run.json: not valid JSON"),
     "run-wrong-type": (_write("run.json", '{"t_start_s": "x"}'), "run.json: t_start_s"),
     "run-list": (_write("run.json", "[1, 2]"), "run.json: expected a JSON object"),
