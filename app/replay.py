@@ -344,12 +344,19 @@ CHECK_TOLERANCE = {
 LOSSY_TOLERANCE_SCALE = 3.0  # jpg frames are not the pixels the run saw: vision differs a little
 
 
-def check_against(new_log: Path, recorded_log: Path, scale: float = 1.0) -> list[str]:
+def check_against(
+    new_log: Path, recorded_log: Path, scale: float = 1.0, until_s: float | None = None
+) -> list[str]:
     """Divergences between a replayed and a recorded log (empty: they agree).
 
     ``scale`` multiplies every tolerance (LOSSY_TOLERANCE_SCALE for jpg recordings).
+    ``until_s``: compare the ticks up to this time only (a recording cut short: past its
+    last frame on disk the replay has no frames, where the run had them).
     """
     new, old = read_run_log(new_log), read_run_log(recorded_log)
+    if until_s is not None:
+        new = {k: v[new["t_s"] <= until_s] for k, v in new.items()}
+        old = {k: v[old["t_s"] <= until_s] for k, v in old.items()}
     n = min(len(new["t_s"]), len(old["t_s"]))
     problems = []
     if n == 0:

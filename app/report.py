@@ -63,9 +63,10 @@ def text_summary(summary: dict[str, Any]) -> str:
 class Progress:
     """Progress on stderr, shown only once a run has taken longer than a second."""
 
-    def __init__(self, label: str, quiet: bool) -> None:
+    def __init__(self, label: str, quiet: bool, unit: str | None = "s") -> None:
         self.label = label
         self.quiet = quiet
+        self.unit = unit  # of done and total; None: the label says them
         self._start = time.perf_counter()
         self._shown = False
         self._last = 0.0
@@ -79,7 +80,8 @@ class Progress:
         self._shown = True
         pct = 100.0 * min(done / total, 1.0) if total > 0 else 0.0
         end = "\r" if tty else "\n"
-        print(f"{self.label}: {pct:5.1f}%  ({done:.1f} / {total:.1f} s)", end=end, file=sys.stderr)
+        counts = "" if self.unit is None else f"  ({done:.1f} / {total:.1f} {self.unit})"
+        print(f"{self.label}: {pct:5.1f}%{counts}", end=end, file=sys.stderr)
 
     def finish(self) -> None:
         if self._shown and sys.stderr.isatty():

@@ -138,6 +138,14 @@ def test_a_recording_killed_mid_run_replays_up_to_the_kill(tmp_path: Path) -> No
     recorded = read_run_log(rec / "log.csv")
     assert len(recorded["t_s"]) > 0
     assert recorded["t_s"][-1] >= reader.frame_times().t_capture_s[-1] - 0.1
+    # --check compares up to the last frame on disk: past it the replay has no frames where
+    # the run had them (it reported a divergence there, exit 1, and never the cut)
+    checked = tmp_path / "checked"
+    argv = ["replay", str(rec), "--out", str(checked), "--no-plots", "--check"]
+    assert main(argv) == 0
+    check = json.loads((checked / "summary.json").read_text())["check"]
+    assert check["passed"], check["divergences"]
+    assert check["compared_until_s"] == reader.rows[-1].t_processed_s
 
 
 @pytest.mark.parametrize(

@@ -119,7 +119,8 @@ class _FrameProgress:
     """A progress line with frames/s, shown on stderr for replays longer than a second."""
 
     def __init__(self, quiet: bool) -> None:
-        self._bar = report.Progress("replay", quiet)
+        # the label says "done/total frames": the bar's own "(… s)" read frames as seconds
+        self._bar = report.Progress("replay", quiet, unit=None)
         self._t0 = time.perf_counter()
 
     def __call__(self, done: int, total: int) -> None:
@@ -206,12 +207,23 @@ def _replay_recording(args: argparse.Namespace, folder: OutputFolder) -> int:
     if args.check:
         lossy = reader.marker.get("image_format", "png") != "png"
         scale = LOSSY_TOLERANCE_SCALE if lossy else 1.0
-        problems = check_against(log_path, reader.log_path, scale)
+        # a recording never closed (the run was killed) holds its frames up to the last one
+        # flushed: compared up to it, where the replay had what the run had
+        until = None
+        if not reader.complete and reader.rows:
+            until = reader.rows[-1].t_processed_s
+        problems = check_against(log_path, reader.log_path, scale, until_s=until)
         summary["check"] = {
             "passed": not problems,
             "divergences": problems,
             "tolerance": {k: v * scale for k, v in CHECK_TOLERANCE.items()},
+            "compared_until_s": until,
         }
+        if until is not None and not args.quiet:
+            print(
+                f"replay --check: {src} was not closed (the run was cut short): compared up to "
+                f"its last frame on disk, at t = {until:.3f} s"
+            )
     report.write_outputs(
         out,
         summary,
