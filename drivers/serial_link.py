@@ -9,7 +9,9 @@ are what to pass, since ``/dev/ttyACM0`` may name another device after a replug.
 
 from __future__ import annotations
 
+import errno
 import os
+import stat
 import threading
 import time
 from collections.abc import Callable
@@ -22,6 +24,27 @@ from wmrtrack.drivers.protocol import PROTOCOL_VERSION, HelloAck
 
 class LinkUnavailable(ConnectionError):
     """The serial port could not be opened, or the board did not answer."""
+
+
+class NotASerialPort(LinkUnavailable):
+    """The path opened, but is no serial port (/dev/null, a pipe): the user's mistake, not
+    a board that is away."""
+
+
+def not_a_serial_port(port: str) -> str:
+    """Why ``port`` cannot be a serial port, from what the file system says of it ("" when
+    it may be one, or does not exist: a board not plugged in is another matter)."""
+    try:
+        mode = os.stat(port).st_mode
+    except FileNotFoundError:
+        return ""
+    except OSError as exc:
+        return f"{port}: {exc.strerror}"
+    if stat.S_ISDIR(mode):
+        return f"{port} is a folder, not a serial port"
+    if not stat.S_ISCHR(mode):
+        return f"{port} is not a serial port (not a character device)"
+    return ""
 
 
 class ProtocolMismatch(LinkUnavailable):
@@ -61,6 +84,10 @@ class SerialLink(HostLinkMixin):
         try:
             self._open_port()
         except (serial.SerialException, OSError) as exc:
+            # pyserial reports a device that takes no terminal settings (ENOTTY) only in
+            # its message; the errno is gone by then
+            if getattr(exc, "errno", None) == errno.ENOTTY or "Inappropriate ioctl" in str(exc):
+                raise NotASerialPort(f"{self.port} is not a serial port (not a terminal)") from None
             raise LinkUnavailable(f"cannot open {self.port}: {exc}") from None
         self._thread = threading.Thread(target=self._reader, name="serial-link", daemon=True)
         self._thread.start()

@@ -42,6 +42,16 @@ def test_link_check_against_emulate_in_another_process(capsys, tmp_path) -> None
     ("argv", "code", "message"),
     [
         (["link-check", "--port", "/dev/does-not-exist"], 4, "no such port"),
+        # what cannot be a serial port is the user's mistake (exit 2), not a board that is
+        # away (4, as they were)
+        (["link-check", "--port", "/dev/null"], 2, "/dev/null is not a serial port"),
+        (["link-check", "--port", "/"], 2, "/ is a folder, not a serial port"),
+        (["link-check", "--port", __file__], 2, "is not a serial port (not a character"),
+        (
+            ["run", "--camera", "synthetic", "--port", "/dev/null"],
+            2,
+            "/dev/null is not a serial port",
+        ),
         (
             ["link-check", "--port", "/dev/null", "--seconds", "0"],
             2,

@@ -17,7 +17,12 @@ from wmrtrack.app.config import Range, ranged
 from wmrtrack.app.errors import UserError
 from wmrtrack.drivers.link_host import LinkHealth, percentile
 from wmrtrack.drivers.protocol import FaultBits, fault_names
-from wmrtrack.drivers.serial_link import LinkUnavailable, SerialLink
+from wmrtrack.drivers.serial_link import (
+    LinkUnavailable,
+    NotASerialPort,
+    SerialLink,
+    not_a_serial_port,
+)
 
 # ranges of the options: a measurement that ends, at a rate the link can carry
 SECONDS_RANGE = Range(0.0, 3600.0, "s", open_lo=True)
@@ -67,11 +72,16 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    problem = not_a_serial_port(args.port)
+    if problem:
+        raise UserError(problem)
     if not os.path.exists(args.port):
         raise UserError(f"no such port: {args.port}", exit_code=4)
     link = SerialLink(args.port, baudrate=args.baud)
     try:
         link.open()
+    except NotASerialPort as exc:
+        raise UserError(str(exc)) from None
     except LinkUnavailable as exc:
         raise UserError(str(exc), exit_code=4) from None
     try:

@@ -213,8 +213,16 @@ def _frame_source(args, cfg, camera, stack: contextlib.ExitStack):
 
 def _open_link(port: str, cfg: Config, stack: contextlib.ExitStack):
     from wmrtrack.drivers.link_host import HostConfig
-    from wmrtrack.drivers.serial_link import LinkUnavailable, SerialLink
+    from wmrtrack.drivers.serial_link import (
+        LinkUnavailable,
+        NotASerialPort,
+        SerialLink,
+        not_a_serial_port,
+    )
 
+    problem = not_a_serial_port(port)
+    if problem:
+        raise UserError(problem)
     if not os.path.exists(port):
         raise UserError(f"no such serial port: {port}", exit_code=4)
     # the driver's own gate (no torque on stale telemetry) uses the loop's limit
@@ -224,6 +232,8 @@ def _open_link(port: str, cfg: Config, stack: contextlib.ExitStack):
         stack.callback(link.close)
         stack.callback(link.stop)  # runs first: zero torque and disarm before closing
         versions = link.hello()
+    except NotASerialPort as exc:
+        raise UserError(str(exc)) from None
     except LinkUnavailable as exc:
         raise UserError(str(exc), exit_code=4) from None
     link.clear_fault()  # a fault latched by an earlier session; arming comes later
