@@ -337,6 +337,22 @@ def _check_covariance_sizes(calib: Calibration) -> None:
             )
 
 
+# a lens's distortion coefficients: |k1| is below ~1 for most lenses, and the rational
+# model's higher terms stay within tens; a coefficient of 1e30 (a typo, a corrupted file)
+# made every pixel's undistortion NaN and reported "the camera has moved" by 1e31 px
+MAX_DISTORTION_COEFF = 1e4
+
+
+def _check_distortion(calib: Calibration) -> None:
+    big = np.abs(calib.dist_coeffs) > MAX_DISTORTION_COEFF
+    if big.any():
+        i = int(np.argmax(big))
+        raise CalibrationError(
+            f"distortion_coefficients: coefficient {i} is {calib.dist_coeffs[i]:g}, beyond "
+            f"±{MAX_DISTORTION_COEFF:g}: no lens distorts that much"
+        )
+
+
 def _check_principal_point(calib: Calibration) -> None:
     """A lens's optical axis meets the sensor inside the image; a principal point far
     outside it is a mistyped or corrupted matrix, which would map every pixel to nonsense."""
@@ -433,6 +449,7 @@ def load_calibration(
         except CameraModelError as exc:
             raise CalibrationError(f"camera_matrix: {exc}") from exc
         _check_principal_point(calib)
+        _check_distortion(calib)
         if calib.has_floor:
             try:
                 model = calib.camera_model()

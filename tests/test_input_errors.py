@@ -125,6 +125,10 @@ CALIBRATION_CASES = {
         _replace("639.5", "1e9"),
         "camera_matrix: principal point (1e+09, 359.5) px lies outside the 1280x720 image",
     ),
+    "distortion-absurd": (
+        _replace("data: [ -0.12,", "data: [ 1e30,"),
+        "distortion_coefficients: coefficient 0 is 1e+30, beyond ±10000",
+    ),
     "json": (lambda _: '{"image_width": 1280, "image_height": 720}', "camera_matrix: missing"),
     "truncated": (lambda text: text[:300], "not a calibration file (unreadable YAML"),
     "empty": (lambda _: "", "not a calibration file (empty)"),
