@@ -633,7 +633,8 @@ def read_toml(path: Path) -> dict[str, Any]:
         with open(path, "rb") as fh:
             return tomllib.load(fh)
     except FileNotFoundError:
-        raise UserError(f"config file not found: {path}") from None
+        # read for configs, scenarios, plant files and sweep specs alike: no kind named
+        raise UserError(f"{path}: no such file") from None
     except tomllib.TOMLDecodeError as exc:
         raise UserError(f"{path}: not valid TOML: {exc}") from None
     except UnicodeDecodeError as exc:

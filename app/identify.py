@@ -151,7 +151,10 @@ def read_signals(folder: Path) -> RunSignals:
     try:
         log = read_run_log(reader.log_path)
     except (RecordingError, ValueError) as exc:
-        raise UserError(f"{reader.log_path}: {exc}") from None
+        # the reader's errors name the file already ("e2/log.csv: e2/log.csv: empty")
+        text = str(exc)
+        named = text.startswith(str(reader.log_path))
+        raise UserError(text if named else f"{reader.log_path}: {text}") from None
     finite = np.isfinite(log["wheel_r_radps"]) & np.isfinite(log["wheel_l_radps"])
     finite &= np.isfinite(log["tau_r_nm"]) & np.isfinite(log["tau_l_nm"])
     if finite.sum() < MIN_TICKS:

@@ -181,6 +181,19 @@ def test_identify_refuses_a_recording_without_telemetry(excited, tmp_path: Path,
     assert "without telemetry" in err and err.count("\n") == 1
 
 
+def test_identify_names_a_damaged_log_once(excited, tmp_path: Path, capsys) -> None:
+    import shutil
+
+    folder, _ = excited
+    copy = tmp_path / "rec"
+    shutil.copytree(folder, copy)
+    (copy / "log.csv").write_text("")
+    assert main(["identify", str(copy), "--out", str(tmp_path / "p.toml")]) == 2
+    err = capsys.readouterr().err
+    assert f"error: {copy / 'log.csv'}: empty (no header)" in err  # the path once, not twice
+    assert err.count("\n") == 1
+
+
 def test_identify_refuses_too_little_excitation(tmp_path: Path, capsys) -> None:
     folder = tmp_path / "rec"
     _record(folder, NOISE, Excitation(seconds=4.0, torque_nm=0.002), PLANT)

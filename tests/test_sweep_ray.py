@@ -68,9 +68,10 @@ def test_ray_gives_the_local_engines_rows_in_the_same_order(tmp_path: Path, caps
     capsys.readouterr()
     argv = ["sweep", str(spec), "--out", str(ray_out), "--engine", "ray", "--jobs", "2"]
     assert main(argv) == 0
-    shown = capsys.readouterr().out
-    assert "32 cells on Ray (local instance, 2 CPUs)" in shown
-    assert "sweep: 32/32 cells" in shown  # progress, as the local engine shows it
+    captured = capsys.readouterr()
+    assert "32 cells on Ray (local instance, 2 CPUs)" in captured.out
+    assert "sweep: 32/32 cells" in captured.err  # progress, as the local engine shows it
+    assert "sweep: 32/32 cells" not in captured.out  # stdout holds the results
 
     csv_local = (local / "sweep.csv").read_bytes()
     assert (ray_out / "sweep.csv").read_bytes() == csv_local

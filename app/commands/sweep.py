@@ -25,6 +25,7 @@ import itertools
 import json
 import math
 import os
+import sys
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -258,7 +259,9 @@ def run(args: argparse.Namespace) -> int:
     ]
 
     def progress(done: int) -> None:
-        print(f"\rsweep: {done}/{len(tasks)} cells", end="", flush=True)
+        # on stderr, as sim's and replay's: stdout holds the results, and a pipe took the
+        # progress in with them
+        print(f"\rsweep: {done}/{len(tasks)} cells", end="", file=sys.stderr, flush=True)
 
     def describe(i: int) -> str:
         sc, _, _, seed, cell = tasks[i]
@@ -278,7 +281,7 @@ def run(args: argparse.Namespace) -> int:
         else:
             rows = _run_local(tasks, jobs, shown)
         if not args.quiet:
-            print()
+            print(file=sys.stderr)
         best = {}
         for sc in scenarios:
             scored = [r for r in rows if r["scenario"] == sc and r["tracked_rms_mm"] is not None]
