@@ -83,6 +83,16 @@ def read_marker(folder: Path) -> dict | None:
     return marker
 
 
+def _why(exc: OSError, parent: Path) -> str:
+    """The reason for a failed mkdir of ``parent``: "File exists" when a part of the path
+    is a file, which says nothing to the user; name that file instead."""
+    if isinstance(exc, (FileExistsError, NotADirectoryError)):
+        for part in (parent, *parent.parents):
+            if part.exists() and not part.is_dir():
+                return f"{part} is a file, not a folder"
+    return str(exc.strerror or exc)
+
+
 def _refusal(out_shown: Path, folder: Path) -> str | None:
     """Why ``folder`` may not be replaced, or None when it may (missing, empty, ours)."""
     if not folder.exists() and not folder.is_symlink():
@@ -169,8 +179,9 @@ class OutputFolder:
             # mkdtemp makes it private (0700); OUT gets the mode mkdir would have given it
             os.chmod(self._tmp, 0o777 & ~_umask())
         except OSError as exc:
-            msg = f"cannot write the output folder {self.shown}: {exc.strerror}"
-            raise UserError(msg) from None
+            raise UserError(
+                f"cannot write the output folder {self.shown}: {_why(exc, self.shown.parent)}"
+            ) from None
         return self
 
     def __exit__(

@@ -608,6 +608,9 @@ def test_a_file_where_a_folder_belongs_in_a_path_is_one_line(
     Path("afile").write_text("keep\n")
     _refused(capsys, ["config", "show", "--config", "afile/x.toml"], "afile/x.toml")
     _refused(capsys, ["print", "marker", "--out", "afile/m.svg"], "afile")
+    # an output folder under it said "File exists", which names nothing
+    sim = ["sim", "--camera", "none", "--seconds", "0.5", "--quiet", "--no-plots"]
+    _refused(capsys, [*sim, "--out", "afile/sub"], "afile is a file, not a folder")
     assert Path("afile").read_text() == "keep\n"
 
 
