@@ -64,6 +64,20 @@ class VideoFileSource:
         self._next_index = 0
         # the container's count is an estimate for some formats; informational only
         self.frame_count_hint = max(0, round(cap.get(cv2.CAP_PROP_FRAME_COUNT)))
+        self.ended = False  # read to its end (not closed before)
+
+    @property
+    def frames_read(self) -> int:
+        return self._next_index
+
+    def cut_short(self) -> str:
+        """Why the file looks cut short, or "": read to its end with clearly fewer frames
+        than its header counts (a copy or a recording interrupted mid-way; the header's
+        count is an estimate for some formats, hence the margin)."""
+        hint, got = self.frame_count_hint, self._next_index
+        if not self.ended or hint <= 0 or got >= hint - max(1, round(0.02 * hint)):
+            return ""
+        return f"{self.path} ended after {got} frames, its header counts {hint}: cut short?"
 
     def read(self, timeout_s: float | None = None) -> Frame | None:
         """The next frame, or None at the end of the file (``timeout_s`` is ignored)."""
@@ -76,6 +90,7 @@ class VideoFileSource:
             ok, image = self._cap.read()
             if not ok or image is None:
                 self.close()
+                self.ended = True
                 return None
         i = self._next_index
         self._next_index += 1

@@ -205,6 +205,20 @@ def test_bare_video_replays_open_loop(recording: Path, tmp_path: Path) -> None:
     n = len(seen["index"])
     err = np.hypot(seen["x_m"] - truth["true_x_m"][:n], seen["y_m"] - truth["true_y_m"][:n])
     assert np.median(err) < 0.5e-3 and err.max() < 2e-3  # MJPG-compressed frames
+    assert "video_cut_short" not in summary
+    # the same video cut in half replays up to the cut, and says it was cut
+    half = tmp_path / "half.avi"
+    data = video.read_bytes()
+    half.write_bytes(data[: len(data) // 2])
+    calib = str(recording / "calibration.yaml")
+    argv = ["replay", str(half), "--calib", calib, "--out", str(tmp_path / "half-out")]
+    proc = _cli(*argv, "--quiet", "--no-plots")
+    assert proc.returncode == 0, proc.stderr
+    assert (
+        "half.avi ended after " in proc.stderr and f"its header counts {len(reader)}" in proc.stderr
+    )
+    cut = json.loads((tmp_path / "half-out" / "summary.json").read_text())
+    assert 0 < cut["frames"] < len(reader) and "cut short" in cut["video_cut_short"]
     path = np.loadtxt(out / "path.csv", delimiter=",", skiprows=1)
     d = load_scenario("paper").path.distance_to(path[:, 0], path[:, 1])
     assert np.median(d) < 1e-3 and len(path) > 100

@@ -98,6 +98,12 @@ def _replay_video(args: argparse.Namespace, folder: OutputFolder) -> int:
         **control_summary(cols, result.path, cfg.reference, cfg.robot.point_offset_m),
         "stop_reason": result.stop_reason,
     }
+    # a video cut short replays up to its cut (like a killed recording), and says so: half
+    # an MJPG file replayed 31 of its 61 frames, exit 0, without a word
+    cut = frames.cut_short()
+    if cut:
+        summary["video_cut_short"] = cut
+        print(f"replay: {cut}", file=sys.stderr)
     report.write_outputs(
         out,
         summary,
