@@ -62,12 +62,13 @@ def test_emulate_firmware_refuses_in_one_line(args, code, text) -> None:
 
 def test_emulate_firmware_refuses_an_image_that_is_not_an_elf(tmp_path) -> None:
     """QEMU loaded it, failed and dropped its QMP socket mid-handshake: a
-    ConnectionResetError traceback. Now one line before QEMU starts."""
+    ConnectionResetError traceback. Now one line before QEMU starts, and exit 2: the
+    user's file is bad input, not a board that is away (it was exit 4)."""
     require_firmware()
     image = tmp_path / "fw.elf"
     image.write_bytes(os.urandom(2000).replace(b"\x7fELF", b"") or b"x")
     res = subprocess.run(
         [*CLI, "emulate", "--firmware", str(image)], capture_output=True, text=True, timeout=30
     )
-    assert res.returncode == 4 and "is not an ELF image" in res.stderr, res.stderr
+    assert res.returncode == 2 and "not an ELF file" in res.stderr, res.stderr
     assert res.stderr.count("\n") == 1 and "Traceback" not in res.stderr

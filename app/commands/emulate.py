@@ -15,6 +15,7 @@ import os
 import signal
 import sys
 import threading
+from pathlib import Path
 from types import FrameType
 
 from wmrtrack.app.config import RANGES, Range, add_config_arguments, load_config, ranged
@@ -213,6 +214,16 @@ def run_firmware(args: argparse.Namespace) -> int:
         raise UserError(
             "--watchdog-ms is an option of the Python board; the firmware's is a PARAM_SET"
         )
+    if args.firmware is not None:
+        # the user's file: missing or not an ELF is bad input (2), not a board away (4)
+        given = Path(args.firmware)
+        if not given.is_file():
+            raise UserError(
+                f"--firmware {given}: {'not a file' if given.exists() else 'no such file'}"
+            )
+        with open(given, "rb") as fh:
+            if fh.read(4) != b"\x7fELF":
+                raise UserError(f"--firmware {given}: not an ELF file (build firmware/ first)")
     cfg = load_config(args.config, list(args.overrides))
     start = Pose(0.0, 0.0, 0.0)
     if args.scenario:
