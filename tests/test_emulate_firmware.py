@@ -47,14 +47,13 @@ def test_emulate_firmware_prints_its_pty_and_ends_qemu_by_quit(sig) -> None:
 @pytest.mark.parametrize(
     ("args", "code", "text"),
     [
-        (["--firmware", "/nonexistent/fw.elf"], 4, "no firmware image"),
+        # the user's file: bad input (it was exit 4, "hardware not reachable")
+        (["--firmware", "/nonexistent/fw.elf"], 2, "--firmware /nonexistent/fw.elf: no such file"),
         (["--firmware", "--stdio"], 2, "drop --stdio"),
         (["--firmware", "--seed", "3"], 2, "option of the Python board"),
     ],
 )
 def test_emulate_firmware_refuses_in_one_line(args, code, text) -> None:
-    if code == 4:
-        require_firmware()  # needs QEMU to get as far as the image
     res = subprocess.run([*CLI, "emulate", *args], capture_output=True, text=True, timeout=30)
     assert res.returncode == code and text in res.stderr, res.stderr
     assert res.stderr.count("\n") == 1

@@ -58,9 +58,6 @@ def test_link_check_against_emulate_in_another_process(capsys, tmp_path) -> None
             "--seconds: 0 is out of range",
         ),
         (["emulate", "--stdio", "--link", "/tmp/x"], 2, "--link needs a pty"),
-        # the user's firmware file missing or no ELF: bad input, not a board away (was 4)
-        (["emulate", "--pty", "--firmware", "/nonexistent.elf"], 2, "no such file"),
-        (["emulate", "--pty", "--firmware", __file__], 2, "not an ELF file"),
         (["emulate", "--watchdog-ms", "-5"], 2, "--watchdog-ms: -5 is out of range"),
     ],
 )

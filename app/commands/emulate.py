@@ -214,7 +214,7 @@ def run_firmware(args: argparse.Namespace) -> int:
         raise UserError(
             "--watchdog-ms is an option of the Python board; the firmware's is a PARAM_SET"
         )
-    if args.firmware is not None:
+    if args.firmware:  # "" (the bare flag): the built-in image, which QEMU checks
         # the user's file: missing or not an ELF is bad input (2), not a board away (4)
         given = Path(args.firmware)
         if not given.is_file():
