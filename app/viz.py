@@ -49,7 +49,6 @@ import math
 import os
 import sys
 import threading
-import weakref
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -78,14 +77,13 @@ FILE_BATCH_S = 1.0
 # a file-only recording's close: this many 2 s flushes, as long as the file still grows
 # (a slow disk), before a writer that stopped is given up (viz.close)
 FILE_FLUSH_TRIES = 30
-# recordings written to a file and nothing else, and their file (see close)
-_FILE_ONLY: weakref.WeakKeyDictionary[rr.RecordingStream, Path] = weakref.WeakKeyDictionary()
 _ABANDONED: list[rr.RecordingStream] = []  # streams whose writer died (see _abandon)
-# streams opened and not closed yet, held so that none is dropped by the garbage collector
-# (a stream's __del__ disconnects it, which waits for ever on a dead writer: a command
-# that failed on a full disk went from its one-line error to a hang or an abort); the ones
-# left at exit are closed by close_unclosed, before rerun's own exit handler
-_UNCLOSED: set[rr.RecordingStream] = set()
+# streams opened and not closed yet, each with its file when it writes to a file and
+# nothing else (see close); held so that none is dropped by the garbage collector (a
+# stream's __del__ disconnects it, which waits for ever on a dead writer: a command that
+# failed on a full disk went from its one-line error to a hang or an abort); the ones left
+# at exit are closed by close_unclosed, before rerun's own exit handler
+_UNCLOSED: dict[rr.RecordingStream, Path | None] = {}
 FLOOR_MARGIN_M = 0.05  # [m] around the run's area in the floor view, so no end is clipped
 GRID_STEP_M = 0.1  # [m] floor grid spacing
 # [N·m] the torque plot's default range: steady tracking needs ±0.15 N·m, the start's
@@ -274,13 +272,12 @@ def open_recording(
         sinks.append(rr.GrpcSink())
     elif connect_url:
         sinks.append(rr.GrpcSink(connect_url))
+    file_only = rrd_path is not None and not sinks
     if rrd_path is not None:
         sinks.append(rr.FileSink(str(rrd_path)))
-        if not sinks[:-1]:
-            _FILE_ONLY[rec] = Path(rrd_path)
     if sinks:
         rec.set_sinks(*sinks, default_blueprint=bp)
-    _UNCLOSED.add(rec)
+    _UNCLOSED[rec] = Path(rrd_path) if file_only else None
     _log_styles(rec)
     if floor_xy_m is not None and len(floor_xy_m):
         _log_grid(rec, floor_xy_m)
@@ -733,8 +730,7 @@ def close(rec: rr.RecordingStream) -> None:
     disk hung and ignored Ctrl-C). Written to a file only, a flush that times out while the
     file has stopped growing is that case; a slow disk's file still grows, and is waited for.
     """
-    _UNCLOSED.discard(rec)
-    path = _FILE_ONLY.get(rec)
+    path = _UNCLOSED.pop(rec, None)
     size = -1
     for _ in range(FILE_FLUSH_TRIES):
         try:
