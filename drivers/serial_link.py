@@ -31,7 +31,7 @@ class NotASerialPort(LinkUnavailable):
     a board that is away."""
 
 
-def not_a_serial_port(port: str) -> str:
+def _not_a_serial_port(port: str) -> str:
     """Why ``port`` cannot be a serial port, from what the file system says of it ("" when
     it may be one, or does not exist: a board not plugged in is another matter)."""
     try:
@@ -80,7 +80,11 @@ class SerialLink(HostLinkMixin):
     # ------------------------------------------------------------------ life cycle
 
     def open(self) -> SerialLink:
-        """Open the port (raising LinkUnavailable if it cannot be) and start the reader."""
+        """Open the port (raising LinkUnavailable if it cannot be, NotASerialPort if it is
+        no serial port at all) and start the reader."""
+        reason = _not_a_serial_port(self.port)
+        if reason:
+            raise NotASerialPort(reason)
         try:
             self._open_port()
         except (serial.SerialException, OSError) as exc:

@@ -66,10 +66,6 @@ class VideoFileSource:
         self.frame_count_hint = max(0, round(cap.get(cv2.CAP_PROP_FRAME_COUNT)))
         self.ended = False  # read to its end (not closed before)
 
-    @property
-    def frames_read(self) -> int:
-        return self._next_index
-
     def cut_short(self) -> str:
         """Why the file looks cut short, or "": read to its end with clearly fewer frames
         than its header counts (a copy or a recording interrupted mid-way; the header's

@@ -21,7 +21,6 @@ from wmrtrack.drivers.serial_link import (
     LinkUnavailable,
     NotASerialPort,
     SerialLink,
-    not_a_serial_port,
 )
 
 # ranges of the options: a measurement that ends, at a rate the link can carry
@@ -72,9 +71,6 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    problem = not_a_serial_port(args.port)
-    if problem:
-        raise UserError(problem)
     if not os.path.exists(args.port):
         raise UserError(f"no such port: {args.port}", exit_code=4)
     link = SerialLink(args.port, baudrate=args.baud)

@@ -217,12 +217,8 @@ def _open_link(port: str, cfg: Config, stack: contextlib.ExitStack):
         LinkUnavailable,
         NotASerialPort,
         SerialLink,
-        not_a_serial_port,
     )
 
-    problem = not_a_serial_port(port)
-    if problem:
-        raise UserError(problem)
     if not os.path.exists(port):
         raise UserError(f"no such serial port: {port}", exit_code=4)
     # the driver's own gate (no torque on stale telemetry) uses the loop's limit
